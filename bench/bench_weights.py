@@ -30,7 +30,7 @@ from medideform.core import (  # noqa: E402
     t_celestial_weights,
 )
 
-MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "tests" / "data" / "meshes"
 
 
 def sphere(n: int, rng: np.random.Generator) -> np.ndarray:

@@ -1,8 +1,8 @@
 """S- and T-Celestial coordinates of points with respect to freely placed control points.
 
-The method is the paper's (``shared/paper/celestial-coordinates.md``, sections 3-6): positive
-generalized barycentric coordinates that need no cage, only control points whose convex hull
-holds the points. How we solve it, and why, is in ``_kernels.py`` and SOLVER-NOTES.
+The method is from *3D Model Deformations With Arbitrary Control Points* (Celestial coordinates,
+sections 3-6): positive generalized barycentric coordinates that need no cage, only control
+points whose convex hull holds the points. How we solve it, and why, is in ``_kernels.py``.
 """
 
 from __future__ import annotations

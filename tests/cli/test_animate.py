@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-MESHES = Path(__file__).resolve().parents[2].parent / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
 HEADER = ["time_s", "volume_ml", "volume_change_pct", "max_displacement_mm",
           "mean_displacement_mm", "ejection_fraction_produced_pct",
           "ejection_fraction_requested_pct"]

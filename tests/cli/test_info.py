@@ -15,7 +15,7 @@ import pyvista as pv
 from medideform.cli import main
 
 HERE = Path(__file__).resolve()
-MESHES = HERE.parents[2].parent / "shared" / "meshes"
+MESHES = HERE.parents[1] / "data" / "meshes"
 LIVER = MESHES / "liver_sofa.vtk"
 ATRIUM = MESHES / "left_atrium_ls-prior.ply"
 

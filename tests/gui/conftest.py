@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from PyQt5 import QtCore
 
-MESHES = Path(__file__).resolve().parents[2].parent / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
 LIVER = MESHES / "liver_sofa.vtk"
 
 

@@ -13,7 +13,7 @@ import pytest
 from medideform.errors import ControlsFileError
 from medideform.io.controls import ControlPoints, read_controls, write_controls
 
-SCHEMA = Path(__file__).resolve().parents[2].parent / "shared" / "schemas" / (
+SCHEMA = Path(__file__).resolve().parents[1] / "data" / "schemas" / (
     "markups-schema-v1.0.3.json"
 )
 

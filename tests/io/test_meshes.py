@@ -28,7 +28,7 @@ from medideform.io.meshes import LoadedMesh, MeshReport, load_mesh, to_polydata,
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import hostile_corpus as corpus  # noqa: E402
 
-MESHES = Path(__file__).resolve().parents[2].parent / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
 COLON = MESHES / "colon_GCA_100k.vtk"
 ATRIUM = MESHES / "left_atrium_ls-prior.ply"
 LIVER = MESHES / "liver_sofa.vtk"

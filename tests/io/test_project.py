@@ -22,7 +22,7 @@ from medideform.io.project import (
 )
 from medideform.io.weights_cache import WeightsCache, default_cache_dir
 
-MESHES = Path(__file__).resolve().parents[2].parent / "shared" / "meshes"
+MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
 
 
 @pytest.fixture

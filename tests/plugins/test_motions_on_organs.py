@@ -1,4 +1,4 @@
-"""The built-in motions on the bundled synthetic organs and on the real meshes of ../shared."""
+"""The built-in motions on the bundled synthetic organs and on the real meshes of tests/data."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 
 from medideform.datasets import synthetic_mesh_path
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "meshes"
+SHARED = Path(__file__).resolve().parents[1] / "data" / "meshes"
 REAL = ("colon_GCA_100k.vtk", "left_atrium_ls-prior.ply", "liver_sofa.vtk")
 
 
