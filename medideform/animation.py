@@ -168,7 +168,8 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
         try:
             files = list(write_frame_series(series.directory, frames(), session.faces, times,
                                             fmt=series.fmt, prefix=series.prefix,
-                                            protect=tuple(series.protect)))
+                                            protect=tuple(series.protect),
+                                            file_frame=getattr(session, "export_frame", None)))
         except BaseException:
             if created:
                 _remove_empty_tree(series.directory)

@@ -171,10 +171,27 @@ class Session:
     cache_dir : str or Path, optional
         Directory of the weights cache (``None``: the cache's default location; ``False``:
         no cache).
+    unit : {"auto", "mm", "cm", "m"}
+        Length unit of the mesh files this session opens (``--unit``); "auto" reads the file's
+        tag or guesses. Inside, everything is LPS millimetres.
+    export_unit, export_space : str, optional
+        Unit (mm/cm/m) and patient space (LPS/RAS) of exported meshes and frame series;
+        ``None`` keeps the input file's (so exports line up with the user's other files).
     """
 
-    def __init__(self, cache_dir: str | Path | None | bool = None) -> None:
+    def __init__(self, cache_dir: str | Path | None | bool = None, *, unit: str = "auto",
+                 export_unit: str | None = None, export_space: str | None = None) -> None:
+        from medideform.io import units
+
         limit_blas_threads()
+        try:
+            self.unit_option = units.check_unit(unit or "auto", "--unit")
+            self._export_unit = units.check_unit(export_unit, "--export-unit", allow_auto=False)
+            self._export_space = units.check_space(export_space, "--export-space",
+                                                   allow_auto=False)
+        except ValueError as exc:
+            raise MedideformError(str(exc)) from None
+        self.source_frame = units.INTERNAL
         self._subscribers: list[Callback] = []
         if cache_dir is False:
             self._cache = None
@@ -263,9 +280,35 @@ class Session:
         if self._rest is None:
             raise MedideformError("open a mesh first")
 
+    @property
+    def export_frame(self):
+        """The ``FileFrame`` exports are written in: the input's unit and space unless
+        ``set_export_frame`` (``--export-unit``/``--export-space``) chose others."""
+        from medideform.io.units import resolve_export
+
+        return resolve_export(self.source_frame, self._export_unit, self._export_space)
+
+    def set_export_frame(self, unit: str | None = None, space: str | None = None) -> None:
+        """Write exports in ``unit`` (mm/cm/m) and ``space`` (LPS/RAS); None: the input's."""
+        from medideform.io import units
+
+        try:
+            self._export_unit = units.check_unit(unit, "export unit", allow_auto=False)
+            self._export_space = units.check_space(space, "export space", allow_auto=False)
+        except ValueError as exc:
+            raise MedideformError(str(exc)) from None
+
+    def unit_notice(self) -> str | None:
+        """One line announcing a guessed unit other than mm for the open mesh, else None."""
+        if self.report is None or self.mesh_path is None:
+            return None
+        return self.report.notice(self.mesh_path.name)
+
     def open_mesh(self, path: str | Path, *, decimate: int | float | None = None,
-                  keep: str = "all"):
-        """Load a mesh, wrap it in its 8 hull points and clear the history.
+                  keep: str = "all", unit: str | None = None):
+        """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
+
+        ``unit`` (default: the session's ``unit_option``) is the file's length unit or "auto".
 
         Returns
         -------
@@ -273,7 +316,7 @@ class Session:
         """
         from medideform.io.meshes import load_mesh
 
-        loaded = load_mesh(path, decimate=decimate, keep=keep)
+        loaded = load_mesh(path, decimate=decimate, keep=keep, unit=unit or self.unit_option)
         self._install_mesh(loaded, Path(path), {"decimate": decimate, "keep": keep})
         self.camera = None  # a view of the previous mesh would point at nothing
         hull = hull_points(self._rest)
@@ -293,6 +336,7 @@ class Session:
         self._rest, self._faces = pts, faces
         self.mesh_path = path.resolve()
         self.report = loaded.report
+        self.source_frame = loaded.frame
         self._mesh_sha256 = None
         self._load_options = options
         # The cache key hashes what the weights depend on: the loaded vertices (after any
@@ -938,7 +982,10 @@ class Session:
         extra["load_options"] = dict(self._load_options)
         state = SessionState(mesh_path=str(self.mesh_path), mesh_sha256=self.mesh_sha256,
                              controls=self.controls, motion=self._state.motion_name,
-                             motion_params=self.motion_params, camera=self.camera, extra=extra)
+                             motion_params=self.motion_params, camera=self.camera, extra=extra,
+                             mesh_unit=self.source_frame.unit,
+                             mesh_space=self.source_frame.space,
+                             export_unit=self._export_unit, export_space=self._export_space)
         save_session(path, state)
         return Path(path)
 
@@ -954,7 +1001,26 @@ class Session:
         mesh_path = Path(state.mesh_path)
         if not mesh_path.is_file():
             raise MeshLoadError(warnings[0] if warnings else f"mesh {mesh_path} not found")
-        loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"))
+        # The unit and space decided when the session was saved win over a guess, so the
+        # controls (stored in LPS mm) land where they were placed.
+        unit = state.mesh_unit or self.unit_option
+        if state.mesh_unit and self.unit_option not in ("auto", state.mesh_unit):
+            warnings.append(f"--unit {self.unit_option} ignored: the session's mesh is in "
+                            f"{state.mesh_unit}")
+        loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"),
+                           unit=unit, space=state.mesh_space or "auto")
+        cp = state.controls
+        camera = state.camera
+        if state.mesh_unit is None and not loaded.frame.is_internal:
+            # A session written before units were honoured stored the file's raw coordinates.
+            cp = cp.__class__(points=loaded.frame.to_lps_mm(cp.points), labels=list(cp.labels),
+                              is_hull=np.asarray(cp.is_hull, dtype=bool))
+            state.motion_params = _legacy_keyframes_to_lps_mm(state.motion_params, loaded.frame)
+            camera = None
+            warnings.append(f"an older session: controls converted from {loaded.frame.describe()} "
+                            "to LPS mm, camera reset")
+        if self._export_unit is None and self._export_space is None:
+            self._export_unit, self._export_space = state.export_unit, state.export_space
         motion_name, params = state.motion, dict(state.motion_params or {})
         if motion_name is not None and motion_name not in self._motion_table():
             warnings.append(f"motion {motion_name!r} is not installed; no motion chosen")
@@ -967,8 +1033,7 @@ class Session:
                 params = self._validate(self._get_motion(motion_name), {})
         self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
                                                "keep": opts.get("keep", "all")})
-        cp = state.controls
-        self.camera = state.camera
+        self.camera = camera
         self.extra = extra
         self._state = _State(_frozen(np.asarray(cp.points, dtype=np.float64).reshape(-1, 3)),
                              tuple(cp.labels), tuple(bool(h) for h in np.asarray(cp.is_hull)),
@@ -1007,7 +1072,7 @@ class Session:
             pts = self._rest
         else:
             raise MedideformError("the weights are not computed yet; compute them first")
-        write_mesh(path, pts, self._faces, protect=self._protected())
+        write_mesh(path, pts, self._faces, protect=self._protected(), frame=self.export_frame)
         return Path(path)
 
     def export_series(self, directory: str | Path, fmt: str = "vtp",
@@ -1025,10 +1090,28 @@ class Session:
         frames = (self.deformed_points(t=t) for t in times)
         try:
             written = write_frame_series(directory, frames, self._faces, times, fmt=fmt,
-                                         progress=progress, protect=self._protected())
+                                         progress=progress, protect=self._protected(),
+                                         file_frame=self.export_frame)
         except OSError as exc:
             raise ExportError(f"could not write the frame series to {directory}: {exc}") from exc
         return [Path(p) for p in (written or [])]
+
+
+def _legacy_keyframes_to_lps_mm(params: dict, frame) -> dict:
+    """Keyframe positions of a pre-units session, from the file's raw coordinates to LPS mm."""
+    frames = params.get("keyframes") if isinstance(params, dict) else None
+    if not isinstance(frames, list):
+        return params
+    out = []
+    for k in frames:
+        if isinstance(k, dict) and isinstance(k.get("positions"), list):
+            try:
+                pos = frame.to_lps_mm(np.asarray(k["positions"], dtype=np.float64).reshape(-1, 3))
+                k = {**k, "positions": pos.tolist()}
+            except (TypeError, ValueError):
+                pass
+        out.append(k)
+    return {**params, "keyframes": out}
 
 
 def format_value(v: float | None, digits: int = 6) -> str:

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from medideform.cli.info import add_export_options, add_unit_option, print_unit_notice
 from medideform.errors import MedideformError
 
 #: Default frame size of a video.
@@ -70,6 +71,8 @@ def register(subparsers) -> None:
     p.add_argument("--decimate", type=int, default=None, metavar="N",
                    help="decimate the mesh to about N vertices first")
     p.add_argument("--cache-dir", default=None, help="weights cache folder")
+    add_unit_option(p)
+    add_export_options(p)
     p.add_argument("--progress-lines", action="store_true",
                    help="print 'progress DONE TOTAL' lines on stdout (for the GUI)")
     p.set_defaults(func=run)
@@ -239,8 +242,10 @@ def run(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     tm = Timings()
     with tm.measure("load"):
-        session = Session(cache_dir=args.cache_dir)
+        session = Session(cache_dir=args.cache_dir, unit=args.unit,
+                          export_unit=args.export_unit, export_space=args.export_space)
         inputs = _open(session, args)
+        print_unit_notice(session.report, session.mesh_path.name)
         from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
         _apply_motion(session, args)
         plan = check_outputs(args, [p for p in inputs if p is not None])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from medideform.cli.info import add_export_options, add_unit_option
 from medideform.errors import MedideformError
 
 #: The viewport's camera presets (LPS), repeated here so ``--help`` needs no Qt import.
@@ -40,6 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hide-hull", action="store_true", help="hide the 8 hull points")
     p.add_argument("--time", type=float, metavar="SECONDS",
                    help="show this moment of the motion's cycle, paused (e.g. end-systole)")
+    add_unit_option(p)
+    add_export_options(p)
     p.set_defaults(func=run)
 
 
@@ -55,5 +58,7 @@ def run(args: argparse.Namespace) -> int:
     return run_gui(args.file, motion=args.motion, screenshot=args.screenshot,
                    quit_after=args.quit_after, size=args.size,
                    play=True if args.play else None,
+                   session_options={"unit": args.unit, "export_unit": args.export_unit,
+                                    "export_space": args.export_space},
                    look={"camera": args.camera, "heatmap": args.heatmap, "ghost": args.ghost,
                          "hull": not args.hide_hull, "time": args.time})

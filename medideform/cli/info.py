@@ -1,14 +1,18 @@
 """``medideform info FILE`` and ``medideform convert IN OUT``: inspect and convert meshes.
 
 Both load through ``medideform.io.meshes.load_mesh``, so a broken file ends as the dispatcher's
-one-line error with exit code 2, never a traceback.
+one-line error with exit code 2, never a traceback. The report is in LPS millimetres (and mL)
+whatever the file holds; ``convert`` writes back in the input's unit and space unless
+``--export-unit``/``--export-space`` say otherwise, always tagged.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from medideform.errors import ExportError
+from medideform.io.units import SPACES, UNITS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,8 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Load, clean, orient outward and optionally decimate a mesh, then write it.",
     )
     convert.add_argument("input", help="mesh file to read")
-    convert.add_argument("output", help="file to write (.stl .vtp .ply .obj); never the input")
+    convert.add_argument("output", help="file to write (.stl .vtp .ply .obj .vtk); never the input")
     _add_load_options(convert)
+    add_export_options(convert)
     convert.set_defaults(func=run_convert)
 
 
@@ -39,6 +44,33 @@ def _add_load_options(parser: argparse.ArgumentParser) -> None:
         "--keep", choices=("all", "largest"), default="all", help="keep all components or the largest"
     )
     parser.add_argument("--timeout", type=float, default=20.0, metavar="S", help="reader time limit in seconds")
+    add_unit_option(parser)
+
+
+def add_unit_option(parser: argparse.ArgumentParser) -> None:
+    """``--unit``: the length unit of the mesh file (shared by info, convert, animate, gui)."""
+    parser.add_argument(
+        "--unit", choices=(*UNITS, "auto"), default="auto",
+        help="length unit of the mesh file (default auto: the file's tag, else a guess from its "
+             "size, announced when not mm); everything inside is millimetres")
+
+
+def add_export_options(parser: argparse.ArgumentParser) -> None:
+    """``--export-unit`` and ``--export-space`` for commands that write meshes."""
+    parser.add_argument(
+        "--export-unit", choices=UNITS, default=None,
+        help="unit of the written mesh files (default: the input's)")
+    parser.add_argument(
+        "--export-space", type=str.upper, choices=SPACES, default=None, metavar="{lps,ras}",
+        help="patient space of the written mesh files (default: the input's); every file is "
+             "tagged SPACE=... as 3D Slicer reads it")
+
+
+def print_unit_notice(report, name: str) -> None:
+    """Announce a guessed unit other than mm: one line on stderr."""
+    notice = report.notice(name)
+    if notice:
+        print(f"medideform: note: {notice}", file=sys.stderr)
 
 
 def _positive_int(text: str) -> int:
@@ -54,7 +86,8 @@ def _positive_int(text: str) -> int:
 def run_info(args: argparse.Namespace) -> int:
     from medideform.io.meshes import load_mesh
 
-    mesh = load_mesh(args.file, decimate=args.decimate, keep=args.keep, timeout=args.timeout)
+    mesh = load_mesh(args.file, decimate=args.decimate, keep=args.keep, timeout=args.timeout, unit=args.unit)
+    print_unit_notice(mesh.report, mesh.path.name)
     print(f"file: {mesh.path}")
     for line in mesh.report.lines():
         print(line)
@@ -66,6 +99,7 @@ def run_convert(args: argparse.Namespace) -> int:
 
     from medideform.io.atomic import same_file
     from medideform.io.meshes import WRITE_SUFFIXES, load_mesh, write_mesh
+    from medideform.io.units import resolve_export
 
     out = Path(args.output)
     # Check the cheap things before a long load: the output format and not-the-input.
@@ -73,8 +107,10 @@ def run_convert(args: argparse.Namespace) -> int:
         raise ExportError(f"cannot write '{out.suffix or out.name}': choose one of {', '.join(WRITE_SUFFIXES)}")
     if same_file(out, args.input) or out.resolve() == Path(args.input).resolve():
         raise ExportError(f"refusing to overwrite the input mesh {out.name}; choose another output file")
-    mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout)
-    write_mesh(out, mesh.points, mesh.faces, protect=(args.input,))
+    mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout, unit=args.unit)
+    print_unit_notice(mesh.report, mesh.path.name)
+    frame = resolve_export(mesh.frame, args.export_unit, args.export_space)
+    write_mesh(out, mesh.points, mesh.faces, protect=(args.input,), frame=frame)
     r = mesh.report
-    print(f"wrote {out} ({r.vertices:,} vertices, {r.faces:,} triangles)")
+    print(f"wrote {out} ({r.vertices:,} vertices, {r.faces:,} triangles, {frame.space} {frame.unit})")
     return 0

@@ -762,17 +762,21 @@ def default_mesh() -> Path:
 
 def run(path: str | None = None, *, motion: str | None = None, screenshot: str | None = None,
         quit_after: float | None = None, size: tuple[int, int] | None = None,
-        play: bool | None = None, look: dict | None = None) -> int:
+        play: bool | None = None, look: dict | None = None,
+        session_options: dict | None = None) -> int:
     """Open the window (the ``medideform gui`` command); returns the exit code.
 
     Without ``path`` the synthetic heart opens with its suggested controls and the heartbeat
     playing. ``screenshot`` saves the whole window after ``quit_after`` seconds, then quits.
+    ``session_options`` go to the ``Session`` (``unit``, ``export_unit``, ``export_space``).
     """
     import sys
 
     app = create_app(sys.argv[:1])
     interactive = screenshot is None and quit_after is None
-    win = MainWindow(interactive=interactive)
+    from medideform.session import Session
+
+    win = MainWindow(session=Session(**(session_options or {})), interactive=interactive)
     win.errors.install_excepthook()
     if size is not None:
         win.resize(*size)

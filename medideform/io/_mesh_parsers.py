@@ -15,10 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from medideform.core.errors import quote_bytes
 from medideform.errors import MeshLoadError
+from medideform.io.units import find_space, find_unit
 
-#: The header region searched for a ``SPACE=LPS`` / ``SPACE=RAS`` tag (3D Slicer writes it).
+#: Bytes of an OBJ/OFF file whose leading comment lines are searched for the space/unit tags.
 HEADER_SCAN_BYTES = 4096
+#: Bytes of a binary STL header (where Slicer writes ``SPACE=...``).
+STL_HEADER_BYTES = 80
 #: Longest PLY header we accept (real ones are a few hundred bytes).
 PLY_MAX_HEADER_BYTES = 65536
 
@@ -41,6 +45,9 @@ class RawMesh:
         Lines and points (not surfaces), reported when there is no polygon.
     fmt : str
         Human-readable format name, e.g. ``"binary STL"``.
+    space, unit : str or None
+        The ``SPACE=`` / ``UNITS=`` tags found where the format keeps them (the STL header,
+        PLY comments, leading OBJ/OFF comments, the legacy VTK header line, VTK field data).
     """
 
     points: np.ndarray
@@ -48,7 +55,14 @@ class RawMesh:
     conn: np.ndarray
     n_other_cells: int
     fmt: str
-    space: str | None = None  # coordinate-system tag found in the data (VTK field data)
+    space: str | None = None
+    unit: str | None = None
+
+    def tagged(self, text: str | bytes | None) -> RawMesh:
+        """Set ``space`` and ``unit`` from the tags in ``text``; returns self."""
+        self.space = find_space(text)
+        self.unit = find_unit(text)
+        return self
 
 
 def fmt_count(n: int) -> str:
@@ -157,7 +171,7 @@ def read_stl(data: bytes, name: str) -> RawMesh:
     records = np.frombuffer(data, _STL_RECORD, count=n_binary, offset=84)
     points = records["v"].reshape(-1, 3).astype(np.float64)
     tris = np.arange(3 * n_binary, dtype=np.int64).reshape(-1, 3)
-    return triangles_raw(points, tris, "binary STL")
+    return triangles_raw(points, tris, "binary STL").tagged(data[:STL_HEADER_BYTES])
 
 
 def _read_stl_ascii(data: bytes, name: str) -> RawMesh:
@@ -170,7 +184,9 @@ def _read_stl_ascii(data: bytes, name: str) -> RawMesh:
         )
     points = _float_array(found, name, "vertex coordinates")
     tris = np.arange(len(found), dtype=np.int64).reshape(-1, 3)
-    return triangles_raw(points, tris, "ASCII STL")
+    # The tag sits on the "solid NAME" line (the header of an ASCII STL).
+    first = data.lstrip().split(b"\n", 1)[0]
+    return triangles_raw(points, tris, "ASCII STL").tagged(first)
 
 
 # --------------------------------------------------------------------------------------- PLY
@@ -198,15 +214,18 @@ class _PlyElement:
     props: list[_PlyProp]
 
 
-def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int]:
+def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int, str]:
     match = re.search(rb"end_header[ \t]*\r?\n", data[:PLY_MAX_HEADER_BYTES])
     if match is None:
         raise MeshLoadError(f"{name} has a PLY header without 'end_header' (truncated or not a PLY file)")
-    header = data[: match.start()].decode("ascii", "replace").splitlines()
+    header = data[: match.start()].decode("latin-1").splitlines()
     fmt = None
     elements: list[_PlyElement] = []
+    comments: list[str] = []
     for lineno, line in enumerate(header[1:], start=2):
         tok = line.split()
+        if tok and tok[0] in ("comment", "obj_info"):
+            comments.append(line)
         if not tok or tok[0] in ("comment", "obj_info"):
             continue
         try:
@@ -227,15 +246,18 @@ def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int]:
             else:
                 raise ValueError
         except (ValueError, IndexError, KeyError):
-            raise MeshLoadError(f"{name} has a malformed PLY header line {lineno}: {line.strip()[:60]!r}") from None
+            raise MeshLoadError(
+                f"{name} has a malformed PLY header line {lineno}: {quote_bytes(line.strip().encode('latin-1'))}"
+            ) from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise MeshLoadError(f"{name} has an unknown PLY format {fmt!r}")
-    return fmt, elements, match.end()
+        shown = "none" if fmt is None else quote_bytes(fmt.encode("latin-1"))
+        raise MeshLoadError(f"{name} has an unknown PLY format {shown}")
+    return fmt, elements, match.end(), "\n".join(comments)
 
 
 def read_ply(data: bytes, name: str) -> RawMesh:
     """ASCII or binary PLY with a ``vertex`` element (x, y, z) and an optional ``face`` list."""
-    fmt, elements, start = _ply_header(data, name)
+    fmt, elements, start, comments = _ply_header(data, name)
     vertex = next((e for e in elements if e.name == "vertex"), None)
     if vertex is None:
         raise MeshLoadError(f"{name} has no 'vertex' element in its PLY header")
@@ -258,7 +280,7 @@ def read_ply(data: bytes, name: str) -> RawMesh:
     else:
         offsets, conn = values["face"]
     kind = "ASCII PLY" if fmt == "ascii" else "binary PLY"
-    return RawMesh(points, offsets, conn, n_other, kind)
+    return RawMesh(points, offsets, conn, n_other, kind).tagged(comments)
 
 
 def _face_list_prop(el: _PlyElement) -> _PlyProp | None:
@@ -454,6 +476,39 @@ def _ascii_rows_slow(tokens, pos, el, name):
 # --------------------------------------------------------------------------------------- OBJ
 
 
+def leading_comments(data: bytes) -> bytes:
+    """The ``#`` comment lines before the first data line (where Slicer's OBJ exporter puts its
+    ``3D Slicer output. SPACE=...`` header), from the first ``HEADER_SCAN_BYTES``."""
+    out = []
+    for line in data[:HEADER_SCAN_BYTES].splitlines():
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if not stripped.startswith(b"#"):
+            break
+        out.append(stripped)
+    return b"\n".join(out)
+
+
+_MNI_HEADER = re.compile(rb"\A\s*P\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+\d+\s")
+
+
+#: Binary MNI header: "p", five float32 surface properties, an int32 point count (little-endian).
+_MNI_BINARY_HEADER_BYTES = 25
+
+
+def is_mni_obj(data: bytes) -> bool:
+    """An MNI (BIC/CIVET) ``.obj`` polygon surface: ``P ambient diffuse specular shininess
+    transparency n_points`` (ASCII) or the same after ``p`` in binary, instead of Wavefront's
+    ``v``/``f`` lines."""
+    if _MNI_HEADER.match(data[:256]) is not None:
+        return True
+    if data[:1] == b"p" and len(data) > _MNI_BINARY_HEADER_BYTES:
+        n = int(np.frombuffer(data[21:25], "<i4")[0])
+        return 0 < n and _MNI_BINARY_HEADER_BYTES + 12 * n <= len(data)
+    return False
+
+
 def read_obj(data: bytes, name: str) -> RawMesh:
     """Wavefront OBJ: ``v`` and ``f`` lines; ``v/vt/vn`` and negative (relative) indices."""
     text = data.decode("utf-8", "replace").replace("\\\r\n", " ").replace("\\\n", " ")
@@ -471,11 +526,15 @@ def read_obj(data: bytes, name: str) -> RawMesh:
         key = tok[0]
         if key == "v":
             if len(tok) < 4:
-                raise MeshLoadError(f"{name} line {lineno}: a vertex needs three coordinates: {line.strip()[:60]!r}")
+                raise MeshLoadError(
+                    f"{name} line {lineno}: a vertex needs three coordinates: {quote_bytes(line.strip())}"
+                )
             verts.append(tok[1:4])
         elif key == "f":
             if len(tok) < 4:
-                raise MeshLoadError(f"{name} line {lineno}: a face needs at least three vertices: {line.strip()[:60]!r}")
+                raise MeshLoadError(
+                    f"{name} line {lineno}: a face needs at least three vertices: {quote_bytes(line.strip())}"
+                )
             for t in tok[1:]:
                 face_tokens.append(t.split("/", 1)[0])
             face_sizes.append(len(tok) - 1)
@@ -502,7 +561,7 @@ def read_obj(data: bytes, name: str) -> RawMesh:
                 f"{name}: faces reference vertex {int(resolved.max()) + 1} but the file has {fmt_count(len(points))} vertices"
             )
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    return RawMesh(points.reshape(-1, 3), offsets, resolved, n_other, "OBJ")
+    return RawMesh(points.reshape(-1, 3), offsets, resolved, n_other, "OBJ").tagged(leading_comments(data))
 
 
 # --------------------------------------------------------------------------------------- OFF
@@ -558,7 +617,7 @@ def read_off(data: bytes, name: str) -> RawMesh:
     except ValueError:
         raise MeshLoadError(f"{name} has a malformed OFF face line") from None
     offsets = np.concatenate([[0], np.cumsum(ks)]).astype(np.int64)
-    return RawMesh(points, offsets, conn, 0, "OFF")
+    return RawMesh(points, offsets, conn, 0, "OFF").tagged(leading_comments(data))
 
 
 # -------------------------------------------------------------------------------- legacy VTK
@@ -642,7 +701,9 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
     version = (int(version_match.group(1)), int(version_match.group(2))) if version_match else (3, 0)
     encoding = lines[2].upper()
     if encoding not in ("ASCII", "BINARY"):
-        raise MeshLoadError(f"{name}: line 3 of a legacy VTK file must be ASCII or BINARY, not {lines[2][:20]!r}")
+        raise MeshLoadError(
+            f"{name}: line 3 of a legacy VTK file must be ASCII or BINARY, not {quote_bytes(lines[2].encode('latin-1'))}"
+        )
     dataset = lines[3].split()
     if len(dataset) < 2 or dataset[0].upper() != "DATASET":
         raise MeshLoadError(f"{name}: line 4 of a legacy VTK file must be 'DATASET ...'")
@@ -710,12 +771,15 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
                 break
             raise Unsupported("FIELD before POINTS")
         else:
-            raise MeshLoadError(f"{name}: unexpected keyword {words[0][:30]!r} in a legacy VTK POLYDATA file")
+            raise MeshLoadError(
+                f"{name}: unexpected keyword {quote_bytes(words[0].encode('latin-1'))} in a legacy VTK POLYDATA "
+                "file; the file is corrupt (a binary block shorter or longer than its declared count?)"
+            )
     if points is None:
         raise MeshLoadError(f"{name} has no POINTS section")
     offsets, conn = _merge_cells(polys + [strips_to_triangles(o, c) for o, c in strips])
     fmt = f"legacy VTK {version[0]}.{version[1]} {encoding.lower()}"
-    return RawMesh(points, offsets, conn, n_other, fmt)
+    return RawMesh(points, offsets, conn, n_other, fmt).tagged(lines[1])
 
 
 def _vtk_int(words: list[str], i: int, name: str, key: str) -> int:

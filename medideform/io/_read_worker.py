@@ -64,6 +64,7 @@ def _read_vtk(jobdir: str, job: dict) -> int:
     from vtkmodules.vtkCommonCore import vtkOutputWindow, vtkStringOutputWindow
     from vtkmodules.vtkFiltersGeometry import vtkDataSetSurfaceFilter
     from vtkmodules.vtkIOLegacy import vtkGenericDataObjectReader
+    from vtkmodules.vtkIOMINC import vtkMNIObjectReader
     from vtkmodules.vtkIOPLY import vtkPLYReader
     from vtkmodules.vtkIOXML import (
         vtkXMLPolyDataReader,
@@ -80,6 +81,8 @@ def _read_vtk(jobdir: str, job: dict) -> int:
         "xml_polydata": vtkXMLPolyDataReader,
         "xml_unstructured": vtkXMLUnstructuredGridReader,
         "legacy": vtkGenericDataObjectReader,
+        # MNI (BIC/CIVET) polygon surfaces, which share the .obj suffix with Wavefront files.
+        "mni_obj": vtkMNIObjectReader,
         # Not used for loading (PLY is parsed in numpy, VTK's reader segfaults on lying
         # counts); kept so the tests can prove a real segfault becomes a message.
         "ply": vtkPLYReader,
@@ -117,13 +120,13 @@ def _read_vtk(jobdir: str, job: dict) -> int:
         surf.Update()
         data = surf.GetOutput()
 
-    # 3D Slicer tags XML files with a "SPACE" string array in the field data (not the header).
-    space = None
+    # 3D Slicer tags XML files with a "SPACE" string array in the field data (not the header);
+    # medideform adds a "UNITS" one beside it.
     field = data.GetFieldData()
-    tag = field.GetAbstractArray("SPACE") if field is not None else None
-    if tag is not None and tag.IsA("vtkStringArray") and tag.GetNumberOfValues():
-        value = str(tag.GetValue(0)).upper()
-        space = "RAS" if "RAS" in value else "LPS" if "LPS" in value else None
+    value = _field_string(field, "SPACE").upper()
+    space = "RAS" if "RAS" in value else "LPS" if "LPS" in value else None
+    value = _field_string(field, "UNITS").strip().lower()
+    unit = value if value in ("mm", "cm", "m") else None
 
     pts = data.GetPoints()
     points = (
@@ -143,10 +146,19 @@ def _read_vtk(jobdir: str, job: dict) -> int:
         "n_verts": int(data.GetNumberOfVerts()),
         "errors": errors[:3],
         "space": space,
+        "unit": unit,
     }
     with open(os.path.join(jobdir, "result.json"), "w", encoding="utf-8") as fh:
         json.dump(result, fh)
     return 0
+
+
+def _field_string(field, name: str) -> str:
+    """The first value of a string array in VTK field data, or ""."""
+    tag = field.GetAbstractArray(name) if field is not None else None
+    if tag is not None and tag.IsA("vtkStringArray") and tag.GetNumberOfValues():
+        return str(tag.GetValue(0))[:64]
+    return ""
 
 
 def _vtk_errors(text: str) -> list[str]:

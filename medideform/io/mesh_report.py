@@ -1,35 +1,19 @@
-"""What the loader found and did to a mesh: counts, topology, orientation, a unit guess."""
+"""What the loader found and did to a mesh: counts, topology, orientation, its unit and space.
+
+Every length here is in millimetres and every coordinate in LPS: the loader converted the file
+(see ``medideform.io.units``); ``unit`` and ``space`` say what the file itself holds.
+"""
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
-#: A bounding-box diagonal below this is taken as metres (organs are 0.02-0.5 m across).
-UNIT_METRES_BELOW = 2.5
-#: ... below this (and above the metre bound) as centimetres; larger as millimetres.
-UNIT_CENTIMETRES_BELOW = 40.0
+from medideform.io.units import find_space, guess_unit, unit_notice  # noqa: F401 - re-exported
 
-_SPACE_TAG = re.compile(rb"SPACE\s*=\s*(LPS|RAS)", re.IGNORECASE)
-
-
-def find_space(header: bytes) -> str | None:
-    """The ``SPACE=LPS`` / ``SPACE=RAS`` tag 3D Slicer writes into mesh headers, if any."""
-    match = _SPACE_TAG.search(header)
-    return match.group(1).decode("ascii").upper() if match else None
-
-
-def guess_unit(diag: float, space: str | None) -> tuple[str, str]:
-    """Guess the length unit from the bounding-box diagonal; returns (unit, reason)."""
-    if space is not None:
-        return "mm", f"3D Slicer header (SPACE={space}) means millimetres"
-    if diag < UNIT_METRES_BELOW:
-        return "m", f"bounding-box diagonal {diag:.3g} is organ-sized only in metres"
-    if diag < UNIT_CENTIMETRES_BELOW:
-        return "cm", f"bounding-box diagonal {diag:.3g} is organ-sized in centimetres"
-    return "mm", f"bounding-box diagonal {diag:.3g} is organ-sized in millimetres"
+#: Millilitres per cubic millimetre.
+ML_PER_MM3 = 1e-3
 
 
 @dataclass
@@ -47,21 +31,25 @@ class MeshReport:
     non_manifold_edges : int
         Edges shared by more than two faces.
     bounds : (6,) float64
-        ``xmin, xmax, ymin, ymax, zmin, zmax`` (pyvista order).
+        ``xmin, xmax, ymin, ymax, zmin, zmax`` (pyvista order), LPS millimetres.
     diagonal : float
-        Length of the bounding-box diagonal.
+        Length of the bounding-box diagonal in mm.
     closed : bool
         No boundary edges.
     volume : float or None
-        Signed enclosed volume after orientation (positive = outward normals); None if open.
+        Signed enclosed volume in mm^3 after orientation (positive = outward normals); None if
+        open.
     flipped : bool
         The file's normals pointed inward and were turned outward.
-    unit_guess, unit_reason : str
-        ``"mm"``, ``"cm"`` or ``"m"`` and why.
+    unit, unit_reason : str
+        The file's unit (``"mm"``, ``"cm"`` or ``"m"``; converted to mm on load) and why.
     source_format : str
         E.g. ``"binary PLY"``, ``"legacy VTK 5.1 ascii"``.
-    space : str or None
-        ``"LPS"`` or ``"RAS"`` from a header tag; None when untagged (taken as LPS).
+    space : str
+        The file's patient space, ``"LPS"`` or ``"RAS"`` (converted to LPS on load).
+    unit_source, space_source : str
+        How they were decided: ``"option"``, ``"file tag"``, ``"Slicer tag"`` (unit only),
+        ``"guess"`` (unit only) or ``"untagged"`` (space only: taken as LPS).
     welded, dropped_faces, dropped_vertices, reoriented_faces, dropped_components : int
         What cleaning changed.
     decimated_from : int or None
@@ -78,10 +66,12 @@ class MeshReport:
     closed: bool
     volume: float | None
     flipped: bool
-    unit_guess: str
+    unit: str
     unit_reason: str
     source_format: str
-    space: str | None = None
+    space: str = "LPS"
+    unit_source: str = "guess"
+    space_source: str = "untagged"
     welded: int = 0
     dropped_faces: int = 0
     dropped_vertices: int = 0
@@ -90,22 +80,58 @@ class MeshReport:
     decimated_from: int | None = None
     notes: list[str] = field(default_factory=list)
 
-    def lines(self) -> list[str]:
-        """Human-readable report, one fact per line (what ``medideform info`` prints)."""
+    @property
+    def unit_guess(self) -> str:
+        """The file's unit (the name older callers used)."""
+        return self.unit
+
+    @property
+    def size_mm(self) -> np.ndarray:
+        """(3,) extent of the bounding box along x, y, z in mm."""
         b = self.bounds
+        return np.array([b[1] - b[0], b[3] - b[2], b[5] - b[4]])
+
+    def notice(self, name: str) -> str | None:
+        """The one-line announcement of a guessed unit other than mm, else None."""
+        return unit_notice(name, self.unit, self.unit_source, self.unit_reason)
+
+    def lines(self) -> list[str]:
+        """Human-readable report, one fact per line (what ``medideform info`` prints).
+
+        Lengths in mm and volumes in mL (and mm^3), coordinates in LPS, whatever the file held.
+        """
+        b = self.bounds
+        sx, sy, sz = self.size_mm
+        unit = f"file unit: {self.unit} ({self.unit_reason})"
+        if self.unit_source == "guess":
+            unit = f"file unit: {self.unit} (guessed: {self.unit_reason}; give --unit mm|cm|m to override)"
+        if self.unit != "mm":
+            unit += "; converted to mm"
+        space = {
+            "option": "given with --space",
+            "file tag": f"SPACE={self.space} tag",
+            "untagged": "untagged, taken as LPS",
+        }.get(self.space_source, self.space_source)
+        space_line = f"file space: {self.space} ({space})" + ("; converted to LPS" if self.space != "LPS" else "")
+        volume = (
+            f"volume: {self.volume * ML_PER_MM3:.6g} mL ({self.volume:.6g} mm^3)"
+            if self.volume is not None
+            else "volume: n/a (open surface)"
+        )
         out = [
             f"format: {self.source_format}",
+            unit,
+            space_line,
             f"vertices: {self.vertices:,}",
             f"faces: {self.faces:,} triangles",
             f"components: {self.components}",
             f"holes (boundary loops): {self.holes}",
             f"non-manifold edges: {self.non_manifold_edges}",
             f"closed: {'yes' if self.closed else 'no'}",
-            "volume: " + (f"{self.volume:.6g}" if self.volume is not None else "n/a (open surface)"),
-            f"bounds: x [{b[0]:.6g}, {b[1]:.6g}]  y [{b[2]:.6g}, {b[3]:.6g}]  z [{b[4]:.6g}, {b[5]:.6g}]",
-            f"diagonal: {self.diagonal:.6g}",
-            f"unit guess: {self.unit_guess} ({self.unit_reason})",
-            f"space: {self.space or 'untagged (taken as LPS)'}",
+            volume,
+            f"bounds (LPS mm): x [{b[0]:.6g}, {b[1]:.6g}]  y [{b[2]:.6g}, {b[3]:.6g}]  z [{b[4]:.6g}, {b[5]:.6g}]",
+            f"size: {sx:.4g} x {sy:.4g} x {sz:.4g} mm",
+            f"diagonal: {self.diagonal:.6g} mm",
             f"normals: {'were inward, flipped outward' if self.flipped else 'outward'}",
         ]
         cleaned = []

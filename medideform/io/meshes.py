@@ -10,9 +10,15 @@ readers segfault, abort or silently return nothing on corrupt files:
    declared count checked against the file size before anything is allocated; VTP/VTU and the
    rarer legacy datasets go to VTK in a child process with a timeout and a memory cap
    (``_sandbox``), so a crash there is a message here;
-3. the result is validated (index ranges, finite coordinates, at least one polygon) and cleaned
-   (``_mesh_clean``): weld, drop degenerate/duplicate faces, triangulate, orient outward;
+3. the result is validated (index ranges, finite coordinates, at least one polygon), its unit
+   and patient space decided (``--unit``, else the file's ``UNITS=``/``SPACE=`` tags, else a
+   guess from its size; see ``medideform.io.units``) and converted to LPS millimetres, then
+   cleaned (``_mesh_clean``): weld, drop degenerate/duplicate faces, triangulate, orient outward;
 4. optionally decimated with pymeshlab (also sandboxed) and reported (``MeshReport``).
+
+Writing is the inverse: ``write_mesh`` takes LPS millimetres and writes the file in the
+``FileFrame`` asked (by default the program's own), always with the ``SPACE=`` tag 3D Slicer
+reads and the ``UNITS=`` tag where the format has room for text.
 
 Every failure is a ``MeshLoadError`` with one line a user can act on.
 """
@@ -27,20 +33,26 @@ from pathlib import Path
 
 import numpy as np
 
+from medideform.core.errors import quote_bytes
 from medideform.errors import ExportError, MeshLoadError
 from medideform.io import _mesh_clean as clean
 from medideform.io import _mesh_parsers as parsers
 from medideform.io import _sandbox
+from medideform.io import units as U
 from medideform.io.atomic import atomic_path, same_file
-from medideform.io.mesh_report import MeshReport, find_space, guess_unit
+from medideform.io.mesh_report import MeshReport
+from medideform.io.units import INTERNAL, FileFrame
 
-__all__ = ["LoadedMesh", "MeshReport", "load_mesh", "write_mesh", "to_polydata", "READ_SUFFIXES", "WRITE_SUFFIXES"]
+__all__ = [
+    "FileFrame", "LoadedMesh", "MeshReport", "load_mesh", "write_mesh", "to_polydata", "READ_SUFFIXES",
+    "WRITE_SUFFIXES",
+]
 
 #: Seconds a sandboxed reader or decimation may take before it is killed.
 DEFAULT_TIMEOUT = 20.0
 #: Suffixes ``load_mesh`` reads and ``write_mesh`` writes.
 READ_SUFFIXES = (".stl", ".ply", ".obj", ".off", ".vtk", ".vtp", ".vtu")
-WRITE_SUFFIXES = (".stl", ".vtp", ".ply", ".obj")
+WRITE_SUFFIXES = (".stl", ".vtp", ".ply", ".obj", ".vtk")
 #: Decimation gets at least this many seconds per input face (the colon's 97k faces take ~7 s
 #: on a busy 2-core machine), so ``timeout`` guards against a hang, not against a big mesh.
 DECIMATE_SECONDS_PER_FACE = 4e-4
@@ -79,17 +91,21 @@ class LoadedMesh:
     Attributes
     ----------
     points : (N, 3) float64
-        Welded vertices, in the order they first appear in the file.
+        Welded vertices in LPS millimetres, in the order they first appear in the file.
     faces : (M, 3) int64
         Triangles, consistently wound with outward normals.
     report : MeshReport
     path : Path
+    frame : FileFrame
+        The file's unit and patient space (``frame.from_lps_mm(points)`` gives the file's
+        coordinates back); exports use it by default so they line up with the input.
     """
 
     points: np.ndarray
     faces: np.ndarray
     report: MeshReport
     path: Path
+    frame: FileFrame = INTERNAL
 
 
 def load_mesh(
@@ -98,8 +114,11 @@ def load_mesh(
     decimate: int | None = None,
     keep: str = "all",
     timeout: float = DEFAULT_TIMEOUT,
+    unit: str = "auto",
+    space: str = "auto",
 ) -> LoadedMesh:
-    """Load a surface mesh (STL, PLY, OBJ, OFF, VTK legacy, VTP, VTU) as clean triangles.
+    """Load a surface mesh (STL, PLY, OBJ incl. MNI, OFF, VTK legacy, VTP, VTU) as clean
+    triangles in LPS millimetres.
 
     Parameters
     ----------
@@ -111,6 +130,11 @@ def load_mesh(
         Keep every connected component or only the one with the most faces.
     timeout : float
         Seconds a sandboxed native reader (or the decimation) may take.
+    unit : {"auto", "mm", "cm", "m"}
+        The file's length unit; "auto" takes a ``UNITS=`` tag, else millimetres for a file
+        tagged by 3D Slicer (which writes only mm), else a guess from the size.
+    space : {"auto", "LPS", "RAS"}
+        The file's patient space; "auto" takes the ``SPACE=`` tag, else LPS.
 
     Returns
     -------
@@ -126,20 +150,57 @@ def load_mesh(
         raise MeshLoadError(f"keep must be 'all' or 'largest', not {keep!r}")
     if decimate is not None and int(decimate) < MIN_DECIMATE_VERTICES:
         raise MeshLoadError(f"a decimation target needs at least {MIN_DECIMATE_VERTICES} vertices, not {decimate}")
+    try:
+        unit = U.check_unit(unit, "--unit")
+        space = U.check_space(space, "--space")
+    except ValueError as exc:
+        raise MeshLoadError(str(exc)) from None
     path = Path(path)
     # Hostile values (NaN, overflowing casts) are diagnosed explicitly; numpy's warnings about
     # them would only add lines to the CLI's one-line error.
     with np.errstate(all="ignore"):
-        return _load(path, decimate, keep, timeout)
+        return _load(path, decimate, keep, timeout, unit, space)
 
 
-def _load(path: Path, decimate: int | None, keep: str, timeout: float) -> LoadedMesh:
+@dataclass
+class _FrameChoice:
+    """How a file's unit and space were decided (filled in while cleaning)."""
+
+    unit: str
+    space: str
+    frame: FileFrame = INTERNAL
+    unit_source: str = ""
+    unit_reason: str = ""
+    space_source: str = ""
+
+    def decide(self, raw: parsers.RawMesh, diag: float) -> FileFrame:
+        if self.unit != "auto":
+            unit, self.unit_source, self.unit_reason = self.unit, "option", "given with --unit"
+        elif raw.unit is not None:
+            unit, self.unit_source, self.unit_reason = raw.unit, "file tag", f"the file's UNITS={raw.unit} tag"
+        elif raw.space is not None:
+            unit, self.unit_source = "mm", "Slicer tag"
+            self.unit_reason = f"the file's SPACE={raw.space} tag: 3D Slicer writes millimetres"
+        else:
+            unit, self.unit_reason = U.guess_unit(diag)
+            self.unit_source = "guess"
+        if self.space != "auto":
+            space, self.space_source = self.space, "option"
+        elif raw.space is not None:
+            space, self.space_source = raw.space, "file tag"
+        else:
+            space, self.space_source = U.INTERNAL_SPACE, "untagged"
+        self.frame = FileFrame(unit, space)
+        return self.frame
+
+
+def _load(path: Path, decimate: int | None, keep: str, timeout: float, unit: str, space: str) -> LoadedMesh:
     data = _read_bytes(path)
     name = _one_line(path.name)
+    choice = _FrameChoice(unit, space)
     try:
         raw, note = _parse(path, data, timeout)
-        space = raw.space or find_space(data[: parsers.HEADER_SCAN_BYTES])
-        points, faces, report = _clean(raw, name, keep, space)
+        points, faces, report = _clean(raw, name, keep, choice)
     except MeshLoadError:
         raise
     except MemoryError:
@@ -153,7 +214,7 @@ def _load(path: Path, decimate: int | None, keep: str, timeout: float) -> Loaded
         report.notes.append(note)
     if decimate is not None and report.vertices > int(decimate):
         points, faces, report = _decimate(points, faces, report, int(decimate), name, keep, timeout)
-    return LoadedMesh(points, faces, report, path)
+    return LoadedMesh(points, faces, report, path, choice.frame)
 
 
 # ------------------------------------------------------------------------------ reading
@@ -235,6 +296,8 @@ def _parse(path: Path, data: bytes, timeout: float) -> tuple[parsers.RawMesh, st
         raise MeshLoadError(
             f"{name} is not a recognised mesh ({what}); expected {', '.join(READ_SUFFIXES)}"
         )
+    if kind == ".obj" and parsers.is_mni_obj(data):
+        return _read_in_sandbox(path, data, "mni_obj", timeout), note
     if kind in (".obj", ".off") and not _looks_text(data):
         raise MeshLoadError(f"{name} contains binary data, not a text {kind[1:].upper()} file")
     try:
@@ -253,7 +316,11 @@ def _parse(path: Path, data: bytes, timeout: float) -> tuple[parsers.RawMesh, st
                 raise MeshLoadError(f"{name} does not start with '# vtk DataFile': it is not a legacy VTK file")
             return parsers.read_vtk_legacy(data, name), note
     except parsers.Unsupported:
-        return _read_in_sandbox(path, data, "legacy", timeout), note
+        raw = _read_in_sandbox(path, data, "legacy", timeout)
+        if raw.space is None and raw.unit is None and kind == ".vtk":
+            # Slicer tags a legacy VTK file in its title, the second line of the file.
+            raw.tagged(b"".join(data[: parsers.HEADER_SCAN_BYTES].split(b"\n", 2)[1:2]))
+        return raw, note
     return _read_xml(path, data, timeout), note
 
 
@@ -264,7 +331,8 @@ def _read_xml(path: Path, data: bytes, timeout: float) -> parsers.RawMesh:
     if match is None:
         raise MeshLoadError(f"{name} is not a VTK XML file (no <VTKFile> element)")
     tag = match.group(0)
-    dtype = re.search(r'\btype\s*=\s*"(\w+)"', tag)
+    # ASCII identifiers only: a type name is quoted in the error, bytes from a file never are.
+    dtype = re.search(r'\btype\s*=\s*"([A-Za-z0-9_]{1,40})"', tag)
     dtype = dtype.group(1) if dtype else "?"
     readers = {"PolyData": "xml_polydata", "UnstructuredGrid": "xml_unstructured"}
     if dtype not in readers:
@@ -318,11 +386,15 @@ def _read_in_sandbox(path: Path, data: bytes, reader: str, timeout: float) -> pa
         t_off, t_conn = parsers.strips_to_triangles(s_off, s_conn)
         offsets = np.concatenate([offsets, t_off[1:] + len(conn)])
         conn = np.concatenate([conn, t_conn])
-    fmt = {"xml_polydata": "VTK XML PolyData", "xml_unstructured": "VTK XML UnstructuredGrid (surface)"}
+    fmt = {
+        "xml_polydata": "VTK XML PolyData", "xml_unstructured": "VTK XML UnstructuredGrid (surface)",
+        "mni_obj": "MNI OBJ surface",
+    }
     return parsers.RawMesh(
         points, offsets.astype(np.int64), conn.astype(np.int64),
         int(result.get("n_lines", 0)) + int(result.get("n_verts", 0)), fmt.get(reader, "legacy VTK (via VTK)"),
-        result.get("space") if result.get("space") in ("LPS", "RAS") else None,
+        result.get("space") if result.get("space") in U.SPACES else None,
+        result.get("unit") if result.get("unit") in U.UNITS else None,
     )
 
 
@@ -334,12 +406,17 @@ def _check_cells(offsets: np.ndarray, conn: np.ndarray, name: str) -> None:
 # ------------------------------------------------------------------------------ cleaning
 
 
-def _clean(raw: parsers.RawMesh, name: str, keep: str, space: str | None) -> tuple[np.ndarray, np.ndarray, MeshReport]:
+def _clean(
+    raw: parsers.RawMesh, name: str, keep: str, choice: _FrameChoice
+) -> tuple[np.ndarray, np.ndarray, MeshReport]:
     clean.validate(raw.points, raw.offsets, raw.conn, raw.n_other_cells, name)
     tris, n_short = clean.triangulate(raw.offsets, raw.conn)
     n_in = len(raw.points)
-    diag = clean.diagonal(raw.points[np.unique(tris)])
-    points, tris, welded = clean.weld(raw.points, tris, clean.WELD_TOLERANCE_REL * diag)
+    frame = choice.decide(raw, clean.diagonal(raw.points[np.unique(tris)]))
+    # Converted once, here: everything after this line (and in the program) is LPS mm.
+    raw_points = frame.to_lps_mm(raw.points)
+    diag = clean.diagonal(raw_points[np.unique(tris)])
+    points, tris, welded = clean.weld(raw_points, tris, clean.WELD_TOLERANCE_REL * diag)
     unused = n_in - len(points) - welded
     tris, n_degenerate, n_duplicate = clean.drop_bad_faces(points, tris, diag)
     if len(tris) == 0:
@@ -349,7 +426,7 @@ def _clean(raw: parsers.RawMesh, name: str, keep: str, space: str | None) -> tup
     if keep == "largest":
         points, tris, dropped_components = clean.keep_largest(points, tris)
     tris, n_reoriented, flipped = clean.orient(points, tris)
-    report = _report(points, tris, raw.fmt, space)
+    report = _report(points, tris, raw.fmt, choice)
     report.welded = welded
     report.dropped_vertices = unused + unused_after
     report.dropped_faces = n_short + n_degenerate + n_duplicate
@@ -359,12 +436,11 @@ def _clean(raw: parsers.RawMesh, name: str, keep: str, space: str | None) -> tup
     return points, tris, report
 
 
-def _report(points: np.ndarray, tris: np.ndarray, fmt: str, space: str | None) -> MeshReport:
+def _report(points: np.ndarray, tris: np.ndarray, fmt: str, choice: _FrameChoice) -> MeshReport:
     n_comp, n_holes, n_nonmanifold = clean.topology(len(points), tris)
     lo, hi = points.min(axis=0), points.max(axis=0)
     diag = float(np.linalg.norm(hi - lo))
     closed = n_holes == 0
-    unit, reason = guess_unit(diag, space)
     return MeshReport(
         vertices=len(points),
         faces=len(tris),
@@ -376,10 +452,12 @@ def _report(points: np.ndarray, tris: np.ndarray, fmt: str, space: str | None) -
         closed=closed,
         volume=clean.signed_volume(points, tris) if closed else None,
         flipped=False,
-        unit_guess=unit,
-        unit_reason=reason,
+        unit=choice.frame.unit,
+        unit_reason=choice.unit_reason,
         source_format=fmt,
-        space=space,
+        space=choice.frame.space,
+        unit_source=choice.unit_source,
+        space_source=choice.space_source,
     )
 
 
@@ -400,7 +478,10 @@ def _decimate(
     if len(df) == 0:
         raise MeshLoadError(f"decimating {name} to {target:,} vertices left no faces; choose a larger target")
     raw = parsers.triangles_raw(dp, df, report.source_format)
-    p, f, new = _clean(raw, name, keep, report.space)
+    # Already LPS mm: clean without converting again, then keep the file's unit facts.
+    p, f, new = _clean(raw, name, keep, _FrameChoice("mm", "LPS"))
+    new.unit, new.unit_reason, new.unit_source = report.unit, report.unit_reason, report.unit_source
+    new.space, new.space_source = report.space, report.space_source
     new.flipped = report.flipped or new.flipped
     new.welded, new.dropped_faces = report.welded, report.dropped_faces
     new.dropped_vertices, new.dropped_components = report.dropped_vertices, report.dropped_components
@@ -413,16 +494,30 @@ def _decimate(
 # ------------------------------------------------------------------------------ writing
 
 
-def write_mesh(path: str | Path, points: np.ndarray, faces: np.ndarray, *, protect: Iterable[str | Path] = ()) -> None:
-    """Write a triangle mesh atomically as binary STL, VTP, binary PLY or OBJ (by suffix).
+def write_mesh(
+    path: str | Path,
+    points: np.ndarray,
+    faces: np.ndarray,
+    *,
+    protect: Iterable[str | Path] = (),
+    frame: FileFrame = INTERNAL,
+) -> None:
+    """Write a triangle mesh atomically as binary STL, VTP, binary PLY, OBJ or legacy VTK.
+
+    Every file carries 3D Slicer's ``SPACE=`` tag and our ``UNITS=`` tag: in the STL header,
+    a PLY comment, the leading OBJ comment, the legacy VTK title, and as ``SPACE``/``UNITS``
+    string arrays in the field data of VTP and VTK files.
 
     Parameters
     ----------
     path : str or Path
     points : (N, 3) float
+        LPS millimetres.
     faces : (M, 3) int
     protect : iterable of paths
         Files that must not be overwritten (the input mesh).
+    frame : FileFrame
+        Unit and space to write the file in (default LPS mm).
 
     Raises
     ------
@@ -446,15 +541,15 @@ def write_mesh(path: str | Path, points: np.ndarray, faces: np.ndarray, *, prote
     if faces.size and (faces.min() < 0 or faces.max() >= len(points)):
         raise ExportError(f"cannot write {path.name}: faces reference vertices that do not exist")
     faces = faces.astype(np.int64)
-    writer = {".stl": _write_stl, ".ply": _write_ply, ".obj": _write_obj, ".vtp": _write_vtp}[suffix]
+    writer = {".stl": _write_stl, ".ply": _write_ply, ".obj": _write_obj, ".vtp": _write_vtp, ".vtk": _write_vtk}[suffix]
     try:
         with atomic_path(path) as tmp:
-            writer(tmp, points, faces)
+            writer(tmp, frame.from_lps_mm(points), faces, frame)
     except OSError as exc:
         raise ExportError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
-def _write_stl(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
+def _write_stl(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFrame) -> None:
     tri = points[faces]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     length = np.linalg.norm(normals, axis=1, keepdims=True)
@@ -462,16 +557,19 @@ def _write_stl(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
     rec = np.zeros(len(faces), parsers._STL_RECORD)
     rec["n"] = normals
     rec["v"] = tri
-    header = b"binary STL written by medideform".ljust(80, b" ")
+    # Never starting with "solid": readers would take the file for ASCII STL.
+    header = frame.header().encode("ascii")[: parsers.STL_HEADER_BYTES].ljust(parsers.STL_HEADER_BYTES, b" ")
     with open(tmp, "wb") as fh:
         fh.write(header)
         fh.write(np.uint32(len(faces)).tobytes())
         fh.write(rec.tobytes())
 
 
-def _write_ply(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
+def _write_ply(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFrame) -> None:
+    # Slicer writes the tag as its own comment line ("comment SPACE=LPS").
     header = (
-        "ply\nformat binary_little_endian 1.0\ncomment written by medideform\n"
+        f"ply\nformat binary_little_endian 1.0\ncomment {U.HEADER_TEXT}\n"
+        f"comment {U.SPACE_TAG}={frame.space}\ncomment {U.UNITS_TAG}={frame.unit}\n"
         f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
         f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
     )
@@ -484,15 +582,46 @@ def _write_ply(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
         fh.write(rec.tobytes())
 
 
-def _write_obj(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
+def _write_obj(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFrame) -> None:
     with open(tmp, "w", encoding="ascii", newline="\n") as fh:
-        fh.write("# written by medideform\n")
+        fh.write(f"# {frame.header()}\n")
         np.savetxt(fh, points, fmt="v %.17g %.17g %.17g")
         np.savetxt(fh, faces + 1, fmt="f %d %d %d")
 
 
-def _write_vtp(tmp: Path, points: np.ndarray, faces: np.ndarray) -> None:
-    to_polydata(points, faces).save(str(tmp), binary=True)
+def _write_vtp(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFrame) -> None:
+    poly = to_polydata(points, faces)
+    add_frame_field_data(poly, frame)
+    poly.save(str(tmp), binary=True)
+
+
+def _write_vtk(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFrame) -> None:
+    from vtkmodules.vtkIOLegacy import vtkPolyDataWriter
+
+    poly = to_polydata(points, faces)
+    add_frame_field_data(poly, frame)
+    writer = vtkPolyDataWriter()
+    # 4.2, as Slicer writes: 5.1 is unreadable for VTK < 9 and most other software.
+    writer.SetFileVersion(42)
+    writer.SetFileTypeToBinary()
+    writer.SetHeader(frame.header())
+    writer.SetFileName(str(tmp))
+    writer.SetInputData(poly)
+    if writer.Write() != 1 or writer.GetErrorCode() != 0:
+        raise OSError(f"VTK error {writer.GetErrorCode()}")
+
+
+def add_frame_field_data(poly, frame: FileFrame) -> None:
+    """Tag a VTK data set as Slicer does: ``SPACE`` (and our ``UNITS``) string field arrays."""
+    from vtkmodules.vtkCommonCore import vtkStringArray
+
+    field = poly.GetFieldData()
+    for name, value in ((U.SPACE_TAG, frame.space), (U.UNITS_TAG, frame.unit)):
+        field.RemoveArray(name)
+        arr = vtkStringArray()
+        arr.SetName(name)
+        arr.InsertNextValue(value)
+        field.AddArray(arr)
 
 
 def to_polydata(points: np.ndarray, faces: np.ndarray):

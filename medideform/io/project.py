@@ -21,9 +21,12 @@ import numpy as np
 from medideform.errors import SessionFileError
 from medideform.io.atomic import same_file, write_text_atomic
 from medideform.io.controls import ControlPoints
+from medideform.io.units import SPACES, UNITS
 
 #: Version of the session format this program writes; it reads this and older versions.
-SESSION_VERSION = 1
+#: 2: the mesh's unit and space are stored and the mesh is converted to LPS mm on load (in 1
+#: the controls were in the file's raw coordinates, whatever its unit).
+SESSION_VERSION = 2
 #: The ``format`` field that marks a file as ours.
 SESSION_FORMAT = "medideform-session"
 #: Suffix of session files.
@@ -56,6 +59,11 @@ class SessionState:
         Camera state, e.g. ``{"position": [...], "focal_point": [...], "view_up": [...]}``.
     extra : dict
         Anything else a front-end wants kept (JSON values only).
+    mesh_unit, mesh_space : str or None
+        The mesh file's unit ("mm", "cm", "m") and patient space ("LPS", "RAS") as decided
+        when it was opened; None in a version-1 session (then decided again on loading).
+    export_unit, export_space : str or None
+        The unit and space chosen for exports; None: the mesh file's.
     """
 
     mesh_path: str
@@ -65,6 +73,10 @@ class SessionState:
     motion_params: dict = field(default_factory=dict)
     camera: dict | None = None
     extra: dict = field(default_factory=dict)
+    mesh_unit: str | None = None
+    mesh_space: str | None = None
+    export_unit: str | None = None
+    export_space: str | None = None
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -157,7 +169,9 @@ def _session_text(path: Path, state: SessionState) -> str:
     doc = {
         "format": SESSION_FORMAT,
         "version": SESSION_VERSION,
-        "mesh": {**_mesh_ref(path, state.mesh_path), "sha256": str(state.mesh_sha256)},
+        "mesh": {**_mesh_ref(path, state.mesh_path), "sha256": str(state.mesh_sha256),
+                 "unit": state.mesh_unit or "mm", "space": state.mesh_space or "LPS"},
+        "export": {"unit": state.export_unit, "space": state.export_space},
         "controls": {
             "coordinate_system": "LPS",
             "units": "mm",
@@ -214,6 +228,13 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
     sha = _field(mesh, "sha256", str, name, "mesh.sha256")
     if not _is_sha256(sha):
         raise SessionFileError(f"{name}: mesh.sha256 is not a SHA-256 hex digest")
+    mesh_unit = _choice(mesh, "unit", UNITS, name, "mesh.unit", required=version >= 2)
+    mesh_space = _choice(mesh, "space", SPACES, name, "mesh.space", required=version >= 2)
+    export = doc.get("export") or {}
+    if not isinstance(export, dict):
+        raise SessionFileError(f"{name}: export must be an object or null")
+    export_unit = _choice(export, "unit", UNITS, name, "export.unit")
+    export_space = _choice(export, "space", SPACES, name, "export.space")
     controls = _controls(_field(doc, "controls", dict, name), name)
     motion = _field(doc, "motion", dict, name)
     motion_name = motion.get("name")
@@ -243,8 +264,20 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
         except OSError as exc:
             warnings.append(f"the mesh {shown} cannot be read ({exc.strerror or exc})")
     state = SessionState(str(mesh_path), sha.lower(), controls, motion_name, params, camera,
-                         extra)
+                         extra, mesh_unit, mesh_space, export_unit, export_space)
     return state, warnings
+
+
+def _choice(doc: dict, key: str, allowed: tuple[str, ...], name: str, shown: str,
+            required: bool = False) -> str | None:
+    value = doc.get(key)
+    if value is None:
+        if required:
+            raise SessionFileError(f"{name}: the field '{shown}' is missing")
+        return None
+    if not isinstance(value, str) or value not in allowed:
+        raise SessionFileError(f"{name}: {shown} must be one of {', '.join(allowed)}")
+    return value
 
 
 def _reject_constant(token: str) -> float:

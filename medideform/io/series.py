@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import Cancelled, ExportError
 from medideform.io.atomic import atomic_path, same_file, write_bytes_atomic
+from medideform.io.units import INTERNAL, FileFrame
 
 FORMATS = ("vtp", "stl")
 #: Minimum digits of the frame number (more when there are more frames).
@@ -158,8 +159,13 @@ def write_frame_series(
     prefix: str = "frame",
     progress: Callable[[int, int], bool | None] | None = None,
     protect: Sequence[str | os.PathLike] = (),
+    file_frame: FileFrame | None = None,
 ) -> list[Path]:
     """Write one mesh file per frame (and, for VTP, a ``<prefix>.pvd`` collection).
+
+    Frames come in LPS millimetres and are written in ``file_frame``'s unit and space, each file
+    tagged as 3D Slicer reads it (``SPACE=...`` in the STL header, a ``SPACE`` field array in
+    VTP) plus our ``UNITS=...``.
 
     Parameters
     ----------
@@ -178,6 +184,8 @@ def write_frame_series(
         Called after each file; returning False cancels.
     protect : sequence of path-like
         Files that must never be overwritten (e.g. the input mesh).
+    file_frame : FileFrame, optional
+        Unit and patient space of the files (default LPS millimetres).
 
     Returns
     -------
@@ -201,6 +209,7 @@ def write_frame_series(
     if total == 0:
         raise ExportError("no frames to export")
     tri = _check_faces(faces)
+    out_frame = INTERNAL if file_frame is None else file_frame
     directory = Path(directory)
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
@@ -223,7 +232,7 @@ def write_frame_series(
                 frame = next(it)
             except StopIteration:
                 raise ExportError(f"only {i} frames were given for {total} time values") from None
-            p = np.asarray(frame, dtype=np.float64)
+            p = out_frame.from_lps_mm(np.asarray(frame, dtype=np.float64))
             if poly is None:
                 if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
                     raise ExportError(f"frame 0 must be an (N, 3) array, got shape {p.shape}")
@@ -235,6 +244,9 @@ def write_frame_series(
                         f"{len(p)} vertices"
                     )
                 poly = _polydata(np.ascontiguousarray(p), tri)
+                from medideform.io.meshes import add_frame_field_data
+
+                add_frame_field_data(poly, out_frame)
             elif p.shape != (poly.GetNumberOfPoints(), 3):
                 raise ExportError(
                     f"frame {i} has shape {p.shape} but frame 0 has "
@@ -244,7 +256,8 @@ def write_frame_series(
                 _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
-            _write_one(poly, target, fmt, f"medideform {prefix} {i} t={t[i]:.6g}s SPACE=LPS")
+            # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
+            _write_one(poly, target, fmt, f"medideform {prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}")
             written.append(target)
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled(f"frame export cancelled; the {len(written)} files written "

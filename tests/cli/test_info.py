@@ -48,7 +48,8 @@ def test_info_prints_the_report_and_exits_0() -> None:
     out = done.stdout.splitlines()
     assert "vertices: 5,008" in out and "components: 4" in out and "holes (boundary loops): 0" in out
     assert "normals: were inward, flipped outward" in out
-    assert any(line.startswith("unit guess: mm") for line in out)
+    assert any(line.startswith("file unit: mm") for line in out)
+    assert any(line.startswith("volume: ") and " mL " in line for line in out)
     assert done.stderr == ""
 
 

@@ -60,10 +60,11 @@ def test_odd_but_valid_file_loads_correctly(corpus_dir: dict[str, Path], case: c
 
 
 def test_the_tetra_comes_back_as_the_same_solid(corpus_dir: dict[str, Path]) -> None:
-    # Whatever the format, the tetrahedron is the same solid with outward normals.
+    # Whatever the format, the tetrahedron is the same solid with outward normals. It is 10 mm
+    # across, which the size alone would take for centimetres: its unit is given.
     for name in ("TETRA.STL", "relative.obj", "inward.ply", "big_endian.ply", "legacy51_bin.vtk", "tetra.vtu",
                  "colour.off", "Leber Prüfung ü 肝臓/mesh with spaces.obj"):
-        m = load_mesh(corpus_dir[name])
+        m = load_mesh(corpus_dir[name], unit="mm")
         assert m.report.volume == pytest.approx(corpus.TETRA_VOLUME, rel=1e-6), name
         np.testing.assert_allclose(np.sort(m.points, axis=0), np.sort(corpus.TETRA_POINTS, axis=0), err_msg=name)
 
