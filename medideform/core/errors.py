@@ -16,7 +16,7 @@ def printable(text: object, limit: int = MAX_MESSAGE_CHARS) -> str:
     if not line.isprintable():
         line = "".join(ch if ch.isprintable() else ch.encode("unicode_escape", "backslashreplace")
                        .decode("ascii") for ch in line)
-    return line if len(line) <= limit else line[: limit - 1] + "..."
+    return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
 def quote_bytes(data: bytes | str, limit: int = MAX_QUOTE_CHARS) -> str:
