@@ -77,7 +77,10 @@ def test_info_on_every_corpus_file(corpus_dir: dict[str, Path], case, capsys: py
         assert all(part in lines[0] for part in case.error)
         assert "Traceback" not in err
     else:
-        assert code == 0 and err == ""
+        # Nothing on stderr but, for a guessed unit other than mm, its one-line announcement.
+        notes = [ln for ln in err.splitlines() if ln]
+        assert code == 0 and all(ln.startswith("medideform: note: ") and "unit guessed as" in ln for ln in notes)
+        assert len(notes) <= 1
         assert any(line.startswith("vertices: ") for line in out.splitlines())
 
 
