@@ -12,7 +12,9 @@ import math
 import numpy as np
 
 from medideform.core.constants import HULL_MARGIN
+from medideform.core.hull import hull_points
 from medideform.core.motion import Parameter, axis_vector, cycle_phase
+from medideform.core.placement import stand_off
 
 NAME = "breathing"
 TITLE = "Breathing (abdominal organ)"
@@ -49,6 +51,10 @@ SUGGESTED_COUNT = 12
 #: the surface the mesh follows them more (a 212 mm ellipsoid got 9.7 of 16 mm at 1.1, 7.6 at
 #: 0.9), and a control exactly on a vertex would only pin that one vertex.
 SURFACE_OFFSET = 1.2
+#: Least distance from the surface, as a fraction of the control's vertex distance from the
+#: centroid: 1.2x the distance of one vertex can still be within 2-7 mm of another where the
+#: surface folds (2-ring roughness up to 0.12 of the displacement on the real liver).
+SURFACE_MARGIN = 0.2
 
 
 def period(params: dict) -> float:
@@ -115,7 +121,7 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    (min(SUGGESTED_COUNT, N), 3) float64
+    (k, 3) float64, k <= SUGGESTED_COUNT
     """
     pts = mesh_points
     # Start from the vertex farthest from the centroid: deterministic and order-independent.
@@ -125,4 +131,9 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
         chosen.append(int(np.argmax(dist)))
         dist = np.minimum(dist, np.linalg.norm(pts - pts[chosen[-1]], axis=1))
     centre = pts.mean(axis=0)
-    return centre + SURFACE_OFFSET * (pts[chosen] - centre)
+    start = centre + SURFACE_OFFSET * (pts[chosen] - centre)
+    margin = SURFACE_MARGIN * np.linalg.norm(pts[chosen] - centre, axis=1)
+    hull = hull_points(pts)
+    placed, clear = stand_off(start, centre, pts, margin, box=(hull.min(axis=0), hull.max(axis=0)))
+    # A control the hull's box keeps too close to the surface would pull a dent: leave it out.
+    return placed[clear]

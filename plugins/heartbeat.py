@@ -12,6 +12,7 @@ import math
 import numpy as np
 from scipy.special import betainc
 
+from medideform.core.hull import hull_points
 from medideform.core.motion import (
     Parameter,
     axis_vector,
@@ -19,22 +20,31 @@ from medideform.core.motion import (
     principal_frame,
     rotate_about,
 )
+from medideform.core.placement import stand_off
 
 NAME = "heartbeat"
 TITLE = "Heartbeat (left ventricle)"
 DESCRIPTION = (
     "A left-ventricular cycle: isovolumic contraction, rapid and slow ejection (systole about a "
     "third of the cycle at 72 bpm), isovolumic relaxation, rapid filling, diastasis and the atrial "
-    "kick. The controls shorten from base to apex, contract toward the long axis so that their "
-    "configuration loses the ejection fraction of its volume, and twist. Frame 0 is end-diastole."
+    "kick. The controls shorten from base to apex, contract toward the long axis and twist; by "
+    "default the contraction is solved so that the mesh ejects the ejection fraction asked. "
+    "Frame 0 is end-diastole."
 )
 
 PARAMETERS = [
     Parameter("rate", 72.0, 30.0, 200.0, "bpm", "Heart rate."),
     Parameter(
-        "ejection_fraction", 0.6, 0.0, 0.85, "",
-        "Fraction of the end-diastolic volume the control configuration loses at end-systole "
-        "(normal 0.52-0.72).",
+        "ejection_fraction", 0.6, 0.0, 0.9, "",
+        "Fraction of the end-diastolic volume ejected at end-systole (normal 0.52-0.72): by "
+        "the mesh (ejection_basis mesh) or by the control points' configuration (controls).",
+    ),
+    Parameter(
+        "ejection_basis", "mesh", kind="choice", choices=("mesh", "controls"),
+        help="mesh: medideform solves the controls' contraction so that the mesh ejects "
+             "ejection_fraction (a mesh without a volume falls back to the controls); controls: "
+             "the controls' configuration loses it and the mesh between them and the hull less. "
+             "This function always applies ejection_fraction to the controls.",
     ),
     Parameter(
         "longitudinal_shortening", 0.15, 0.0, 0.4, "",
@@ -75,6 +85,12 @@ RING_LEVELS = (0.2, 0.45, 0.7)
 RING_SIZE = 6
 RING_DEPTH = 1.3
 APEX_POINT, BASE_POINT = 1.02, -0.02
+#: Least distance from the surface: a ring control keeps this fraction of its sector's wall
+#: distance, the apex and base points this fraction of the long axis. The base point 2 % of
+#: the length above the basal cut pulled a crater into its centre (2-ring roughness 0.05-0.22
+#: of the peak displacement on the bundled and real meshes).
+RING_MARGIN = 0.3
+AXIS_MARGIN = 0.1
 
 
 def period(params: dict) -> float:
@@ -259,7 +275,7 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
     lo, length = s.min(), s.max() - s.min()
     angle = np.arctan2(rel @ e2, rel @ e1)
     sector = np.floor((angle + math.pi) / (2 * math.pi) * RING_SIZE).astype(int) % RING_SIZE
-    controls = []
+    controls, origins, margins = [], [], []
     for level in RING_LEVELS:
         sl = _slab(s, lo + level * length, length)
         middle = mesh_points[sl].mean(axis=0)
@@ -273,11 +289,19 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
             in_sector = sector[sl] == k
             d = float(np.median(dist[in_sector])) if in_sector.any() else fallback
             controls.append(middle + RING_DEPTH * d * (math.cos(mid) * e1 + math.sin(mid) * e2))
+            origins.append(middle)
+            margins.append(RING_MARGIN * d)
     for level in (APEX_POINT, BASE_POINT):
         sl = _slab(s, lo + level * length, length)
         point = mesh_points[sl].mean(axis=0)
         controls.append(point + (lo + level * length - (point - centre) @ axis) * axis)
-    return np.asarray(controls)
+        origins.append(centre)
+        margins.append(AXIS_MARGIN * length)
+    hull = hull_points(mesh_points)
+    placed, clear = stand_off(np.asarray(controls), np.asarray(origins), mesh_points,
+                              np.asarray(margins), box=(hull.min(axis=0), hull.max(axis=0)))
+    # A control the hull's box keeps too close to the surface would pull a dent: leave it out.
+    return placed[clear]
 
 
 def _slab(s: np.ndarray, level: float, length: float) -> np.ndarray:

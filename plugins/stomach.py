@@ -16,7 +16,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra, minimum_spanning_tree
 from scipy.spatial import cKDTree
 
+from medideform.core.hull import hull_points
 from medideform.core.motion import Parameter, axis_vector, cycle_phase, smoothstep
+from medideform.core.placement import stand_off
 
 NAME = "stomach"
 TITLE = "Stomach peristalsis"
@@ -82,6 +84,13 @@ MESH_SAMPLE = 2000
 RING_LEVELS = (0.05, 0.18, *np.linspace(0.3, 0.96, 8))
 RING_SIZE = 5
 RING_DEPTH = 1.6
+#: Least distance of a ring member from the wall, as a fraction of the ring's wall distance:
+#: where the cross-section is not round, or the centre line runs off-centre in the J bend, a
+#: member of a round ring came within 0.2-5 mm of the wall and pulled a crater around itself
+#: as the wave passed (2-ring roughness 0.15 of the peak displacement on the synthetic stomach,
+#: 0.3-0.66 on the other organs). The whole ring widens, so it stays a ring of one radius.
+RING_MARGIN = 0.4
+MARGIN_FLOOR = 0.05
 #: Relative tolerance of "equal distance" that makes controls a ring around a centre, and the
 #: fewest members a ring has. Float rounding is ~1e-16; a dragged control is off by far more.
 RING_TOL = 1e-9
@@ -353,8 +362,8 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    (len(RING_LEVELS) * (RING_SIZE + 1), 3) float64
-        Per level: the centre, then its ring.
+    (k, 3) float64, k <= len(RING_LEVELS) * (RING_SIZE + 1)
+        Per level: the centre, then its ring (members that cannot stand off the wall left out).
     """
     rng = np.random.default_rng(0)
     pts = mesh_points
@@ -364,8 +373,9 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
     offset = pts - centre
     radial = offset - np.sum(offset * tangent, axis=1, keepdims=True) * tangent
     dist = np.linalg.norm(radial, axis=1)
-    controls = []
-    for level in RING_LEVELS:
+    controls, origins, margins, groups, centres, walls = [], [], [], [], [], []
+    floor = MARGIN_FLOOR * float(np.ptp(mesh_points, axis=0).max())
+    for g, level in enumerate(RING_LEVELS):
         near = np.flatnonzero(np.abs(s - level) <= 0.06)
         if len(near) == 0:
             near = np.argsort(np.abs(s - level))[:12]
@@ -377,9 +387,29 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
         e1 /= max(np.linalg.norm(e1), 1e-300)
         e2 = np.cross(tg, e1)
         # One radius per ring, so that positions() can recognise the ring (see ring_structure).
-        rho = RING_DEPTH * float(np.median(dist[near]))
-        controls.append(c)
+        wall = float(np.median(dist[near]))
+        walls.append(wall)
+        rho = RING_DEPTH * wall
+        centres.append(c)
         for j in range(RING_SIZE):
             mid = 2 * math.pi * j / RING_SIZE
             controls.append(c + rho * (math.cos(mid) * e1 + math.sin(mid) * e2))
-    return np.asarray(controls)
+            origins.append(c)
+            margins.append(max(RING_MARGIN * wall, floor))
+            groups.append(g)
+    hull = hull_points(mesh_points)
+    rings, clear = stand_off(np.asarray(controls), np.asarray(origins), mesh_points,
+                             np.asarray(margins), groups=np.asarray(groups),
+                             box=(hull.min(axis=0), hull.max(axis=0)))
+    out = []
+    for g, c in enumerate(centres):
+        # Members the hull's box keeps too close to the wall would pull dents: leave them out,
+        # and the whole ring when too few are left to surround their centre.
+        keep = clear[g * RING_SIZE:(g + 1) * RING_SIZE]
+        members = rings[g * RING_SIZE:(g + 1) * RING_SIZE][keep]
+        unit = members - c
+        unit /= np.maximum(np.linalg.norm(unit, axis=1, keepdims=True), 1e-300)
+        if len(members) >= RING_MIN and np.linalg.norm(unit.mean(axis=0)) <= RING_BALANCE:
+            out.append(c)
+            out.extend(members)
+    return np.asarray(out).reshape(-1, 3)
