@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint sysdeps
+.PHONY: run test bench lint sysdeps webdeps
 
 $(STAMP): setup.cfg pyproject.toml
 	python3 -m venv $(VENV)
@@ -13,11 +13,15 @@ $(STAMP): setup.cfg pyproject.toml
 sysdeps:
 	bash scripts/system-deps.sh
 
+# npm packages of web/ (three.js, esbuild, the Khronos glTF validator) for the tests.
+webdeps: sysdeps
+	bash scripts/web-deps.sh
+
 # Opens the window on the bundled synthetic heart with its heartbeat (a virtual screen if there is no display).
 run: sysdeps $(STAMP)
 	bash scripts/with-display.sh $(VENV)/bin/medideform gui $(ARGS)
 
-test: sysdeps $(STAMP)
+test: sysdeps webdeps $(STAMP)
 	bash scripts/with-display.sh $(PY) -m pytest -q -p no:cacheprovider $(PYTEST_ARGS)
 
 bench: $(STAMP)

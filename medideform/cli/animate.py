@@ -52,6 +52,16 @@ def register(subparsers) -> None:
     p.add_argument("--export-dir", metavar="DIR", help="write one mesh per frame here")
     p.add_argument("--format", default="vtp", help="frame series format: vtp (+ .pvd) or stl")
     p.add_argument("--metrics", metavar="OUT.csv", help="write per-frame metrics as CSV")
+    p.add_argument("--gltf", metavar="OUT.glb",
+                   help="write the animation as one binary glTF: the rest mesh (metres, glTF "
+                        "axes: +Y superior, +Z anterior, +X patient left) with morph targets "
+                        "and a looping clip, for Blender, PowerPoint, the web, AR viewers")
+    p.add_argument("--targets", type=int, default=None, metavar="R",
+                   help="--gltf/--html: use exactly R morph targets (default: the fewest that "
+                        "keep every vertex within 1e-3 of the bounding-box diagonal, at most 8)")
+    p.add_argument("--html", metavar="OUT.html",
+                   help="write one self-contained page that plays the animation offline "
+                        "(orbit, play/pause, speed, time slider, metrics curve)")
     p.add_argument("--size", default=None, metavar="WxH",
                    help=f"video frame size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     p.add_argument("--camera", default=None,
@@ -235,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
     from medideform.animation import SeriesTarget, Timings, run_animation
     from medideform.render.scene import SceneOptions
     from medideform.session import Session, write_metrics_csv
+    from medideform.share import check_share_outputs, plan_morph_export
 
     t_start = time.perf_counter()
     tm = Timings()
@@ -244,6 +255,8 @@ def run(args: argparse.Namespace) -> int:
         from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
         _apply_motion(session, args)
         plan = check_outputs(args, [p for p in inputs if p is not None])
+        shared = check_share_outputs(args.gltf, args.html, args.targets,
+                                     [p for p in inputs if p is not None])
         _apply_controls(session, args, from_session)
         times = session.frame_times(fps=args.fps, cycles=args.cycles, frames=args.frames)
 
@@ -262,6 +275,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"matched ejection fraction: motion parameter {value:.3f} makes the mesh eject "
               f"{100 * (got or 0):.1f}%{reach}", file=sys.stderr)
 
+    morph = None
+    if shared != (None, None):
+        # Fitted after any EF matching and before any frame is written: a motion the targets
+        # cannot follow writes nothing.
+        morph = plan_morph_export(session, times, args.targets)
+        print(morph.summary(), file=sys.stderr if args.progress_lines else sys.stdout)
     scene = writer_cm = None
     series = None
     written: list[Path] = []
@@ -303,6 +322,9 @@ def run(args: argparse.Namespace) -> int:
             write_metrics_csv(plan.metrics, result.rows, result.ejection,
                               protect=[p for p in inputs if p is not None])
             written.append(plan.metrics)
+        if morph is not None:
+            written += morph.write(*shared, rows=result.rows, ejection=result.ejection,
+                                   protect=[p for p in inputs if p is not None])
     except BaseException as exc:
         progress.end()
         if writer_cm is not None:
@@ -348,7 +370,7 @@ def _summary(session, args, result, written: list[Path], wall: float) -> None:
     if series:
         print(f"wrote {len(series)} {args.format} frames in {series[0].parent}", file=out)
     if not written:
-        print("wrote nothing (add --video, --export-dir or --metrics)", file=out)
+        print("wrote nothing (add --video, --export-dir, --metrics, --gltf or --html)", file=out)
     loop = result.timings.frame_seconds()
     fps = f"{n / loop:.1f} frames/s" if loop > 0 else "n/a"
     print(f"timings: {result.timings.text()}; total {wall:.2f} s; frame loop {fps}", file=out)
