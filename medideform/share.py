@@ -219,3 +219,40 @@ def check_share_outputs(glb: str | None, html: str | None, targets: int | None,
 
         check_library()
     return out[0], out[1]
+
+
+def export_animation(session, times: ArrayLike, *, glb: str | Path | None = None,
+                     html: str | Path | None = None, targets: int | None = None,
+                     progress=None) -> tuple[list[Path], MorphExport]:
+    """Fit, measure and write in one call (the window's File > Export animation).
+
+    Parameters
+    ----------
+    session : Session with weights ready.
+    times : (F,) frame times, s.
+    glb, html : the files to write (at least one).
+    targets : force this many morph targets.
+    progress : ``progress(done, total)`` over the frames' metrics; False cancels.
+
+    Returns
+    -------
+    (files written, the fitted export): its ``summary()`` is the line to show.
+    """
+    from medideform.errors import Cancelled
+
+    if glb is None and html is None:
+        raise MedideformError("choose a .glb or an .html file to export the animation to")
+    exp = plan_morph_export(session, times, targets)
+    rows: list[dict] = []
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    if html is not None:
+        for k, tk in enumerate(t):
+            rows.append({"time_s": float(tk), **session.metrics(session.deformed_points(t=tk))})
+            if progress is not None and progress(k + 1, len(t)) is False:
+                raise Cancelled("export cancelled")
+    ejection = session.ejection_fraction() if (
+        html is not None and session.requested_ejection_fraction() is not None) else None
+    protect = (Path(session.mesh_path),) if session.mesh_path is not None else ()
+    written = exp.write(Path(glb) if glb else None, Path(html) if html else None, rows=rows,
+                        ejection=ejection, protect=protect)
+    return written, exp

@@ -196,6 +196,10 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
                                   "Write the mesh as shown (deformed) to STL/VTP/PLY/OBJ")
         self.act_export_series = A("Export frame &series…", self.export_series_dialog,
                                    "Ctrl+Shift+E", "One mesh per frame (+ .pvd for ParaView)")
+        self.act_export_animation = A(
+            "Export &animation (glTF, web page)…", self.export_animation_dialog, None,
+            "The motion as one .glb with morph targets (Blender, PowerPoint, AR) or one "
+            "self-contained .html page that plays offline")
         self.act_record = A("&Record video…", self.show_record_dialog, "Ctrl+R",
                             "Record the motion as MP4 or GIF")
         self.act_record.setIcon(st.standardIcon(QtWidgets.QStyle.SP_DialogYesButton))
@@ -253,6 +257,7 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         m.addSeparator()
         m.addAction(self.act_export_frame)
         m.addAction(self.act_export_series)
+        m.addAction(self.act_export_animation)
         m.addAction(self.act_record)
         m.addSeparator()
         m.addAction(self.act_restore)
@@ -616,7 +621,8 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
     def _update_enabled(self) -> None:
         has = self.session.has_mesh and self._loading is None
         for a in (self.act_save, self.act_save_as, self.act_import, self.act_export_controls,
-                  self.act_export_frame, self.act_export_series, self.act_record, self.act_reset,
+                  self.act_export_frame, self.act_export_series, self.act_export_animation,
+                  self.act_record, self.act_reset,
                   self.act_compute, *self.mode_actions.values()):
             a.setEnabled(has)
         self.act_undo.setEnabled(has and self.session.can_undo)

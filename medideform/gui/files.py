@@ -1,5 +1,5 @@
 """The window's file actions: open (in the background), recent files, drag and drop, sessions,
-control-point files, exports (frame, series on a worker) and the video recorder.
+control-point files, exports (frame, series and animation on a worker) and the video recorder.
 
 A mixin of :class:`medideform.gui.app.MainWindow`: it uses the window's session, status bar,
 error reporter, progress bar and settings.
@@ -288,6 +288,53 @@ class FileActions:
             ["vtp", "stl"], 0, False)
         if ok:
             self.export_series_to(d, fmt)
+
+    def export_animation_to(self, path: str | os.PathLike, fps: float = 30,
+                            cycles: float = 1.0) -> TaskWorker | None:
+        """Write the motion as a .glb (morph targets) or an offline .html page, on a worker."""
+        from medideform.share import GLB_SUFFIXES, export_animation
+
+        s = self.session
+        path = Path(path)
+        if self._task is not None:
+            self.statusBar().showMessage("An export is already running.", 4000)
+            return None
+        try:
+            if not s.has_mesh:
+                raise ValueError("open a mesh first")
+            times = s.frame_times(fps=fps, cycles=cycles)
+            if not s.weights_ready:
+                raise ValueError("weights are still computing; export once they are ready")
+        except Exception as exc:
+            self.errors.report(exc)
+            return None
+        as_glb = path.suffix.lower() in GLB_SUFFIXES
+        worker = TaskWorker(lambda progress: export_animation(
+            s, times, glb=path if as_glb else None, html=None if as_glb else path,
+            progress=progress), self)
+        worker.progress.connect(self._task_progress)
+        worker.succeeded.connect(lambda res: self.statusBar().showMessage(
+            f"Wrote {path} ({res[1].summary()})", 15000))
+        worker.failed.connect(self.errors.report)
+        worker.cancelled.connect(lambda: self.statusBar().showMessage("Export cancelled.", 5000))
+        worker.finished.connect(self._task_finished)
+        self._task = worker
+        self.progress.setRange(0, len(times))
+        self.progress.setValue(0)
+        self.progress.setFormat("export %v/%m")
+        self._busy(True)
+        worker.start()
+        return worker
+
+    def export_animation_dialog(self) -> None:
+        path, chosen = QtWidgets.QFileDialog.getSaveFileName(
+            self, "Export animation", str(self._default_dir() / "animation.glb"),
+            "glTF binary with morph targets (*.glb);;Web page that plays offline (*.html)")
+        if not path:
+            return
+        if Path(path).suffix.lower() not in (".glb", ".html", ".htm"):
+            path += ".html" if "html" in chosen else ".glb"
+        self.export_animation_to(path)
 
     def show_record_dialog(self) -> RecordDialog | None:
         if not self.session.has_mesh:
