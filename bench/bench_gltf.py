@@ -9,7 +9,8 @@ that needs more than 8 targets is shown as refused with the R it asked for. With
 it also times headless Chromium opening one page (wall clock, vs an empty page). Prints
 figures; never asserts.
 
-    python bench/bench_gltf.py [--sizes] [--page] [--fps 30]
+    python bench/bench_gltf.py [--sizes] [--page] [--fps 30] [--organs heart.vtp ...]
+                               [--motions heartbeat ...]
 """
 
 from __future__ import annotations
@@ -87,14 +88,17 @@ def main() -> None:
     ap.add_argument("--sizes", action="store_true", help="also write MP4, VTP series, page")
     ap.add_argument("--page", action="store_true", help="time Chromium opening the pages")
     ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--organs", nargs="*", default=None, help="file names (default: all)")
+    ap.add_argument("--motions", nargs="*", default=list(MOTIONS))
     args = ap.parse_args()
+    organs = [m for m in ORGANS if args.organs is None or m.name in args.organs]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cache = tmp / "cache"
         print(f"{'organ':<28} {'motion':<10} {'R':>18} {'worst err':>10} {'GLB MB':>7} "
               f"{'page MB':>7} {'MP4 MB':>7} {'VTP MB':>7} {'load s':>7}")
-        for mesh in ORGANS:
-            for motion in MOTIONS:
+        for mesh in organs:
+            for motion in args.motions:
                 out = tmp / f"{mesh.stem}-{motion}"
                 out.mkdir()
                 row = run(mesh, motion, out, cache, args.fps, args.sizes)
