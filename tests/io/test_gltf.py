@@ -195,6 +195,12 @@ def test_page_opens_offline_and_moves_in_chromium(run, tmp_path):
     assert 'data-ready="1"' in dom, dom[-2000:]
     assert re.search(r'<button id="play"[^>]*>Play</button>', dom)  # paused at ?t=
     assert '<input id="time" type="range"' in dom
+    # Without ?t= it plays: the button offers Pause and the clock has moved on.
+    dom = chromium(url, tmp_path / "prof", "--dump-dom").stdout
+    assert re.search(r'<button id="play"[^>]*>Pause</button>', dom)
+    clock = re.search(r'<span id="clock">([0-9.]+) s / ([0-9.]+) s</span>', dom)
+    assert clock and float(clock.group(1)) > 0 and float(clock.group(2)) == pytest.approx(
+        FRAMES / FPS, abs=0.01)
     shots = []
     for t in ("0", "0.3"):
         png = tmp_path / f"t{t}.png"
