@@ -152,7 +152,10 @@ def glb_bytes(anim: MorphAnimation, generator: str = "medideform") -> bytes:
     doc["buffers"] = [{"byteLength": len(b.data)}]
     doc["bufferViews"] = b.views
     doc["accessors"] = b.accessors
-    js = json.dumps(doc, separators=(",", ":")).encode("utf-8")
+    # numpy scalars or arrays in the extras (motion parameters) become plain JSON values.
+    js = json.dumps(doc, separators=(",", ":"),
+                    default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)
+                    ).encode("utf-8")
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(b.data)
     return b"".join([struct.pack("<III", _GLB_MAGIC, 2, total),
