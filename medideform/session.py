@@ -470,9 +470,13 @@ class Session:
     def use_suggested_controls(self) -> int:
         """Hull points plus the current motion's suggested free points; returns the free count."""
         self._need_mesh()
+        motion = self.motion
+        if motion is not None:
+            own = motion.own_controls(self._state.motion_params)
+            if own is not None:
+                return self._use_own_controls(*own)
         hull = hull_points(self._rest)
         extra = np.zeros((0, 3))
-        motion = self.motion
         if motion is not None:
             suggested = motion.suggest_controls(np.array(self._rest))
             if suggested is not None:
@@ -486,6 +490,24 @@ class Session:
                             is_hull=[True] * 8 + [False] * len(extra))
         self._commit(new, "set", list(range(len(labels))))
         return len(extra)
+
+    def _use_own_controls(self, points: NDArray, is_hull: NDArray, labels: list) -> int:
+        # A learned motion brings the controls it was fitted with; they must enclose this mesh
+        # (they do on the series' frame 0, not on another organ until it is transferred).
+        try:
+            outside = int(outside_hull_mask(self._rest, points).sum())
+        except ValueError as exc:
+            raise MotionError(f"the motion's own control points are unusable: {exc}") from exc
+        if outside:
+            raise MotionError(
+                f"{outside} of {len(self._rest)} mesh vertices lie outside the control points "
+                f"that motion '{self.motion.name}' brings (it was made for another mesh); map it "
+                "onto this mesh first with `medideform transfer`")
+        from medideform.io.controls import ControlPoints
+
+        self.set_controls(ControlPoints(points=points, labels=[s or "" for s in labels],
+                                        is_hull=is_hull))
+        return int((~np.asarray(is_hull, dtype=bool)).sum())
 
     def check_inside(self) -> None:
         """Raise ``OutsideHullError`` when mesh vertices lie outside the controls' hull."""

@@ -224,6 +224,10 @@ class Motion:
     suggest_controls : callable(mesh_points) -> (k, 3), optional
     check_params : callable(params) -> None, optional
         Extra validation of the whole parameter dict; raises ``ValueError`` with one line.
+    own_controls : callable(params) -> dict or None, optional
+        Control points that belong to the motion itself for these parameters (a learned motion
+        carries the controls it was fitted with): ``{"points": (n, 3), "is_hull": (n,),
+        "labels": [...]}``, or ``None`` when the parameters bring none.
     source : str
         Where the plugin came from (a path or an entry point), for messages.
     """
@@ -239,6 +243,7 @@ class Motion:
         suggest_controls: Callable[[NDArray[np.float64]], ArrayLike] | None = None,
         check_params: Callable[[dict], None] | None = None,
         source: str = "",
+        own_controls: Callable[[dict], Any] | None = None,
     ) -> None:
         if not isinstance(name, str) or not NAME_PATTERN.match(name):
             raise MotionContractError(f"NAME {name!r} is not a lower-case identifier")
@@ -251,6 +256,8 @@ class Motion:
             raise MotionContractError("suggest_controls is not a function")
         if check_params is not None and not callable(check_params):
             raise MotionContractError("check_params is not a function")
+        if own_controls is not None and not callable(own_controls):
+            raise MotionContractError("own_controls is not a function")
         if not callable(period):
             try:
                 value = float(period)
@@ -277,6 +284,7 @@ class Motion:
         self._positions = positions
         self._suggest = suggest_controls
         self._check = check_params
+        self._own = own_controls
 
     @classmethod
     def from_module(cls, module: Any, source: str = "") -> Motion:
@@ -302,6 +310,7 @@ class Motion:
             suggest_controls=getattr(module, "suggest_controls", None),
             check_params=getattr(module, "check_params", None),
             source=source,
+            own_controls=getattr(module, "own_controls", None),
         )
 
     def __repr__(self) -> str:
@@ -451,6 +460,33 @@ class Motion:
                 f"motion '{self.name}': suggest_controls() returned shape {out.shape}, expected (k, 3) finite"
             )
         return out
+
+    def own_controls(self, params: Mapping[str, Any] | None = None
+                     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[str]] | None:
+        """The motion's own rest controls for ``params`` (points, is_hull, labels), or None.
+
+        A learned motion carries the controls it was fitted with, so replaying it needs no
+        control file; other motions return None.
+        """
+        if self._own is None:
+            return None
+        p = self.validate(params)
+        raw = self._call("own_controls", self._own, dict(p))
+        if raw is None:
+            return None
+        try:
+            pts = np.array(raw["points"], dtype=np.float64)
+            hull = np.array(raw["is_hull"], dtype=bool)
+        except (KeyError, TypeError, ValueError):
+            raise MotionContractError(
+                f"motion '{self.name}': own_controls() must return points and is_hull") from None
+        if pts.ndim != 2 or pts.shape[1] != 3 or hull.shape != (len(pts),) or not np.isfinite(pts).all():
+            raise MotionContractError(
+                f"motion '{self.name}': own_controls() returned points {pts.shape}, is_hull {hull.shape}")
+        labels = raw.get("labels") if isinstance(raw, Mapping) else None
+        if not isinstance(labels, list) or len(labels) != len(pts):
+            labels = [None] * len(pts)
+        return pts, hull, [None if s is None else str(s) for s in labels]
 
     def _call(self, what: str, func: Callable[..., Any], *args: Any) -> Any:
         try:

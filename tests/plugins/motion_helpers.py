@@ -138,7 +138,7 @@ def keyframe_params(rig_controls: np.ndarray, is_hull: np.ndarray) -> dict:
 
 
 
-BUILTINS = {"breathing", "heartbeat", "keyframes", "stomach"}
+BUILTINS = {"breathing", "heartbeat", "keyframes", "learned", "stomach"}
 
 GOOD = '''
 import numpy as np

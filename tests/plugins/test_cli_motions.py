@@ -30,7 +30,7 @@ def test_lists_every_motion_with_period_and_parameter_table():
     assert rate.split()[:4] == ["rate", "72", "30..200", "bpm"] and "Heart rate." in rate
     assert any(line.split()[:4] == ["torsion", "15", "0..40", "deg"] for line in lines)
     assert any(line.split()[:3] == ["superior_axis", "+z", "+x|-x|+y|-y|+z|-z"] for line in lines)
-    assert sum(line.split()[:3] == ["amplitude", "1", "0..2"] for line in lines) == 4
+    assert sum(line.split()[:3] == ["amplitude", "1", "0..2"] for line in lines) == 5
     assert out.stderr == ""
 
 
@@ -38,7 +38,7 @@ def test_json_output_matches_the_motions():
     out = run("--json")
     data = json.loads(out.stdout)
     names = [m["name"] for m in data["motions"]]
-    assert names == ["breathing", "heartbeat", "keyframes", "stomach"]
+    assert names == ["breathing", "heartbeat", "keyframes", "learned", "stomach"]
     heart = data["motions"][1]
     assert heart["period_s"] == 60 / 72
     rate = heart["parameters"][0]

@@ -26,7 +26,7 @@ def test_builtins_load_without_problems():
     assert list(motions) == sorted(motions)
     for motion in motions.values():
         assert Path(motion.source).parent == builtin_plugin_dir()
-        assert motion.has_suggest == (motion.name != "keyframes")
+        assert motion.has_suggest == (motion.name not in ("keyframes", "learned"))
         assert "amplitude" in [p.name for p in motion.parameters]
 
 
@@ -91,7 +91,7 @@ def test_get_motion_and_its_errors(tmp_path):
     assert get_motion("stomach").name == "stomach"
     with pytest.raises(MotionError) as info:
         get_motion("hartbeat")
-    assert str(info.value) == "unknown motion 'hartbeat'; available: breathing, heartbeat, keyframes, stomach"
+    assert str(info.value) == "unknown motion 'hartbeat'; available: breathing, heartbeat, keyframes, learned, stomach"
     folder = write(tmp_path / "mine", {"raises": BROKEN["raises"]})
     with pytest.raises(MotionError, match="motion 'raises' could not be loaded: .*boom"):
         get_motion("raises", [folder])

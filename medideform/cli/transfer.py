@@ -1,0 +1,100 @@
+"""``medideform transfer MOTION.json MESH --out NEW.json``: put a learned motion on another organ.
+
+Fits a similarity (default) or affine map from the motion's source (frame 0 of its series)
+to MESH from landmark pairs, maps the free controls and their displacements, and gives MESH
+its own hull points. Then ``medideform animate MESH --motion learned --set file=NEW.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from medideform.errors import MedideformError
+
+
+def register(subparsers) -> None:
+    from medideform.learn.transfer import AUTO_LANDMARKS, MAPS
+
+    p = subparsers.add_parser(
+        "transfer",
+        help="map a learned motion onto another organ of the same kind (landmark pairs)",
+        description=(
+            "Map the control trajectory of a learned motion onto MESH. Landmark pairs come "
+            "from --source-landmarks and --target-landmarks (.mrk.json, .fcsv or .csv, paired "
+            "by label, else by order), or automatically from both shapes: "
+            f"{', '.join(AUTO_LANDMARKS)} (long axis: narrower end = apex)."),
+    )
+    p.add_argument("motion", metavar="MOTION.json", help="a motion written by `medideform learn`")
+    p.add_argument("mesh", metavar="MESH", help="the target organ's mesh")
+    p.add_argument("--out", required=True, metavar="NEW.json", help="the transferred motion file")
+    p.add_argument("--source-landmarks", metavar="FILE", default=None,
+                   help="landmarks on the motion's source (frame 0), in its coordinates")
+    p.add_argument("--target-landmarks", metavar="FILE", default=None,
+                   help="the same landmarks on MESH")
+    p.add_argument("--map", choices=MAPS, default="similarity",
+                   help="similarity (rotation, uniform scale, shift; default) or affine")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from medideform.cli.learn import check_out
+    from medideform.io.atomic import write_text_atomic
+    from medideform.io.meshes import load_mesh
+    from medideform.learn import motionfile, transfer
+
+    src_path, mesh_path, out = Path(args.motion), Path(args.mesh), Path(args.out)
+    for p in (src_path, mesh_path):
+        if not p.is_file():
+            raise MedideformError(f"{p}: no such file")
+    if (args.source_landmarks is None) != (args.target_landmarks is None):
+        raise MedideformError("give both --source-landmarks and --target-landmarks, or neither "
+                              "(automatic landmarks)")
+    inputs = [src_path, mesh_path] + [Path(p) for p in (args.source_landmarks,
+                                                        args.target_landmarks) if p]
+    check_out(out, inputs)
+    try:
+        doc = json.loads(src_path.read_text(encoding="utf-8"))
+        motion = motionfile.parse(doc)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise MedideformError(f"{src_path}: not a readable learned motion ({exc})") from None
+    except ValueError as exc:
+        raise MedideformError(f"{src_path}: {exc}") from None
+    target = load_mesh(mesh_path)
+    try:
+        if args.source_landmarks:
+            from medideform.io.controls import read_controls
+
+            a, b = read_controls(args.source_landmarks), read_controls(args.target_landmarks)
+            src, dst = transfer.pair_markups(a.labels, a.points, b.labels, b.points)
+            how = f"{len(src)} landmark pairs from files"
+        else:
+            source_marks = doc.get("source", {}).get("landmarks")
+            if not isinstance(source_marks, dict) or not all(k in source_marks
+                                                             for k in transfer.AUTO_LANDMARKS):
+                raise MedideformError(f"{src_path}: carries no automatic landmarks of its "
+                                      "source; give --source-landmarks and --target-landmarks")
+            src, dst = transfer.landmark_arrays(source_marks, transfer.auto_landmarks(target.points))
+            how = "automatic landmarks (" + ", ".join(transfer.AUTO_LANDMARKS) + ")"
+        mapping = transfer.fit_map(src, dst, args.map)
+    except ValueError as exc:
+        raise MedideformError(str(exc)) from None
+    rest, hull, traj = transfer.transfer_trajectory(motion.controls, motion.is_hull,
+                                                    motion.trajectory, target.points, mapping)
+    labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(len(rest) - 8)]
+    new = motionfile.document(
+        rest, hull, labels, traj, motion.period_s,
+        source={**doc.get("source", {}), "transferred_to": mesh_path.name,
+                "landmarks": transfer.auto_landmarks(target.points),
+                "map": {"kind": mapping.kind, "linear": mapping.linear.tolist(),
+                        "offset": mapping.offset.tolist(), "landmark_rms_mm": mapping.rms}},
+        fit=doc.get("fit", {}))
+    write_text_atomic(out, motionfile.dumps(new))
+    article = "an" if mapping.kind == "affine" else "a"
+    print(f"mapped {len(rest) - 8} free controls onto {mesh_path.name} by {article} {mapping.kind} "
+          f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm",
+          file=sys.stdout)
+    print(f"wrote {out}", file=sys.stdout)
+    return 0
