@@ -89,9 +89,12 @@ def run(args: argparse.Namespace) -> int:
             current[0] = phase
         return reporter(done, total)
 
+    # A log (not a terminal) gets no progress lines unless asked: an error stays one line.
+    show = args.progress_lines or sys.stderr.isatty()
     try:
         result = learn(args.series, controls=args.controls, period=args.period,
-                       smooth=args.smooth, target=args.target_error, progress=progress)
+                       smooth=args.smooth, target=args.target_error,
+                       progress=progress if show else None)
     finally:
         reporter.end()
     write_text_atomic(out, dumps(result.document))
