@@ -20,6 +20,7 @@ from PyQt5 import QtCore, QtGui, QtWidgets
 from medideform.gui.autosave import AUTOSAVE_S, RUNNING_MARKER, AutosaveMixin
 from medideform.gui.errors import ErrorReporter, setup_logging, state_dir
 from medideform.gui.files import SESSION_SUFFIX, FileActions
+from medideform.gui.learn_action import LearnActions
 from medideform.gui.motion_dock import MotionDock
 from medideform.gui.plot import VolumePlot
 from medideform.gui.points_dock import PointsDock
@@ -53,7 +54,7 @@ class SessionBridge(QtCore.QObject):
         self._unsubscribe()
 
 
-class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
+class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow):
     """The medideform window.
 
     Parameters
@@ -199,6 +200,9 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         self.act_record = A("&Record video…", self.show_record_dialog, "Ctrl+R",
                             "Record the motion as MP4 or GIF")
         self.act_record.setIcon(st.standardIcon(QtWidgets.QStyle.SP_DialogYesButton))
+        self.act_learn = A("&Learn motion from series…", self.learn_motion_dialog, None,
+                           "Fit a motion to a measured series of meshes (one cycle of cine MRI "
+                           "or 4D CT surfaces) and play it on frame 0")
         self.act_restore = A("Restore &autosave", self.restore_autosave)
         self.act_quit = A("&Quit", self.close, QtGui.QKeySequence.Quit)
         self.act_undo = A("&Undo", self.undo, "Ctrl+Z", "Undo the last edit")
@@ -254,6 +258,7 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         m.addAction(self.act_export_frame)
         m.addAction(self.act_export_series)
         m.addAction(self.act_record)
+        m.addAction(self.act_learn)
         m.addSeparator()
         m.addAction(self.act_restore)
         m.addAction(self.act_quit)

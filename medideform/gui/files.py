@@ -31,11 +31,12 @@ class FileActions:
     """Open / save / import / export / record, for the main window."""
 
     def open_path(self, path: str | os.PathLike, *, motion: str | None = None,
-                  suggested: bool = False, play: bool = False) -> bool:
+                  suggested: bool = False, play: bool = False,
+                  motion_params: dict | None = None) -> bool:
         """Open a mesh, a session (.mdf.json) or control points (.mrk.json) in the background.
 
-        Returns False if another load is still running. ``motion``/``suggested``/``play`` are
-        applied once the mesh is in (the command line's defaults).
+        Returns False if another load is still running. ``motion`` (with ``motion_params``),
+        ``suggested`` and ``play`` are applied once the mesh is in (the command line's defaults).
         """
         path = Path(path)
         if self._loading is not None:
@@ -62,7 +63,7 @@ class FileActions:
             else:
                 s.open_mesh(path)
             if motion is not None:
-                s.set_motion(motion)
+                s.set_motion(motion, motion_params)
             if suggested:
                 s.use_suggested_controls()
             return list(warnings or [])
