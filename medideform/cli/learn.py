@@ -132,6 +132,7 @@ def _report(result, out: Path, stream) -> None:
         corr = float(np.corrcoef(result.measured_ml, result.replayed_ml)[0, 1])
         print(f"ejection fraction (holes capped): measured {ef_m:.1f} %, replayed {ef_r:.1f} %; "
               f"volume curves correlate r = {corr:.4f}", file=stream)
-    print(f"fit: weights {fit.weights_seconds:.2f} s, least squares "
+    print(f"timings: reading {result.read_seconds:.2f} s, choosing controls "
+          f"{fit.sweep_seconds:.2f} s, weights {fit.weights_seconds:.2f} s, least squares "
           f"{1000 * fit.solve_seconds / n:.2f} ms per frame", file=stream)
     print(f"wrote {out}", file=stream)

@@ -1,8 +1,10 @@
 """``medideform transfer MOTION.json MESH --out NEW.json``: put a learned motion on another organ.
 
 Fits a similarity (default) or affine map from the motion's source (frame 0 of its series)
-to MESH from landmark pairs, maps the free controls and their displacements, and gives MESH
-its own hull points. Then ``medideform animate MESH --motion learned --set file=NEW.json``.
+to MESH from landmark pairs. ``--method refit`` (default) moves MESH's vertices by the
+source's learned deformation field, taken through the map (displacements mapped by its linear
+part), and learns that motion again with MESH's own controls; ``--method controls`` maps the
+source's free controls and their displacements directly. Then ``medideform animate MESH --motion learned --set file=NEW.json``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from medideform.errors import MedideformError
 
 
 def register(subparsers) -> None:
-    from medideform.learn.transfer import AUTO_LANDMARKS, MAPS
+    from medideform.learn.fit import DEFAULT_SMOOTH, DEFAULT_TARGET_ERROR
+    from medideform.learn.transfer import AUTO_LANDMARKS, MAPS, METHODS
 
     p = subparsers.add_parser(
         "transfer",
@@ -36,6 +39,14 @@ def register(subparsers) -> None:
                    help="the same landmarks on MESH")
     p.add_argument("--map", choices=MAPS, default="similarity",
                    help="similarity (rotation, uniform scale, shift; default) or affine")
+    p.add_argument("--method", choices=METHODS, default="refit",
+                   help="refit: learn the mapped deformation field again with MESH's own "
+                        "controls (default; no control ends up hugging MESH's surface); "
+                        "controls: map the source's controls themselves")
+    p.add_argument("--smooth", type=float, default=DEFAULT_SMOOTH, metavar="L",
+                   help=f"refit: smoothness in time (default {DEFAULT_SMOOTH:g})")
+    p.add_argument("--target-error", type=float, default=DEFAULT_TARGET_ERROR, metavar="E",
+                   help=f"refit: error to reach (default {DEFAULT_TARGET_ERROR:g} of the diagonal)")
     p.set_defaults(func=run)
 
 
@@ -81,8 +92,32 @@ def run(args: argparse.Namespace) -> int:
         mapping = transfer.fit_map(src, dst, args.map)
     except ValueError as exc:
         raise MedideformError(str(exc)) from None
-    rest, hull, traj = transfer.transfer_trajectory(motion.controls, motion.is_hull,
-                                                    motion.trajectory, target.points, mapping)
+    fit_info = dict(doc.get("fit", {}))
+    if args.method == "refit":
+        from medideform.learn.fit import auto_fit
+        from medideform.learn.run import check_options, volume_curves
+
+        check_options(None, args.smooth, args.target_error)
+        frames = transfer.resampled_frames(motion.controls, motion.is_hull, motion.trajectory,
+                                           target.points, mapping)
+        fit = auto_fit(frames, target.faces, target=args.target_error, smooth=args.smooth)
+        rest, hull, traj = fit.controls, fit.is_hull, fit.trajectory
+        expected, replayed = volume_curves(target.faces, frames, fit.replay())
+        mean, mx = fit.worst()
+        fit_info = {"source_fit": doc.get("fit", {}), "free_controls": fit.n_free,
+                    "smooth": fit.smooth, "target_error": args.target_error,
+                    "worst_mean_error": mean, "worst_max_error": mx,
+                    "errors_are": "fractions of the target's diagonal, against the mapped field",
+                    "mean_error": fit.mean_error.tolist(), "max_error": fit.max_error.tolist(),
+                    "sweep": fit.sweep, "mapped_volume_ml": expected,
+                    "replayed_volume_ml": replayed}
+        refit = (f"; refitted with {fit.n_free} free controls: worst frame mean "
+                 f"{100 * mean:.2f} %, max {100 * mx:.2f} % of the diagonal")
+    else:
+        rest, hull, traj = transfer.transfer_trajectory(motion.controls, motion.is_hull,
+                                                        motion.trajectory, target.points,
+                                                        mapping)
+        refit = ""
     labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(len(rest) - 8)]
     new = motionfile.document(
         rest, hull, labels, traj, motion.period_s,
@@ -90,11 +125,11 @@ def run(args: argparse.Namespace) -> int:
                 "landmarks": transfer.auto_landmarks(target.points),
                 "map": {"kind": mapping.kind, "linear": mapping.linear.tolist(),
                         "offset": mapping.offset.tolist(), "landmark_rms_mm": mapping.rms}},
-        fit=doc.get("fit", {}))
+        fit=fit_info)
     write_text_atomic(out, motionfile.dumps(new))
     article = "an" if mapping.kind == "affine" else "a"
-    print(f"mapped {len(rest) - 8} free controls onto {mesh_path.name} by {article} {mapping.kind} "
-          f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm",
+    print(f"mapped {len(motion.controls) - int(motion.is_hull.sum())} free controls onto {mesh_path.name} by {article} {mapping.kind} "
+          f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm{refit}",
           file=sys.stdout)
     print(f"wrote {out}", file=sys.stdout)
     return 0

@@ -45,8 +45,9 @@ CONTROL_COUNTS = (8, 12, 16, 24, 32, 48, 64, 96)
 #: Tikhonov weight on the control displacements, relative to the mean data weight: it only
 #: matters for directions the mesh does not see (a control far from every vertex).
 RIDGE = 1e-6
-#: The control-count sweep fits on at most this many vertices (farthest-point subsample);
-#: the chosen controls are then fitted on every vertex.
+#: The control-count sweep fits on at most this many vertices (a fixed-seed random subsample:
+#: farthest-point sampling of 4000 of 100k vertices takes a minute); the chosen controls are
+#: then fitted on every vertex.
 SWEEP_VERTICES = 4000
 #: A candidate control is pulled toward the centroid until it is inside the hull by this
 #: fraction of the diagonal (the weights need every vertex strictly inside the controls' hull,
@@ -161,7 +162,9 @@ class Fit:
     diagonal : float, frame 0's bounding-box diagonal (mesh units)
     smooth : float, the smoothness weight used
     solve_seconds : float, time of the least-squares solve for all frames (weights excluded)
-    weights_seconds : float
+    weights_seconds : float, time of frame 0's weights for the final controls
+    sweep_seconds : float, time of choosing the controls (``auto_fit``; candidates and sweep)
+    sweep : list of dict, free-control count and errors of each count tried
     """
 
     controls: NDArray[np.float64]
@@ -173,6 +176,7 @@ class Fit:
     smooth: float
     solve_seconds: float = 0.0
     weights_seconds: float = 0.0
+    sweep_seconds: float = 0.0
     sweep: list[dict] = field(default_factory=list)
     weights: NDArray[np.float64] | None = field(default=None, repr=False)
 
@@ -316,8 +320,9 @@ def auto_fit(frames: ArrayLike, faces: ArrayLike, *, target: float = DEFAULT_TAR
     f = np.asarray(faces, dtype=np.int64)
     rest = x[0]
     cands = candidate_controls(rest, f, max(counts), inflate)
-    sub = (farthest_point_order(rest, SWEEP_VERTICES) if len(rest) > SWEEP_VERTICES
-           else np.arange(len(rest)))
+    t0 = time.perf_counter()
+    sub = (np.sort(np.random.default_rng(0).choice(len(rest), SWEEP_VERTICES, replace=False))
+           if len(rest) > SWEEP_VERTICES else np.arange(len(rest)))
     diag = diagonal(rest)
     sweep: list[dict] = []
     best = None
@@ -336,12 +341,14 @@ def auto_fit(frames: ArrayLike, faces: ArrayLike, *, target: float = DEFAULT_TAR
             best = (k, mean)
             break
     k = best[0]
+    sweep_s = time.perf_counter() - t0
     v, hull = with_hull(rest, cands[:k])
     fit = fit_controls(x, v, hull, smooth=smooth, weights_fn=weights_fn)
     for row in sweep:
         if row["free_controls"] == k:
             row["mean_error"], row["max_error"] = fit.worst()
     fit.sweep = sweep
+    fit.sweep_seconds = sweep_s
     if progress is not None:
         progress(total, total)
     return fit

@@ -6,6 +6,7 @@ capped) of the measured and of the replayed frames, and builds the motion docume
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ class LearnResult:
     document: dict
     measured_ml: list[float] | None
     replayed_ml: list[float] | None
+    read_seconds: float = 0.0
 
     @staticmethod
     def ef(vols: list[float] | None) -> float | None:
@@ -39,6 +41,18 @@ class LearnResult:
             return None
         v = np.asarray(vols)
         return float(100.0 * (v.max() - v.min()) / v.max()) if v.max() > 0 else None
+
+
+def volume_curves(faces: np.ndarray, frames: np.ndarray, replay: np.ndarray
+                  ) -> tuple[list[float] | None, list[float] | None]:
+    """Volume (mL, holes capped) of each measured and replayed frame; None when not closable."""
+    from medideform.metrics import VolumeMeter
+
+    meter = VolumeMeter(faces, frames.shape[1])
+    if meter.capped_volume_mm3(frames[0]) is None:
+        return None, None
+    return ([meter.capped_volume_mm3(x) / MM3_PER_ML for x in frames],
+            [meter.capped_volume_mm3(y) / MM3_PER_ML for y in replay])
 
 
 def check_options(period: float | None, smooth: float, target: float) -> None:
@@ -95,7 +109,9 @@ def learn(sources: Sequence[str | Path], *, controls: str = "auto",
             return None
         return lambda done, total: progress(name, done, total)
 
+    t0 = time.perf_counter()
     series = read_series(sources, progress=phase("reading"))
+    read_s = time.perf_counter() - t0
     rest = series.frames[0]
     if controls == "auto":
         fit = fitmod.auto_fit(series.frames, series.faces, target=target, smooth=smooth,
@@ -105,13 +121,7 @@ def learn(sources: Sequence[str | Path], *, controls: str = "auto",
         fit = fitmod.fit_controls(series.frames, v, hull, smooth=smooth)
         fit.sweep = [{"free_controls": fit.n_free, "mean_error": fit.worst()[0],
                       "max_error": fit.worst()[1]}]
-    from medideform.metrics import VolumeMeter
-
-    meter = VolumeMeter(series.faces, len(rest))
-    measured = replayed = None
-    if meter.capped_volume_mm3(rest) is not None:
-        measured = [meter.capped_volume_mm3(x) / MM3_PER_ML for x in series.frames]
-        replayed = [meter.capped_volume_mm3(y) / MM3_PER_ML for y in fit.replay()]
+    measured, replayed = volume_curves(series.faces, series.frames, fit.replay())
     labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(fit.n_free)]
     if len(labels) != len(fit.controls):
         labels = [f"H{i + 1}" if h else f"P{i + 1}" for i, h in enumerate(fit.is_hull)]
@@ -141,4 +151,4 @@ def learn(sources: Sequence[str | Path], *, controls: str = "auto",
                    period if period is not None else DEFAULT_PERIOD_S, source=source,
                    fit=fit_info)
     return LearnResult(series=series, fit=fit, document=doc, measured_ml=measured,
-                       replayed_ml=replayed)
+                       replayed_ml=replayed, read_seconds=read_s)

@@ -7,9 +7,11 @@ triangles, since vertex ``i`` of frame ``k`` is the same material point.
 
 from __future__ import annotations
 
+import os
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +22,8 @@ from medideform.errors import MedideformError
 
 #: File endings read as frames when SERIES is a folder.
 FRAME_SUFFIXES = (".vtk", ".vtp", ".vtu", ".stl", ".ply", ".obj", ".off")
+#: Frames read at once (threads).
+READ_THREADS = 2
 #: A series needs at least this many frames (frame 0 and one other).
 MIN_FRAMES = 2
 #: Trailing frame number of a file stem (``patient1_LV_012`` -> ``patient1_LV_``, 12).
@@ -125,23 +129,36 @@ def read_series(sources: Sequence[str | Path],
     paths = series_paths(sources)
     if len(paths) < MIN_FRAMES:
         raise MedideformError(f"a series needs at least {MIN_FRAMES} frames, got {len(paths)}")
-    frames = []
-    faces = None
-    for k, p in enumerate(paths):
-        mesh = load_mesh(p)
-        if faces is None:
-            faces = mesh.faces
-        elif len(mesh.points) != len(frames[0]):
+    frames: list[tuple[np.ndarray, np.ndarray]] = []
+    # Loading a frame is mostly numpy sorting and a sandboxed reader process, both outside
+    # the GIL: two threads read a 100k-vertex series almost twice as fast on two cores.
+    pool = ThreadPoolExecutor(max_workers=max(1, min(READ_THREADS, os.cpu_count() or 1)))
+    pending = [pool.submit(load_mesh, p) for p in paths]
+    try:
+        for k, p in enumerate(paths):
+            _check_frame(k, p, pending[k].result(), paths, frames)
+            if progress is not None and progress(k + 1, len(paths)) is False:
+                from medideform.core.errors import CancelledError
+
+                raise CancelledError("cancelled")
+    finally:
+        for f in pending:
+            f.cancel()
+        pool.shutdown(wait=True)
+    return Series(frames=np.stack([f[0] for f in frames]), faces=np.asarray(frames[0][1]),
+                  paths=paths)
+
+
+def _check_frame(k: int, p: Path, mesh, paths: list[Path], frames: list) -> None:
+    """Append frame ``k`` as (points, faces) after checking it against frame 0."""
+    if frames:
+        first_points, faces = frames[0]
+        if len(mesh.points) != len(first_points):
             raise MedideformError(
                 f"frame {k} ({p.name}) has {len(mesh.points)} vertices, frame 0 "
-                f"({paths[0].name}) has {len(frames[0])}: every frame needs the same vertices")
-        elif mesh.faces.shape != faces.shape or not np.array_equal(mesh.faces, faces):
+                f"({paths[0].name}) has {len(first_points)}: every frame needs the same vertices")
+        if mesh.faces.shape != faces.shape or not np.array_equal(mesh.faces, faces):
             raise MedideformError(
                 f"frame {k} ({p.name}) connects its vertices differently from frame 0 "
                 f"({paths[0].name}): the vertex order must be the same in every frame")
-        frames.append(mesh.points)
-        if progress is not None and progress(k + 1, len(paths)) is False:
-            from medideform.core.errors import CancelledError
-
-            raise CancelledError("cancelled")
-    return Series(frames=np.stack(frames), faces=np.asarray(faces), paths=paths)
+    frames.append((mesh.points, mesh.faces))

@@ -29,6 +29,9 @@ MAPS = ("similarity", "affine")
 AUTO_LANDMARKS = ("apex", "base", "centroid", "lateral", "anterior")
 #: Singular-value ratio below which landmarks count as collinear/coplanar.
 DEGENERATE_RATIO = 1e-6
+#: Transfer methods: refit the target's own controls to the mapped deformation field
+#: (default), or map the source's controls themselves.
+METHODS = ("refit", "controls")
 
 
 def auto_landmarks(points: ArrayLike) -> dict[str, list[float]]:
@@ -91,6 +94,10 @@ class Map:
 
     def __call__(self, x: ArrayLike) -> NDArray[np.float64]:
         return np.asarray(x, dtype=np.float64) @ self.linear.T + self.offset
+
+    def inverse(self, y: ArrayLike) -> NDArray[np.float64]:
+        """Source coordinates of target points ``y``."""
+        return np.linalg.solve(self.linear, (np.asarray(y, dtype=np.float64) - self.offset).T).T
 
     @property
     def scale(self) -> float:
@@ -168,3 +175,29 @@ def transfer_trajectory(controls: ArrayLike, is_hull: ArrayLike, trajectory: Arr
     out = np.repeat(rest[None], len(traj), axis=0)
     out[:, 8:] += disp
     return rest, flags, out
+
+
+def resampled_frames(controls: ArrayLike, is_hull: ArrayLike, trajectory: ArrayLike,
+                     target_points: ArrayLike, mapping: Map) -> NDArray[np.float64]:
+    """The target's frames under the source's deformation field, mapped by ``mapping``.
+
+    Each target vertex is taken back into the source (``mapping.inverse``; pulled inside the
+    source's hull box if it falls outside), moved there by the learned source motion
+    (``W_src(x) @ V_src(t)``: the fitted, smooth field, defined everywhere inside the hull),
+    and its displacement is mapped by the linear part: ``y(t) = y + A (x(t) - x)``.
+
+    Returns
+    -------
+    (F, M, 3) float64, frame 0 the target at rest
+    """
+    from medideform.core.celestial import s_celestial_weights
+
+    v = np.asarray(controls, dtype=np.float64)
+    hull = np.asarray(is_hull, dtype=bool)
+    traj = np.asarray(trajectory, dtype=np.float64)
+    tp = np.asarray(target_points, dtype=np.float64)
+    x = inside_hull(mapping.inverse(tp), v[hull], v[~hull].mean(axis=0) if (~hull).any()
+                    else v.mean(axis=0))
+    w = s_celestial_weights(x, v)
+    disp = np.einsum("in,fnc->fic", w, traj - v[None], optimize=True)
+    return tp[None] + disp @ mapping.linear.T

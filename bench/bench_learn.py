@@ -1,0 +1,76 @@
+"""Benchmark of ``medideform learn`` at about 100k vertices, on a real motion.
+
+The bivme LV endocardium (1572 vertices, 25 frames) is subdivided three times by edge
+midpoints (about 98.6k vertices). A midpoint of frame k is the midpoint of the same two
+vertices in frame k, so the fine series moves exactly as the patient's coarse one did, with
+the vertex order kept. The frames are written as a VTP series with a .pvd, then learned
+through the command line. Prints the time per phase and the fit errors.
+
+    PYTHONPATH=. .venv/bin/python bench/bench_learn.py [--levels 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+BIVME = REPO / "tests" / "data" / "4d" / "bivme-patient1"
+
+
+def subdivide(faces: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """One midpoint subdivision: (edge endpoints (E, 2) of the new vertices, new faces)."""
+    e = np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    edges, inverse = np.unique(e, axis=0, return_inverse=True)
+    m = len(faces)
+    mid = n_points + inverse.reshape(3, m).T  # midpoints of edges 01, 12, 20 of each face
+    a, b, c = faces.T
+    ab, bc, ca = mid.T
+    new = np.vstack([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
+    return edges, new
+
+
+def fine_series(levels: int) -> tuple[np.ndarray, np.ndarray]:
+    from medideform.learn.series import read_series
+
+    s = read_series([BIVME / f"patient1_LV_ENDOCARDIAL_{k:03d}.vtk" for k in range(25)])
+    frames, faces = s.frames, s.faces
+    for _ in range(levels):
+        edges, faces = subdivide(faces, frames.shape[1])
+        frames = np.concatenate([frames, 0.5 * (frames[:, edges[:, 0]] + frames[:, edges[:, 1]])],
+                                axis=1)
+    return frames, faces
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--levels", type=int, default=3)
+    args = ap.parse_args()
+    from medideform.cli import main as cli
+    from medideform.io.series import write_frame_series
+
+    t0 = time.perf_counter()
+    frames, faces = fine_series(args.levels)
+    print(f"series: {frames.shape[0]} frames x {frames.shape[1]} vertices, {len(faces)} faces "
+          f"(built in {time.perf_counter() - t0:.1f} s)")
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        write_frame_series(d / "series", frames, faces, np.arange(len(frames)) / len(frames))
+        out = d / "motion.json"
+        t1 = time.perf_counter()
+        assert cli(["learn", str(d / "series" / "frame.pvd"), "--out", str(out)]) == 0
+        wall = time.perf_counter() - t1
+        fit = json.loads(out.read_text())["fit"]
+    print(f"learn wall time {wall:.1f} s for {len(frames)} frames (reading, sweep on "
+          f"{min(frames.shape[1], 4000)} vertices, final weights, solve, volumes); "
+          f"worst frame mean {100 * fit['worst_mean_error']:.2f} %, "
+          f"max {100 * fit['worst_max_error']:.2f} %")
+
+
+if __name__ == "__main__":
+    main()
