@@ -7,6 +7,11 @@ the vertex order kept. The frames are written as a VTP series with a .pvd, then 
 through the command line. Prints the time per phase and the fit errors.
 
     PYTHONPATH=. .venv/bin/python bench/bench_learn.py [--levels 3]
+    PYTHONPATH=. .venv/bin/python bench/bench_learn.py --sweep   # error vs controls, placement
+
+``--sweep`` prints, for the bivme surfaces, the worst-frame mean and max error against the
+number of free controls and the offset of the surface they are spread on (negative = inside),
+and the heartbeat's suggested controls for comparison.
 """
 
 from __future__ import annotations
@@ -47,10 +52,51 @@ def fine_series(levels: int) -> tuple[np.ndarray, np.ndarray]:
     return frames, faces
 
 
+def sweep() -> None:
+    from medideform.core import s_celestial_weights
+    from medideform.learn import fit as fitmod
+    from medideform.learn.run import volume_curves
+    from medideform.learn.series import read_series
+    from medideform.metrics import ejection_fraction
+    from medideform.plugins import get_motion
+
+    counts = (8, 16, 24, 32, 48, 64, 96)
+    for name in ("LV_ENDOCARDIAL", "EPICARDIAL"):
+        s = read_series([BIVME / f"patient1_{name}_{k:03d}.vtk" for k in range(25)])
+        rest = s.frames[0]
+        print(f"\n{name}: worst-frame mean / max error (% of the diagonal), EF of the replay "
+              f"(measured {ejection_fraction(volume_curves(s.faces, s.frames, s.frames)[0]):.1f} %)")
+        print("offset  " + "".join(f"{k:>20d}" for k in counts))
+        for inflate in (-0.05, 0.0, 0.05, 0.10, 0.15, 0.20, 0.25):
+            cells = []
+            cands = fitmod.candidate_controls(rest, s.faces, max(counts), inflate)
+            for k in counts:
+                v, hull = fitmod.with_hull(rest, cands[:k])
+                try:
+                    fit = fitmod.fit_controls(s.frames, v, hull)
+                except Exception as exc:  # a placement the weights cannot take is a result too
+                    cells.append(f"{type(exc).__name__:>20}")
+                    continue
+                mean, mx = fit.worst()
+                ef = ejection_fraction(volume_curves(s.faces, s.frames, fit.replay())[1])
+                cells.append(f"{100 * mean:5.2f} /{100 * mx:5.2f} EF{ef:5.1f}")
+            print(f"{inflate:+6.2f}  " + "".join(f"{c:>20}" for c in cells))
+        heart = get_motion("heartbeat").suggest_controls(rest)
+        v, hull = fitmod.with_hull(rest, heart)
+        fit = fitmod.fit_controls(s.frames, v, hull, weights=s_celestial_weights(rest, v))
+        mean, mx = fit.worst()
+        print(f"heartbeat's suggested controls ({len(heart)} free): mean {100 * mean:.2f} %, "
+              f"max {100 * mx:.2f} %")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--levels", type=int, default=3)
+    ap.add_argument("--sweep", action="store_true", help="error vs controls and placement")
     args = ap.parse_args()
+    if args.sweep:
+        sweep()
+        return
     from medideform.cli import main as cli
     from medideform.io.series import write_frame_series
 

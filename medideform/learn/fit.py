@@ -34,7 +34,7 @@ DEFAULT_TARGET_ERROR = 0.01
 #: The worst vertex of the worst frame may be this many times the mean target.
 MAX_ERROR_FACTOR = 4.0
 #: Default smoothness weight (0 = an exact per-frame fit). 0.01 damps frame-to-frame jitter of
-#: the controls and costs the bivme LV 0.2 points of ejection fraction; 0.1 costs 0.8.
+#: the controls and costs the bivme LV 0.1 points of ejection fraction; 0.1 costs 0.8.
 DEFAULT_SMOOTH = 0.01
 #: Candidate free controls sit on the surface inflated along its outward normals by this
 #: fraction of the diagonal (measured on the bivme heart: 0 and inward offsets stall at a max

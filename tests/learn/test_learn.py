@@ -282,3 +282,15 @@ def test_hull_points_enclose_the_candidates(lv):
     cands = fitmod.candidate_controls(rest, lv.faces, 96)
     box = hull_points(rest)
     assert (cands > box.min(axis=0)).all() and (cands < box.max(axis=0)).all()
+
+
+def test_the_fitting_modules_load_no_vtk_or_qt():
+    import subprocess
+    import sys
+
+    code = ("import sys, medideform.learn.fit, medideform.learn.transfer, "
+            "medideform.learn.motionfile, medideform.learn.run\n"
+            "print(','.join(m for m in sys.modules if m.split('.')[0] in "
+            "('vtk', 'vtkmodules', 'pyvista', 'PyQt5')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
