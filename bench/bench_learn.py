@@ -93,17 +93,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--levels", type=int, default=3)
     ap.add_argument("--sweep", action="store_true", help="error vs controls and placement")
+    ap.add_argument("--in-memory", action="store_true", help="skip writing and reading files")
     args = ap.parse_args()
     if args.sweep:
         sweep()
         return
     from medideform.cli import main as cli
     from medideform.io.series import write_frame_series
+    from medideform.learn.fit import auto_fit
 
     t0 = time.perf_counter()
     frames, faces = fine_series(args.levels)
     print(f"series: {frames.shape[0]} frames x {frames.shape[1]} vertices, {len(faces)} faces "
           f"(built in {time.perf_counter() - t0:.1f} s)")
+    # In memory first: the fit alone, without reading files.
+    t1 = time.perf_counter()
+    fit = auto_fit(frames, faces)
+    total = time.perf_counter() - t1
+    n = len(frames)
+    print(f"in memory: {fit.n_free} free controls; choosing them {fit.sweep_seconds:.2f} s, "
+          f"weights {fit.weights_seconds:.2f} s, least squares {1000 * fit.solve_seconds / n:.1f} "
+          f"ms per frame; whole fit {total:.1f} s = {1000 * total / n:.0f} ms per frame; "
+          f"worst frame mean {100 * fit.worst()[0]:.2f} %, max {100 * fit.worst()[1]:.2f} %")
+    if args.in_memory:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         write_frame_series(d / "series", frames, faces, np.arange(len(frames)) / len(frames))

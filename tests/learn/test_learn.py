@@ -294,3 +294,33 @@ def test_the_fitting_modules_load_no_vtk_or_qt():
             "('vtk', 'vtkmodules', 'pyvista', 'PyQt5')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_transfer_cli_with_landmark_files(learned_lv, tmp_path, capsys):
+    from medideform.io.meshes import load_mesh
+
+    path, doc = learned_lv
+    target = load_mesh(HEART).points
+    files = []
+    for key, lm in (("src", doc["source"]["landmarks"]), ("dst", transfer.auto_landmarks(target))):
+        f = tmp_path / f"{key}.mrk.json"
+        write_controls(f, ControlPoints(np.array([lm[k] for k in transfer.AUTO_LANDMARKS]),
+                                        list(transfer.AUTO_LANDMARKS)))
+        files.append(f)
+    outs = {}
+    for how, extra in (("files", ["--source-landmarks", str(files[0]),
+                                  "--target-landmarks", str(files[1])]), ("auto", [])):
+        outs[how] = tmp_path / f"{how}.json"
+        assert main(["transfer", str(path), str(HEART), "--out", str(outs[how]),
+                     "--method", "controls", "--map", "affine", *extra]) == 0
+    assert "5 landmark pairs from files" in capsys.readouterr().out
+    a, b = (json.loads(outs[k].read_text()) for k in ("files", "auto"))
+    np.testing.assert_allclose(a["source"]["map"]["linear"], b["source"]["map"]["linear"], atol=1e-6)
+    moved = motionfile.parse(a)
+    # The target's own hull, the source's free controls mapped inside it.
+    np.testing.assert_allclose(moved.controls[:8], hull_points(target))
+    assert len(moved.controls) == len(doc["controls"]["points"])
+    assert main(["transfer", str(path), str(HEART), "--out", str(tmp_path / "x.json"),
+                 "--source-landmarks", str(files[0])]) == 2
+    assert "give both --source-landmarks and --target-landmarks" in one_line_error(capsys)
+    assert not (tmp_path / "x.json").exists()
