@@ -66,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
     inputs = [src_path, mesh_path] + [Path(p) for p in (args.source_landmarks,
                                                         args.target_landmarks) if p]
     check_out(out, inputs)
+    if args.method == "refit":
+        from medideform.learn.run import check_options
+
+        check_options(None, args.smooth, args.target_error)
     try:
         doc = json.loads(src_path.read_text(encoding="utf-8"))
         motion = motionfile.parse(doc)
@@ -95,9 +99,8 @@ def run(args: argparse.Namespace) -> int:
     fit_info = dict(doc.get("fit", {}))
     if args.method == "refit":
         from medideform.learn.fit import auto_fit
-        from medideform.learn.run import check_options, volume_curves
+        from medideform.learn.run import volume_curves
 
-        check_options(None, args.smooth, args.target_error)
         frames = transfer.resampled_frames(motion.controls, motion.is_hull, motion.trajectory,
                                            target.points, mapping)
         fit = auto_fit(frames, target.faces, target=args.target_error, smooth=args.smooth)
