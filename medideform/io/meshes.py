@@ -33,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-from medideform.core.errors import quote_bytes
 from medideform.errors import ExportError, MeshLoadError
 from medideform.io import _mesh_clean as clean
 from medideform.io import _mesh_parsers as parsers
