@@ -108,7 +108,7 @@ class MeshReport:
         if self.unit != "mm":
             unit += "; converted to mm"
         space = {
-            "option": "given with --space",
+            "option": "as given, e.g. by the session file",
             "file tag": f"SPACE={self.space} tag",
             "untagged": "untagged, taken as LPS",
         }.get(self.space_source, self.space_source)
