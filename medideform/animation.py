@@ -3,8 +3,9 @@
 Each frame is deformed once and handed to whatever the caller asked for — metrics, a renderer
 plus a video encoder, a frame series — with the time spent in each stage recorded, so the CLI,
 the recorder and the benchmark all report the same split. A frame series is streamed to the
-writer frame by frame; a cancelled run (Ctrl-C, a progress callback returning False) removes
-the files of the series, so nothing is left half written.
+writer frame by frame into a staging folder that replaces the old series only once complete;
+a cancelled run (Ctrl-C, a signal, a progress callback returning False) removes the staging
+folder, so the old series stays intact and nothing is left half written.
 """
 
 from __future__ import annotations
@@ -89,8 +90,8 @@ class SeriesTarget:
     """Where and how to write a frame series (one mesh per frame, + a .pvd for vtp).
 
     Frames are streamed to ``medideform.io.series.write_frame_series`` as they are made, so
-    memory does not grow with the frame count; on an error or cancel the files of this series
-    are removed (and the folder, if this run created it).
+    memory does not grow with the frame count; on an error or cancel nothing of this series
+    is left and an older series in the folder is untouched.
     """
 
     directory: Path
@@ -163,16 +164,11 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
     else:
         from medideform.io.series import pvd_path, write_frame_series
 
-        created = not series.directory.exists()
         t0 = time.perf_counter()
         try:
             files = list(write_frame_series(series.directory, frames(), session.faces, times,
                                             fmt=series.fmt, prefix=series.prefix,
                                             protect=tuple(series.protect)))
-        except BaseException:
-            if created:
-                _remove_empty_tree(series.directory)
-            raise
         finally:
             tm.seconds["export"] += time.perf_counter() - t0 - inner[0]
         pvd = pvd_path(series.directory, series.prefix)
@@ -183,17 +179,6 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
         with tm.measure("metrics"):
             ejection = session.ejection_fraction()
     return AnimationResult(times=times, rows=rows, ejection=ejection, files=files, timings=tm)
-
-
-def _remove_empty_tree(directory: Path) -> None:
-    """Remove ``directory`` if nothing but empty folders is left in it."""
-    try:
-        for sub in sorted(directory.rglob("*"), reverse=True):
-            if sub.is_dir():
-                sub.rmdir()
-        directory.rmdir()
-    except OSError:
-        pass
 
 
 def max_displacement_over(session, times: ArrayLike) -> float:

@@ -100,7 +100,12 @@ class WeightsJob:
         Raises
         ------
         OutsideHullError, ConvergenceError, Cancelled
+        MedideformError
+            The matrix would not fit in memory (refused before it is allocated).
         """
+        from medideform.io.outputs import check_weights_memory
+
+        check_weights_memory(len(self.points), len(self.controls))
         if self.cache is not None:
             try:
                 cached = self.cache.get(self.mesh_key, self.controls, len(self.points),

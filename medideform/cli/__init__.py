@@ -2,12 +2,14 @@
 
 A subcommand module defines ``register(subparsers)``, which adds its parser and sets
 ``func=callable(args) -> int`` on it. Errors a user can cause (``MedideformError``) are printed
-as one line on stderr with exit code 2; Ctrl-C exits with 130 after the command cleaned up.
+as one line on stderr with exit code 2; Ctrl-C, SIGTERM and SIGHUP exit with 128 + the signal's
+number after the command cleaned up (:mod:`medideform.cli.signals`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import importlib.util
 import sys
@@ -42,14 +44,20 @@ def main(argv: list[str] | None = None) -> int:
         else:
             parser.print_help()
             return 2
+    from medideform.cli.signals import interrupts_clean_up
+
+    # The window handles its own signals (an exception raised inside Qt's loop would abort).
+    guard = contextlib.nullcontext() if args.command == "gui" else interrupts_clean_up()
     try:
-        return int(args.func(args) or 0)
+        with guard:
+            return int(args.func(args) or 0)
     except MedideformError as exc:
         print(f"medideform: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        # 128 + the signal's number, as a shell reports a process the signal ended.
         print("medideform: cancelled", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", 2)
 
 
 def sub_names(parser: argparse.ArgumentParser) -> list[str]:

@@ -1,8 +1,11 @@
 """``medideform animate MESH --motion NAME ...``: frames, video, frame series and metrics, headless.
 
 Everything the user can get wrong (motion, parameters, sizes, paths) is checked before any file
-is created; outputs are written atomically (video through a temporary file, the series through
-a staging folder, the CSV at the end), so an error or Ctrl-C leaves no half-written file.
+is created: the outputs are planned together (:mod:`medideform.io.outputs`: distinct from each
+other and from every input, folders writable, room on the disk). They are written atomically
+(video through a temporary file, the series through a staging folder that replaces an older
+series in one step, the CSV at the end), so an error, Ctrl-C, SIGTERM or SIGHUP leaves no
+half-written file and an older series intact.
 """
 
 from __future__ import annotations
@@ -111,9 +114,12 @@ class Plan:
 
 
 def check_outputs(args, input_paths: list[Path]) -> Plan:
-    """Validate every output before anything is written."""
+    """Validate the arguments of every output (formats, sizes, rates) before anything runs.
+
+    Where the outputs go is checked later by :func:`plan_outputs`, once the frame count and
+    the mesh size (its estimates) are known, still before anything is written.
+    """
     from medideform.animation import SERIES_FORMATS
-    from medideform.io.atomic import same_file
     from medideform.render.record import check_video_path
     from medideform.render.scene import CAMERA_PRESETS
 
@@ -129,16 +135,9 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
         raise MedideformError(f"--format {args.format!r}: allowed: {', '.join(SERIES_FORMATS)}")
     if args.camera is not None and args.camera not in CAMERA_PRESETS:
         raise MedideformError(f"--camera {args.camera!r}: allowed: {', '.join(CAMERA_PRESETS)}")
-    video = check_video_path(args.video, protect=input_paths) if args.video else None
+    video = check_video_path(args.video) if args.video else None
     metrics = Path(args.metrics) if args.metrics else None
-    if metrics is not None:
-        if metrics.is_dir():
-            raise MedideformError(f"--metrics {metrics}: is a folder; give a .csv file name")
-        if any(same_file(metrics, p) for p in input_paths):
-            raise MedideformError(f"--metrics {metrics}: is an input file; choose another name")
     export_dir = Path(args.export_dir) if args.export_dir else None
-    if export_dir is not None and export_dir.exists() and not export_dir.is_dir():
-        raise MedideformError(f"--export-dir {export_dir}: exists and is not a folder")
     if video is not None:
         from medideform.io.video import MAX_GIF_FPS, check_video_backend
 
@@ -147,6 +146,41 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
                                   "frames per second; lower --fps or record an .mp4")
         check_video_backend(video.suffix.lower().lstrip("."))
     return Plan(video=video, export_dir=export_dir, fmt=fmt, metrics=metrics, size=size)
+
+
+def input_files(session, args, inputs: list[Path]) -> list[tuple[str, Path]]:
+    """Every file this run reads, labelled for messages: the mesh or session, the session's
+    mesh, the controls file and any file a motion parameter names (e.g. keyframes)."""
+    files = [("the mesh" if len(inputs) == 1 else "the session", inputs[0])]
+    if len(inputs) > 1 and inputs[1] is not None:
+        files.append(("the session's mesh", inputs[1]))
+    if args.controls not in (None, "auto", "keep", "hull"):
+        files.append(("the --controls file", Path(args.controls)))
+    for key, value in (session.motion_params or {}).items():
+        if isinstance(value, str) and value and Path(value).is_file():
+            files.append((f"the {key} file", Path(value)))
+    return files
+
+
+def plan_outputs(session, args, plan: Plan, frames: int, inputs: list[tuple[str, Path]]):
+    """Check every output together (see :mod:`medideform.io.outputs`); one line on conflict.
+
+    A new output is one ``op.output(flag, path, kind, bytes=...)`` line here.
+    """
+    from medideform.io.outputs import OutputPlan, csv_bytes, series_bytes, video_bytes
+
+    op = OutputPlan()
+    for label, path in inputs:
+        op.input(label, path)
+    n_points, n_faces = len(session.rest_points), len(session.faces)
+    if plan.video is not None:
+        op.output("--video", plan.video,
+                  bytes=video_bytes(plan.size, frames, plan.video.suffix.lower().lstrip(".")))
+    op.output("--export-dir", plan.export_dir, "series",
+              bytes=series_bytes(n_points, n_faces, frames, plan.fmt))
+    op.output("--metrics", plan.metrics, bytes=csv_bytes(frames))
+    op.check()
+    return op
 
 
 # ---------------------------------------------------------------------------- progress
@@ -246,6 +280,9 @@ def run(args: argparse.Namespace) -> int:
         plan = check_outputs(args, [p for p in inputs if p is not None])
         _apply_controls(session, args, from_session)
         times = session.frame_times(fps=args.fps, cycles=args.cycles, frames=args.frames)
+        read = input_files(session, args, inputs)
+        plan_outputs(session, args, plan, len(times), read)
+        protect = [p for _, p in read]
 
     progress = ProgressReporter(args.progress_lines)
     progress.phase("weights")
@@ -279,13 +316,11 @@ def run(args: argparse.Namespace) -> int:
             with tm.measure("setup"):
                 scene = prepare_scene(session, opts, times)
             render = scene_renderer(scene)
-            writer_cm = VideoWriter(plan.video, args.fps, plan.size,
-                                    protect=tuple(p for p in inputs if p is not None))
+            writer_cm = VideoWriter(plan.video, args.fps, plan.size, protect=tuple(protect))
             writer = writer_cm.__enter__()
             encode = writer.append
         if plan.export_dir is not None:
-            series = SeriesTarget(plan.export_dir, plan.fmt,
-                                  protect=[p for p in inputs if p is not None])
+            series = SeriesTarget(plan.export_dir, plan.fmt, protect=protect)
         progress.phase("frames")
         result = run_animation(session, times, metrics=True, render=render, encode=encode,
                                series=series, progress=progress, timings=tm)
@@ -300,8 +335,7 @@ def run(args: argparse.Namespace) -> int:
             # Report against what the user asked for, not the tuned parameter.
             result.ejection = (result.ejection[0], target)
         if plan.metrics is not None:
-            write_metrics_csv(plan.metrics, result.rows, result.ejection,
-                              protect=[p for p in inputs if p is not None])
+            write_metrics_csv(plan.metrics, result.rows, result.ejection, protect=protect)
             written.append(plan.metrics)
     except BaseException as exc:
         progress.end()

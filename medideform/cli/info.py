@@ -74,6 +74,12 @@ def run_convert(args: argparse.Namespace) -> int:
     if same_file(out, args.input) or out.resolve() == Path(args.input).resolve():
         raise ExportError(f"refusing to overwrite the input mesh {out.name}; choose another output file")
     mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout)
+    from medideform.io.outputs import OutputPlan, mesh_bytes
+
+    plan = OutputPlan()  # folder writable, room on the disk: one line before writing
+    plan.input("the input mesh", Path(args.input))
+    plan.output("OUTPUT", out, bytes=mesh_bytes(len(mesh.points), len(mesh.faces)))
+    plan.check()
     write_mesh(out, mesh.points, mesh.faces, protect=(args.input,))
     r = mesh.report
     print(f"wrote {out} ({r.vertices:,} vertices, {r.faces:,} triangles)")

@@ -36,7 +36,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from medideform.cli.animate import SESSION_SUFFIX, ProgressReporter
-    from medideform.io.atomic import atomic_path, same_file
+    from medideform.io.atomic import atomic_path
+    from medideform.io.outputs import OutputPlan, check_weights_memory, matrix_bytes
     from medideform.session import Session
 
     out = Path(args.out) if args.out else None
@@ -61,8 +62,15 @@ def run(args: argparse.Namespace) -> int:
         session.use_suggested_controls()
     elif choice not in ("hull", "keep"):
         session.import_controls(choice)
-    if out is not None and any(same_file(out, p) for p in (path, session.mesh_path)):
-        raise ExportError(f"--out {out}: is an input file; choose another name")
+    plan = OutputPlan()
+    plan.input("the session" if is_session else "the mesh", path)
+    plan.input("the session's mesh", session.mesh_path)
+    if choice not in ("auto", "hull", "keep"):
+        plan.input("the --controls file", Path(choice))
+    n, k = len(session.rest_points), len(session.labels)
+    plan.output("--out", out, bytes=128 + matrix_bytes(n, k))
+    plan.check()
+    check_weights_memory(n, k)
 
     progress = ProgressReporter(lines=False)
     progress.phase("weights")
@@ -77,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
           f"(min {w.min():.3g}, max |row sum - 1| {np.abs(w.sum(1) - 1).max():.2g}, "
           f"max |W @ controls - points| {residual:.2g} mm)")
     if out is not None:
-        with atomic_path(out) as tmp:
-            np.save(tmp, w, allow_pickle=False)
+        try:
+            with atomic_path(out) as tmp:
+                np.save(tmp, w, allow_pickle=False)
+        except OSError as exc:  # e.g. the disk filled up since the plan was checked
+            raise ExportError(f"--out {out}: cannot be written ({exc.strerror or exc})") from None
         print(f"wrote {out}")
     return 0

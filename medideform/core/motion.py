@@ -159,6 +159,8 @@ class Parameter:
             raise bad("a number is needed")
         try:
             number = float(value.strip()) if isinstance(value, str) else float(value)
+        except OverflowError:  # a JSON integer of hundreds of digits
+            raise bad("not finite") from None
         except (TypeError, ValueError):
             raise bad("a number is needed") from None
         if not math.isfinite(number):
@@ -345,7 +347,9 @@ class Motion:
         if self._check is not None:
             try:
                 self._check(out)
-            except ValueError as exc:
+            except (ValueError, TypeError, ArithmeticError) as exc:
+                # Parameters come from files (sessions, --set): a number of 400 digits
+                # (OverflowError) or a list where a number belongs is the user's error too.
                 raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
         return out
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -289,6 +290,8 @@ def _parse_markups(text: str, name: str) -> ControlPoints:
                     f"{name}: control point {k} ({label or 'no label'}) needs a position "
                     "of three numbers"
                 )
+            if not all(is_float(v) for v in pos):
+                raise ControlsFileError(f"{name}: control point {k} has a coordinate too large")
             p = np.array(pos, dtype=np.float64) * flip * scale
             if not np.isfinite(p).all():
                 raise ControlsFileError(f"{name}: control point {k} has a coordinate too large")
@@ -301,9 +304,22 @@ def _parse_markups(text: str, name: str) -> ControlPoints:
 def _unit_scale(units: object, name: str) -> float:
     # Slicer allows a UCUM code string or a [code, scheme, meaning] triple.
     code = units[0] if isinstance(units, list) and units else units
-    if code not in UNIT_TO_MM:
-        raise ControlsFileError(f"{name}: coordinateUnits {units!r} not supported (use mm)")
+    if not isinstance(code, str) or code not in UNIT_TO_MM:
+        shown = repr(units)
+        shown = shown if len(shown) <= 40 else shown[:37] + "..."
+        raise ControlsFileError(f"{name}: coordinateUnits {shown} not supported (use mm)")
     return UNIT_TO_MM[code]
+
+
+def is_float(v: object) -> bool:
+    """True for a JSON number that is a finite float64 (JSON integers can have any number of
+    digits; one beyond float64's range is refused instead of raising ``OverflowError``)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
 
 
 def _parse_csv(text: str, name: str) -> ControlPoints:

@@ -20,7 +20,7 @@ import numpy as np
 
 from medideform.errors import SessionFileError
 from medideform.io.atomic import same_file, write_text_atomic
-from medideform.io.controls import ControlPoints
+from medideform.io.controls import ControlPoints, is_float
 
 #: Version of the session format this program writes; it reads this and older versions.
 SESSION_VERSION = 1
@@ -226,8 +226,17 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
     extra = doc.get("extra", {})
     if not isinstance(extra, dict):
         raise SessionFileError(f"{name}: extra must be an object")
+    _check_load_options(extra.get("load_options", {}), name)
+    for key, value in (("mesh.path", rel), ("mesh.absolute_path", absolute)):
+        if isinstance(value, str) and ("\0" in value or not value.strip()):
+            raise SessionFileError(f"{name}: {key} is not a usable file path")
 
     warnings: list[str] = []
+    if camera is not None:
+        problem = _camera_problem(camera)
+        if problem:
+            warnings.append(f"the stored camera is ignored: {problem}")
+            camera = None
     mesh_path = _locate_mesh(path, rel, absolute if isinstance(absolute, str) else None)
     shown = Path(rel).name
     if not mesh_path.is_file():
@@ -294,12 +303,8 @@ def _controls(d: dict, name: str) -> ControlPoints:
     pts = _field(d, "points", list, name, "controls.points")
     labels = _field(d, "labels", list, name, "controls.labels")
     hull = _field(d, "is_hull", list, name, "controls.is_hull")
-    ok_pts = all(
-        isinstance(p, list) and len(p) == 3
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                for v in p)
-        for p in pts
-    )
+    ok_pts = all(isinstance(p, list) and len(p) == 3 and all(is_float(v) for v in p)
+                 for p in pts)
     if not ok_pts:
         raise SessionFileError(f"{name}: controls.points must be finite [x, y, z] triples")
     if not all(isinstance(s, str) for s in labels) or len(labels) != len(pts):
@@ -308,6 +313,50 @@ def _controls(d: dict, name: str) -> ControlPoints:
         raise SessionFileError(f"{name}: controls.is_hull must be one true/false per point")
     return ControlPoints(np.array(pts, dtype=np.float64).reshape(-1, 3), labels,
                          np.array(hull, dtype=bool))
+
+
+#: Mesh loading options a session may keep (``extra.load_options``) and their checks.
+_LOAD_KEEP = ("all", "largest")
+
+
+def _check_load_options(opts: object, name: str) -> None:
+    if opts is None:
+        return
+    if not isinstance(opts, dict):
+        raise SessionFileError(f"{name}: extra.load_options must be an object, "
+                               f"not {type(opts).__name__}")
+    dec = opts.get("decimate")
+    if dec is not None and (isinstance(dec, bool) or not isinstance(dec, int)
+                            or not 0 < dec < 2**31):
+        raise SessionFileError(f"{name}: extra.load_options.decimate must be a vertex count "
+                               "or null")
+    keep = opts.get("keep", "all")
+    if keep not in _LOAD_KEEP:
+        raise SessionFileError(f"{name}: extra.load_options.keep must be one of "
+                               f"{', '.join(_LOAD_KEEP)}")
+
+
+#: Camera fields: 3-vectors, and scalars with their allowed open range.
+_CAMERA_VECTORS = ("position", "focal_point", "view_up", "up")
+_CAMERA_SCALARS = {"view_angle": (0.0, 180.0, "degrees"), "parallel_scale": (0.0, math.inf, "mm")}
+
+
+def _camera_problem(camera: dict) -> str:
+    """Why a stored camera cannot be used ('' when it can)."""
+    for key in _CAMERA_VECTORS:
+        if key in camera:
+            v = camera[key]
+            if not (isinstance(v, list) and len(v) == 3 and all(is_float(x) for x in v)):
+                return f"{key} is not three numbers"
+    if ("position" in camera) != ("focal_point" in camera):
+        return "it needs both position and focal_point"
+    for key, (lo, hi, unit) in _CAMERA_SCALARS.items():
+        if key in camera:
+            v = camera[key]
+            if not is_float(v) or not lo < float(v) < hi:
+                shown = repr(v) if len(repr(v)) <= 20 else repr(v)[:17] + "..."
+                return f"{key} {shown} is not a number of {unit} in ({lo:g}, {hi:g})"
+    return ""
 
 
 def _locate_mesh(session_path: Path, rel: str, absolute: str | None) -> Path:

@@ -3,8 +3,10 @@
 Every frame has the same faces and the same vertex order, so a CFD/FSI user can follow each
 vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``; for VTP a
 ``<prefix>.pvd`` collection lists them with their time values, which ParaView plays as an
-animation. Each file is written atomically. A cancelled or failed export removes the files of
-this series it already wrote, so the folder never holds half a series of ours.
+animation. A series is written into a staging folder beside the target (a temporary name of
+:mod:`medideform.io.atomic`) and replaces the old series in one step at the end
+(:func:`commit_series`), so an interrupted or failed export leaves the old series intact, and a
+finished one is complete: a reader never sees a mix of old and new frames under one ``.pvd``.
 
 This module talks to VTK directly (no dependency on :mod:`medideform.io.meshes`) because it
 writes one fixed topology many times: the polydata is built once and only its points change.
@@ -12,8 +14,12 @@ writes one fixed topology many times: the polydata is built once and only its po
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import math
 import os
+import re
+import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -22,7 +28,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import Cancelled, ExportError
-from medideform.io.atomic import atomic_path, same_file, write_bytes_atomic
+from medideform.io.atomic import (
+    _TMP_RE as _TMP_NAME_RE,
+    atomic_path,
+    make_temp_dir,
+    same_file,
+    signals_held,
+    sweep_stale,
+    write_bytes_atomic,
+)
 
 FORMATS = ("vtp", "stl")
 #: Minimum digits of the frame number (more when there are more frames).
@@ -123,7 +137,7 @@ def _set_points(poly, points: NDArray) -> None:
     poly.Modified()
 
 
-def _write_one(poly, target: Path, fmt: str, header: str) -> None:
+def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True) -> None:
     if fmt == "vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
@@ -139,7 +153,8 @@ def _write_one(poly, target: Path, fmt: str, header: str) -> None:
         writer = vtkSTLWriter()
         writer.SetFileTypeToBinary()
         writer.SetHeader(header[:_STL_HEADER_BYTES])
-    with atomic_path(target) as tmp:
+    # A frame inside a private staging folder needs no temporary of its own.
+    with (atomic_path(target) if atomic else contextlib.nullcontext(target)) as tmp:
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         ok = writer.Write()
@@ -187,9 +202,14 @@ def write_frame_series(
     Raises
     ------
     Cancelled
-        ``progress`` returned False; this series' files written so far are removed.
+        ``progress`` returned False; the staging folder is removed, the old series untouched.
     ExportError
         Bad arguments or a file that cannot be written; likewise nothing of this series stays.
+
+    Notes
+    -----
+    ``directory`` keeps everything that is not a file of a series with ``prefix``; the old
+    series' files (``prefix_NNNN.vtp``/``.stl``, ``prefix.pvd``) are replaced as a whole.
     """
     fmt = str(fmt).lower().lstrip(".")
     if fmt not in FORMATS:
@@ -201,24 +221,32 @@ def write_frame_series(
     if total == 0:
         raise ExportError("no frames to export")
     tri = _check_faces(faces)
-    directory = Path(directory)
+    directory = Path(os.path.abspath(directory))
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
-    targets = [directory / frame_name(prefix, i, total, fmt) for i in range(total)]
-    pvd = pvd_path(directory, prefix) if fmt == "vtp" else None
-    for target in [*targets, *([pvd] if pvd else [])]:
-        if any(same_file(target, p) for p in protect):
-            raise ExportError(f"{target.name}: refusing to overwrite an input file")
+    names = [frame_name(prefix, i, total, fmt) for i in range(total)]
+    pvd_name = pvd_path(directory, prefix).name if fmt == "vtp" else None
+    for p in protect:
+        # The old series is replaced as a whole: an input among its files would be lost.
+        if (Path(p).parent.is_dir() and directory.is_dir()
+                and same_file(Path(p).parent, directory) and is_series_name(Path(p).name, prefix)):
+            raise ExportError(f"{Path(p).name}: is an input file and part of the series in "
+                              f"{directory} that this export replaces; export elsewhere")
+    created = _make_dirs(directory.parent)
+    sweep_stale(directory.parent)
+    if directory.is_dir():
+        sweep_stale(directory)
     try:
-        directory.mkdir(parents=True, exist_ok=True)
+        stage = make_temp_dir(directory.parent, directory.name + STAGE_SUFFIX)
     except OSError as exc:
-        raise ExportError(f"{directory}: cannot be created ({exc.strerror or exc})") from None
+        _remove_empty(created)
+        raise ExportError(f"{directory}: cannot be written ({exc.strerror or exc})") from None
 
     written: list[Path] = []
     poly = None
     try:
         it = iter(frames)
-        for i, target in enumerate(targets):
+        for i, name in enumerate(names):
             try:
                 frame = next(it)
             except StopIteration:
@@ -244,23 +272,162 @@ def write_frame_series(
                 _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
-            _write_one(poly, target, fmt, f"medideform {prefix} {i} t={t[i]:.6g}s SPACE=LPS")
-            written.append(target)
+            _write_one(poly, stage / name, fmt,
+                       f"medideform {prefix} {i} t={t[i]:.6g}s SPACE=LPS", atomic=False)
+            written.append(directory / name)
             if progress is not None and progress(i + 1, total) is False:
-                raise Cancelled(f"frame export cancelled; the {len(written)} files written "
-                                "were removed")
-        if pvd is not None:
-            write_pvd(pvd, targets, t)
+                raise Cancelled("frame export cancelled; the old series (if any) is untouched")
+        if pvd_name is not None:
+            write_pvd(stage / pvd_name, [stage / n for n in names], t)
+        commit_series(stage, directory, prefix)
     except BaseException as exc:
-        for f in written:
-            try:
-                f.unlink()
-            except OSError:
-                pass
+        with contextlib.suppress(OSError):
+            shutil.rmtree(stage)
+        _remove_empty(created)
         if isinstance(exc, OSError) and not isinstance(exc, ExportError):
             raise ExportError(f"{directory}: frame export failed ({exc.strerror or exc})") from None
         raise
     return written
+
+
+# ------------------------------------------------------------------------ staging and commit
+#: Suffix of a staging folder's name (after our temporary prefix and the target's name).
+STAGE_SUFFIX = ".stage"
+#: Suffix of the folder an old series is moved to where folders cannot be exchanged.
+OLD_SUFFIX = ".old"
+
+
+def is_series_name(name: str, prefix: str = "frame") -> bool:
+    """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl``, ``prefix.pvd``."""
+    return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd)", name) is not None
+
+
+def _make_dirs(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; returns those created, deepest first."""
+    missing = []
+    p = folder
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"{folder}: cannot be created ({exc.strerror or exc})") from None
+    return missing
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            return
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap folders ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``);
+    False where the platform or file system cannot."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    rc = fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def commit_series(stage: Path, directory: Path, prefix: str = "frame") -> None:
+    """Replace the series in ``directory`` by the complete one in ``stage``, in one step.
+
+    Everything in ``directory`` that is not a file of a series with ``prefix`` (the user's
+    other files, other outputs of this run, temporaries still being written) stays. Regular
+    files are hard-linked into ``stage`` first, so the swap itself carries them and no moment
+    lacks them; folders (and files that cannot be linked) are moved back right after the
+    swap. Where folders cannot be swapped atomically, the old folder is renamed aside and the
+    new one renamed in; a run killed between the two leaves both, and :func:`recover_staging`
+    puts the old one back on the next run. Interrupting signals are held back throughout.
+    """
+    with signals_held():
+        if not directory.exists():
+            os.rename(stage, directory)
+            return
+        for entry in directory.iterdir():
+            if is_series_name(entry.name, prefix) or (stage / entry.name).exists():
+                continue
+            with contextlib.suppress(OSError):
+                if entry.is_symlink():
+                    os.symlink(os.readlink(entry), stage / entry.name)
+                elif entry.is_file():
+                    os.link(entry, stage / entry.name)
+        if _exchange(stage, directory):
+            old = stage
+        else:
+            old = directory.parent / (stage.name[: -len(STAGE_SUFFIX)] + OLD_SUFFIX)
+            os.rename(directory, old)
+            os.rename(stage, directory)
+        _move_back(old, directory, prefix)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _move_back(old: Path, directory: Path, prefix: str) -> None:
+    """Move what is not part of the old series from ``old`` into ``directory`` (unless there)."""
+    for entry in list(old.iterdir()):
+        if is_series_name(entry.name, prefix):
+            continue
+        target = directory / entry.name
+        if not (target.exists() or target.is_symlink()):
+            os.rename(entry, target)
+
+
+def _target_of(folder: Path) -> tuple[Path, str] | None:
+    """(target folder, suffix) of a staging or old-series folder of ours, else None."""
+    m = _TMP_NAME_RE.match(folder.name)
+    if m is None:
+        return None
+    tail = folder.name[m.end():]
+    for suffix in (STAGE_SUFFIX, OLD_SUFFIX):
+        if tail.endswith(suffix) and len(tail) > len(suffix):
+            return folder.parent / tail[: -len(suffix)], suffix
+    return None
+
+
+def recover_staging(folder: Path) -> None:
+    """Undo what a killed commit left half done, before the leftover ``folder`` is removed.
+
+    An old-series folder whose target is missing (killed between the two renames) is put
+    back whole; otherwise whatever of the user's a killed commit had not yet moved back is
+    moved into the target. Files of the series are never moved: the leftover's copy of the
+    series is discarded, the target's is kept.
+    """
+    found = _target_of(folder)
+    if found is None:
+        return
+    target, suffix = found
+    if not target.exists():
+        if suffix == OLD_SUFFIX:
+            os.rename(folder, target)
+            folder.mkdir()  # the caller removes this now empty leftover
+        return
+    if target.is_dir():
+        for entry in list(folder.iterdir()):
+            if re.fullmatch(r".+(_\d+\.(?:vtp|stl)|\.pvd)", entry.name):
+                continue
+            dest = target / entry.name
+            if not (dest.exists() or dest.is_symlink()):
+                with contextlib.suppress(OSError):
+                    os.rename(entry, dest)
 
 
 def frame_times(n_frames: int, fps: float, start: float = 0.0) -> list[float]:

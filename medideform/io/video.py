@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from medideform.errors import ExportError
-from medideform.io.atomic import FILE_MODE, same_file
+from medideform.io.atomic import FILE_MODE, make_temp_file, same_file, sweep_stale
 
 #: H.264 constant rate factor: 18 is visually lossless for rendered scenes.
 H264_CRF = 18
@@ -220,10 +220,9 @@ class VideoWriter:
 
     def _start(self, w: int, h: int) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.", suffix=self.path.suffix,
-                                   dir=self.path.parent)
-        os.close(fd)
-        self._tmp = Path(tmp)
+        sweep_stale(self.path.parent)
+        # A recognisable name: the next run removes it if this process is killed mid-video.
+        self._tmp = make_temp_file(self.path.parent, self.path.name)
         self._err = tempfile.TemporaryFile()
         try:
             self._proc = subprocess.Popen(self._command(w, h, self._tmp), stdin=subprocess.PIPE,

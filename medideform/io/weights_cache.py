@@ -3,15 +3,27 @@
 Reopening a session must not recompute the weights, but a cached matrix is never trusted: its
 ``.npy`` header is checked against the expected shape and the file size before any data is
 read, it is loaded with ``allow_pickle=False`` (so no file can run code), and its rows are
-checked (finite, non-negative, summing to one; optionally reproducing the mesh). A file that
-fails any check is deleted and the caller recomputes.
+checked (finite, non-negative, summing to one; optionally reproducing the mesh). Rows that
+pass all of that can still be wrong (any convex combination reproducing a point does), so
+when the points are given a few rows chosen at random are solved again and compared: a
+matrix tampered in a fraction f of its rows escapes with probability (1 - f) ** RESOLVE_ROWS
+(a wholly crafted one never). A file that fails any check is deleted and the caller recomputes.
+
+The cache owns only what it wrote: a manifest (``MANIFEST_NAME``) in the folder names its
+files, and clearing or the size limit removes nothing else, so a cache folder shared with
+the user's own files (``--cache-dir ~/data``) never loses one of them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import json
 import logging
 import os
+import re
+import secrets
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +42,18 @@ ROW_SUM_TOL = {np.dtype(np.float64): 1e-9, np.dtype(np.float32): 1e-5}
 #: |W @ controls - points| allowed, as a fraction of the controls' extent, per dtype.
 REPRODUCTION_TOL = {np.dtype(np.float64): 1e-9, np.dtype(np.float32): 1e-5}
 _SUFFIX = ".npy"
+#: The manifest naming the files this cache wrote (and the lock file guarding it).
+MANIFEST_NAME = ".medideform-weights-cache.json"
+LOCK_NAME = ".medideform-weights-cache.lock"
+MANIFEST_FORMAT = "medideform-weights-cache"
+#: Rows re-solved on every load that has the points (see the module's docstring).
+RESOLVE_ROWS = 16
+#: |cached - re-solved| allowed per weight, per stored dtype (the solve is unique; warm and
+#: cold starts agree to ~1e-12).
+RESOLVE_TOL = {np.dtype(np.float64): 1e-8, np.dtype(np.float32): 1e-5}
+#: Schemes whose rows can be re-solved from (points, controls) alone.
+_RESOLVABLE = ("s",)
+_ENTRY_RE = re.compile(r"[A-Za-z0-9]{1,16}-[0-9a-f]{48}\.npy")
 
 
 def default_cache_dir() -> Path:
@@ -94,14 +118,19 @@ class WeightsCache:
         target = self.path(self.key(mesh_sha256, c, n_points, scheme))
         if not target.is_file():
             return None
+        if target.name not in self._owned():
+            return None  # not written by this cache: neither trusted nor removed
         try:
             W = _load_checked(target, (int(n_points), len(c)))
             _check_rows(W)
             if points is not None:
-                _check_reproduction(W, c, np.asarray(points, dtype=np.float64))
+                pts = np.asarray(points, dtype=np.float64)
+                _check_reproduction(W, c, pts)
+                if scheme in _RESOLVABLE:
+                    _check_resolved(W, c, pts)
         except (ValueError, OSError, EOFError) as exc:
             log.warning("dropping damaged weights cache %s: %s", target.name, exc)
-            _unlink(target)
+            self._remove(target)
             return None
         try:  # mark as recently used for the size limit
             os.utime(target)
@@ -122,22 +151,77 @@ class WeightsCache:
         target = self.path(self.key(mesh_sha256, c, W.shape[0], scheme))
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            with atomic_path(target) as tmp:
-                with open(tmp, "wb") as fh:
-                    np.save(fh, np.ascontiguousarray(W), allow_pickle=False)
+            with self._locked():
+                # Listed first: a crash between the two leaves a name without a file (harmless),
+                # never a file of ours the manifest does not name.
+                self._write_manifest(self._owned() | {target.name})
+                with atomic_path(target) as tmp:
+                    with open(tmp, "wb") as fh:
+                        np.save(fh, np.ascontiguousarray(W), allow_pickle=False)
         except OSError as exc:
             log.warning("weights cache not written (%s): %s", target, exc)
             return
         self._prune(keep=target)
 
     def clear(self) -> None:
-        """Remove every cached matrix."""
+        """Remove every matrix this cache wrote (nothing else in the folder)."""
         for p in self._entries():
-            _unlink(p)
+            self._remove(p)
+
+    # ---------------------------------------------------------------------------- manifest
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        """Serialise manifest updates between processes sharing the folder (POSIX)."""
+        try:
+            import fcntl
+        except ImportError:  # Windows: last writer wins; at worst a file is left unnamed
+            yield
+            return
+        with open(self.directory / LOCK_NAME, "a+b") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+
+    def _owned(self) -> set[str]:
+        """Names of the files this cache wrote (from its manifest; empty if none or unreadable)."""
+        try:
+            doc = json.loads((self.directory / MANIFEST_NAME).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return set()
+        if not isinstance(doc, dict) or doc.get("format") != MANIFEST_FORMAT:
+            return set()
+        files = doc.get("files")
+        if not isinstance(files, list):
+            return set()
+        return {f for f in files if isinstance(f, str) and _ENTRY_RE.fullmatch(f)}
+
+    def _write_manifest(self, names: set[str]) -> None:
+        from medideform.io.atomic import write_text_atomic
+
+        doc = {"format": MANIFEST_FORMAT, "version": 1,
+               "note": "files written by medideform's weights cache; only these are removed",
+               "files": sorted(names)}
+        write_text_atomic(self.directory / MANIFEST_NAME, json.dumps(doc, indent=1) + "\n")
+
+    def _remove(self, p: Path) -> None:
+        """Remove one of our files and its manifest entry."""
+        try:
+            with self._locked():
+                owned = self._owned()
+                if p.name not in owned:
+                    return
+                _unlink(p)
+                self._write_manifest(owned - {p.name})
+        except OSError as exc:
+            log.warning("weights cache entry %s not removed: %s", p.name, exc)
 
     def _entries(self) -> list[Path]:
+        owned = self._owned()
         try:
-            return [p for p in self.directory.iterdir() if p.suffix == _SUFFIX and p.is_file()]
+            return [p for p in self.directory.iterdir()
+                    if p.name in owned and p.is_file() and not p.is_symlink()]
         except OSError:
             return []
 
@@ -154,7 +238,7 @@ class WeightsCache:
             if total <= self.max_bytes:
                 break
             if p != keep:
-                _unlink(p)
+                self._remove(p)
                 total -= size
 
 
@@ -206,6 +290,26 @@ def _check_reproduction(W: NDArray, controls: NDArray, points: NDArray) -> None:
     if points.shape != (W.shape[0], 3):
         raise ValueError(f"points of shape {points.shape} for {W.shape[0]} rows")
     extent = float(np.linalg.norm(controls.max(axis=0) - controls.min(axis=0))) or 1.0
-    err = np.abs(W.astype(np.float64) @ controls - points).max(initial=0.0)
+    err = np.abs(np.asarray(W, dtype=np.float64) @ controls - points).max(initial=0.0)
     if err > REPRODUCTION_TOL[W.dtype] * extent:
         raise ValueError(f"weights do not reproduce the mesh (error {err:.3g} mm)")
+
+
+def _check_resolved(W: NDArray, controls: NDArray, points: NDArray) -> None:
+    """Solve ``RESOLVE_ROWS`` rows picked at random (unpredictably: a crafted file cannot know
+    which) again and compare them with the cached ones."""
+    from medideform.core import s_celestial_weights
+    from medideform.core.errors import MedideformError
+
+    n = W.shape[0]
+    if n == 0:
+        return
+    rng = np.random.default_rng(secrets.randbits(64))
+    rows = np.sort(rng.choice(n, size=min(RESOLVE_ROWS, n), replace=False))
+    try:
+        fresh = s_celestial_weights(points[rows], controls, warm_start=False)
+    except (MedideformError, ValueError) as exc:
+        raise ValueError(f"rows cannot be re-solved ({exc})") from None
+    err = float(np.abs(np.asarray(W[rows], dtype=np.float64) - fresh).max(initial=0.0))
+    if err > RESOLVE_TOL[W.dtype]:
+        raise ValueError(f"re-solved rows differ from the cached ones by {err:.3g}")

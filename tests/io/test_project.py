@@ -403,7 +403,7 @@ def test_size_limit_drops_oldest(tmp_path, weights):
         cache.put(f"{i:064x}", controls, W)
         f = cache.path(cache.key(f"{i:064x}", controls, len(pts)))
         os.utime(f, (1000 + i, 1000 + i))
-    remaining = sorted(p.name for p in tmp_path.iterdir())
+    remaining = sorted(p.name for p in tmp_path.glob("*.npy"))
     assert len(remaining) == 2
     assert cache.get(f"{3:064x}", controls, len(pts)) is not None
     assert cache.get(f"{0:064x}", controls, len(pts)) is None
@@ -416,3 +416,66 @@ def test_unwritable_cache_does_not_raise(tmp_path, weights):
     cache = WeightsCache(blocker / "sub")  # parent is a file: cannot be created
     cache.put("a" * 64, controls, W)
     assert cache.get("a" * 64, controls, len(pts)) is None
+
+
+def test_cache_removes_only_its_own_files(tmp_path, weights):
+    """Issue 9: ``--cache-dir d`` deleted a scan the user kept in d. The size limit and
+    clear() now remove only what the manifest names."""
+    pts, controls, W = weights
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.arange(10_000.0))  # bigger than the cache's limit on its own
+    lookalike = tmp_path / ("s-" + "0" * 48 + ".npy")  # our naming, not our file
+    np.save(lookalike, W)
+    before = {p.name: p.read_bytes() for p in (scan, lookalike)}
+    cache = WeightsCache(tmp_path, max_bytes=int(W.nbytes * 1.5))
+    for i in range(3):
+        cache.put(f"{i:064x}", controls, W)
+    cache.clear()
+    assert {p.name: p.read_bytes() for p in (scan, lookalike)} == before
+    assert not [p for p in tmp_path.glob("s-*.npy") if p != lookalike]
+    # a file the cache did not write is never served, even under the right name
+    sha = "ab" * 32
+    target = cache.path(cache.key(sha, controls, len(pts)))
+    np.save(target, W)
+    assert cache.get(sha, controls, len(pts), points=pts) is None
+    assert target.exists(), "not ours: left alone"
+
+
+def test_crafted_matrix_is_caught_by_resolving_rows(tmp_path, weights):
+    """Issue 9 case 9: a matrix whose rows are non-negative, sum to one and reproduce the
+    points, but are not the S-Celestial weights, is rejected on loading."""
+    import time
+
+    from scipy.optimize import linprog
+
+    pts, controls, W = weights
+    n = len(controls)
+    # Another convex combination for every point: the feasible vertex a linear programme
+    # finds (W @ controls = p, sum = 1, W >= 0) instead of the S-Celestial one.
+    crafted = np.empty_like(W)
+    A = np.vstack([controls.T, np.ones(n)])
+    for i, p in enumerate(pts):
+        res = linprog(np.arange(n, dtype=float), A_eq=A, b_eq=np.r_[p, 1.0], bounds=(0, None))
+        crafted[i] = res.x
+    crafted /= crafted.sum(axis=1, keepdims=True)
+    crafted = np.clip(crafted, 0, None)
+    crafted /= crafted.sum(axis=1, keepdims=True)
+    assert np.abs(crafted @ controls - pts).max() < 1e-10 * 4, "the crafted rows reproduce"
+    assert np.abs(crafted - W).max() > 1e-3, "and differ"
+    cache = WeightsCache(tmp_path)
+    sha = "cd" * 32
+    cache.put(sha, controls, crafted)  # passes every check that does not re-solve
+    f = cache.path(cache.key(sha, controls, len(pts)))
+    assert f.exists()
+    assert cache.get(sha, controls, len(pts), points=pts) is None
+    assert not f.exists()
+    # The genuine matrix passes, and the check's cost is printed (never asserted).
+    cache.put(sha, controls, W)
+    t0 = time.perf_counter()
+    assert cache.get(sha, controls, len(pts), points=pts) is not None
+    with_check = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    s_celestial_weights(pts, controls)
+    full = time.perf_counter() - t0
+    print(f"\ncache load with {16} re-solved rows: {1e3 * with_check:.1f} ms; "
+          f"full solve of {len(pts)} rows: {1e3 * full:.1f} ms")
