@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import Cancelled, ExportError
+from medideform.io.atomic import _TMP_RE as _TMP_NAME_RE
 from medideform.io.atomic import (
-    _TMP_RE as _TMP_NAME_RE,
     atomic_path,
     make_temp_dir,
     same_file,

@@ -263,3 +263,72 @@ def test_a_complete_export_replaces_the_old_series_and_keeps_other_files(work, t
     assert len(times) == 7 and (out / "README").read_text() == "mine"
     assert (out / "m.csv").read_text().count("\n") == 8
     assert not [p for p in tmp_path.rglob(f"{TMP_PREFIX}*")]
+
+
+# ------------------------------------------------------------------ malformed values (case 7)
+def _session_with(work: Path, folder: Path, edit) -> Path:
+    """A real session of the ball saved by the program, then edited as a user might."""
+    import json
+
+    from medideform.session import Session
+
+    s = Session(cache_dir=False)
+    s.open_mesh(work / "ball.vtp")
+    s.set_motion("breathing")
+    s.camera = {"position": [0.0, -120.0, 0.0], "focal_point": [0.0, 0.0, 0.0],
+                "view_up": [0.0, 0.0, 1.0], "view_angle": 30.0}
+    path = folder / "s.mdf.json"
+    s.save_session(path)
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc))
+    return path
+
+
+@pytest.mark.parametrize("case,edit,words", [
+    ("load_options is a string", lambda d: d["extra"].__setitem__("load_options", "fast"),
+     ["extra.load_options must be an object"]),
+    ("400-digit coordinate", lambda d: d["controls"]["points"][0].__setitem__(1, 10**400),
+     ["controls.points must be finite"]),
+    ("400-digit motion parameter", lambda d: d["motion"]["params"].__setitem__(
+        "amplitude", 10**400), None),
+])
+def test_malformed_session_values_are_one_line(work, tmp_path, case, edit, words):
+    path = _session_with(work, tmp_path, edit)
+    before = snapshot(tmp_path)
+    r = run(work, "weights", str(path))
+    if words is None:  # a bad parameter is reset to its default, with a warning
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+        assert "medideform: warning: motion parameters reset to defaults" in r.stderr
+    else:
+        one_line_error(r, *words)
+    assert snapshot(tmp_path) == before
+
+
+def test_camera_view_angle_wide_is_ignored_with_a_warning(work, tmp_path):
+    path = _session_with(work, tmp_path,
+                         lambda d: d["camera"].__setitem__("view_angle", "wide"))
+    r = run(work, "animate", str(path), "--frames", "2", "--video", str(tmp_path / "v.mp4"),
+            "--size", "64x48")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert ("medideform: warning: the stored camera is ignored: view_angle 'wide' is not a "
+            "number of degrees") in r.stderr
+    assert (tmp_path / "v.mp4").stat().st_size > 0
+
+
+@pytest.mark.parametrize("markup,words", [
+    ('{"markups":[{"type":"Fiducial","coordinateUnits":[],'
+     '"controlPoints":[{"position":[1,2,3]}]}]}', ["coordinateUnits [] not supported"]),
+    ('{"markups":[{"type":"Fiducial","controlPoints":[{"position":[1,2,' + "9" * 400 + ']}]}]}',
+     ["control point 1 has a coordinate too large"]),
+    ('{"markups":[{"type":"Fiducial","coordinateUnits":{"a":1},'
+     '"controlPoints":[{"position":[1,2,3]}]}]}', ["coordinateUnits", "not supported"]),
+])
+def test_malformed_markups_values_are_one_line(work, tmp_path, markup, words):
+    f = tmp_path / "c.mrk.json"
+    f.write_text(markup)
+    before = snapshot(tmp_path)
+    one_line_error(run(work, "weights", str(work / "ball.vtp"), "--controls", str(f)), *words)
+    one_line_error(run(work, "animate", str(work / "ball.vtp"), "--motion", "breathing",
+                       "--controls", str(f), "--metrics", str(tmp_path / "m.csv")), *words)
+    assert snapshot(tmp_path) == before

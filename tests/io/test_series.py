@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -175,3 +176,72 @@ def test_write_pvd_relative_paths(tmp_path):
                                                                   ("sub/b.vtp", "0.25")]
     with pytest.raises(ExportError):
         write_pvd(tmp_path / "d.pvd", files, [0.0])
+
+
+def _series(directory, n, scale=1.0, fmt="vtp"):
+    from medideform.io.series import write_frame_series
+
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    faces = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
+    frames = [pts * (scale + 0.1 * k) for k in range(n)]
+    return write_frame_series(directory, frames, faces, [0.1 * k for k in range(n)], fmt=fmt)
+
+
+def test_reexport_replaces_the_whole_old_series_and_keeps_everything_else(tmp_path):
+    out = tmp_path / "s"
+    _series(out, 12)
+    (out / "notes.txt").write_text("mine")
+    (out / "sub").mkdir()
+    (out / "sub" / "a.txt").write_text("mine too")
+    (out / "link").symlink_to("notes.txt")
+    (out / "frame_0003.stl").write_text("an older stl series frame")
+    _series(out, 3, scale=2.0)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["frame.pvd", "frame_0000.vtp", "frame_0001.vtp", "frame_0002.vtp",
+                     "link", "notes.txt", "sub"]
+    assert (out / "sub" / "a.txt").read_text() == "mine too"
+    assert os.readlink(out / "link") == "notes.txt"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".medideform-tmp-")]
+
+
+def test_commit_without_folder_exchange_and_recovery_after_a_kill(tmp_path, monkeypatch):
+    """Where folders cannot be swapped in one step the old one is renamed aside first; a
+    run killed between the two renames leaves it aside, and the next run puts it back."""
+    from medideform.io import series
+    from medideform.io.atomic import make_temp_dir, sweep_stale
+
+    out = tmp_path / "s"
+    _series(out, 5)
+    (out / "notes.txt").write_text("mine")
+    monkeypatch.setattr(series, "_exchange", lambda a, b: False)
+    _series(out, 2, scale=3.0)
+    assert sorted(p.name for p in out.iterdir()) == ["frame.pvd", "frame_0000.vtp",
+                                                     "frame_0001.vtp", "notes.txt"]
+    # The state a kill between the two renames leaves: the folder aside, a complete stage.
+    stage = make_temp_dir(tmp_path, "s" + series.STAGE_SUFFIX)
+    aside = tmp_path / (stage.name[: -len(series.STAGE_SUFFIX)] + series.OLD_SUFFIX)
+    os.rename(out, aside)
+    dead = stage.name.split("-")[2]
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    for d in (stage, aside):  # as if made by that (now dead) process, long ago
+        renamed = d.with_name(d.name.replace(f"-tmp-{dead}-", f"-tmp-{p.pid}-", 1))
+        os.rename(d, renamed)
+        os.utime(renamed, (1e9, 1e9))
+    sweep_stale(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
+    assert sorted(q.name for q in out.iterdir()) == ["frame.pvd", "frame_0000.vtp",
+                                                     "frame_0001.vtp", "notes.txt"]
+
+
+def test_input_inside_the_series_is_refused(tmp_path):
+    from medideform.io.series import write_frame_series
+
+    out = tmp_path / "s"
+    files = _series(out, 3)
+    pts = np.eye(3)
+    with pytest.raises(ExportError, match="is an input file and part of the series"):
+        write_frame_series(out, [pts], [[0, 1, 2]], [0.0], protect=[files[0]])
