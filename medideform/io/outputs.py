@@ -216,6 +216,13 @@ class OutputPlan:
             raise ExportError(f"{out.flag} {p}: is a folder; give a file name")
         if out.kind == "series" and p.exists() and not p.is_dir():
             raise ExportError(f"{out.flag} {p}: exists and is not a folder")
+        if out.kind == "series":
+            from medideform.io.series import check_series_folder
+
+            try:
+                check_series_folder(_resolved(p))
+            except ExportError as exc:
+                raise ExportError(f"{out.flag} {exc}") from None
         anc = _existing_ancestor(_resolved(p).parent)
         if not anc.is_dir():
             raise ExportError(f"{out.flag} {p}: {anc} is a file, not a folder")

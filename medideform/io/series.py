@@ -221,9 +221,11 @@ def write_frame_series(
     if total == 0:
         raise ExportError("no frames to export")
     tri = _check_faces(faces)
-    directory = Path(os.path.abspath(directory))
+    # The real folder: a symlink to it must not be swapped for a folder of its own.
+    directory = Path(os.path.realpath(os.path.abspath(directory)))
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
+    check_series_folder(directory)
     names = [frame_name(prefix, i, total, fmt) for i in range(total)]
     pvd_name = pvd_path(directory, prefix).name if fmt == "vtp" else None
     for p in protect:
@@ -300,6 +302,18 @@ OLD_SUFFIX = ".old"
 def is_series_name(name: str, prefix: str = "frame") -> bool:
     """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl``, ``prefix.pvd``."""
     return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd)", name) is not None
+
+
+def check_series_folder(directory: Path) -> None:
+    """Refuse a series folder that is a mount point: the staging folder beside it would be on
+    another file system, so the two could not be swapped."""
+    try:
+        mount = directory.is_dir() and os.stat(directory).st_dev != os.stat(directory.parent).st_dev
+    except OSError:
+        return
+    if mount:
+        raise ExportError(f"{directory}: is a mount point, so the series cannot replace "
+                          "its old one in one step; export into a folder inside it")
 
 
 def _make_dirs(folder: Path) -> list[Path]:

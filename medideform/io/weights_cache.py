@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core.constants import COINCIDENT_TOL
 from medideform.io.atomic import atomic_path
 
 log = logging.getLogger(__name__)
@@ -46,11 +47,12 @@ _SUFFIX = ".npy"
 MANIFEST_NAME = ".medideform-weights-cache.json"
 LOCK_NAME = ".medideform-weights-cache.lock"
 MANIFEST_FORMAT = "medideform-weights-cache"
-#: Rows re-solved on every load that has the points (see the module's docstring).
-RESOLVE_ROWS = 16
-#: |cached - re-solved| allowed per weight, per stored dtype (the solve is unique; warm and
-#: cold starts agree to ~1e-12).
-RESOLVE_TOL = {np.dtype(np.float64): 1e-8, np.dtype(np.float32): 1e-5}
+#: Rows re-solved on every load that has the points (all of them for smaller meshes; see
+#: the module's docstring and :func:`_check_resolved`).
+RESOLVE_ROWS = 4096
+#: Relative residual of a re-solved row allowed, per stored dtype (measured: 1e-15 for
+#: float64 rows, 4e-8 for float32; a row off by delta leaves about 2 delta).
+RESOLVE_TOL = {np.dtype(np.float64): 1e-9, np.dtype(np.float32): 1e-5}
 #: Schemes whose rows can be re-solved from (points, controls) alone.
 _RESOLVABLE = ("s",)
 _ENTRY_RE = re.compile(r"[A-Za-z0-9]{1,16}-[0-9a-f]{48}\.npy")
@@ -296,20 +298,55 @@ def _check_reproduction(W: NDArray, controls: NDArray, points: NDArray) -> None:
 
 
 def _check_resolved(W: NDArray, controls: NDArray, points: NDArray) -> None:
-    """Solve ``RESOLVE_ROWS`` rows picked at random (unpredictably: a crafted file cannot know
-    which) again and compare them with the cached ones."""
-    from medideform.core import s_celestial_weights
-    from medideform.core.errors import MedideformError
+    """Re-solve ``RESOLVE_ROWS`` rows picked at random (unpredictably: a crafted file cannot
+    know which) and compare them with the cached ones.
 
-    n = W.shape[0]
-    if n == 0:
+    An S-Celestial row is ``w_i = t_i^2 / d_i`` (normalised), where ``d_i = |v_i - p|``,
+    ``q_i = (v_i - p) / d_i`` and ``t_i`` is the positive root of
+    ``t^2 - 2 t (q_i . z) - rho = 0`` for one ``z`` in the unit ball and ``rho = 1 - |z|^2 > 0``
+    (paper section 5; ``medideform.core._kernels``); the root is unique and ``W @ controls = p``
+    is checked separately. So with ``u_i = sqrt(w_i d_i)`` (proportional to ``t_i``) the
+    row's solution ``x = z / a, r = rho / a^2`` satisfies the linear equations
+    ``2 u_i q_i . x + r = u_i^2`` exactly: it is re-solved here in closed form, by least
+    squares over the n controls (numpy only, no solver start-up), and the row is accepted only
+    when every equation holds to ``RESOLVE_TOL`` (relative) with ``r > 0``. A row moved by
+    ``delta`` from the true one leaves a residual of about ``2 delta``.
+    """
+    n_rows, n = W.shape
+    if n_rows == 0:
         return
     rng = np.random.default_rng(secrets.randbits(64))
-    rows = np.sort(rng.choice(n, size=min(RESOLVE_ROWS, n), replace=False))
-    try:
-        fresh = s_celestial_weights(points[rows], controls, warm_start=False)
-    except (MedideformError, ValueError) as exc:
-        raise ValueError(f"rows cannot be re-solved ({exc})") from None
-    err = float(np.abs(np.asarray(W[rows], dtype=np.float64) - fresh).max(initial=0.0))
-    if err > RESOLVE_TOL[W.dtype]:
-        raise ValueError(f"re-solved rows differ from the cached ones by {err:.3g}")
+    rows = np.sort(rng.choice(n_rows, size=min(RESOLVE_ROWS, n_rows), replace=False))
+    w = np.asarray(W[rows], dtype=np.float64)
+    D = controls[None, :, :] - points[rows][:, None, :]
+    d = np.sqrt(np.einsum("kni,kni->kn", D, D))
+    extent = float(np.linalg.norm(controls.max(axis=0) - controls.min(axis=0))) or 1.0
+    on_control = d.min(axis=1) <= COINCIDENT_TOL * extent
+    if on_control.any():  # a point on a control has that control's unit row
+        k = d[on_control].argmin(axis=1)
+        unit = np.zeros((int(on_control.sum()), n))
+        unit[np.arange(len(k)), k] = 1.0
+        if np.abs(w[on_control] - unit).max() > RESOLVE_TOL[W.dtype]:
+            raise ValueError("a point on a control point does not have its unit row")
+        w, D, d = w[~on_control], D[~on_control], d[~on_control]
+        if len(w) == 0:
+            return
+    u = np.sqrt(w * d)
+    A = np.empty((len(w), n, 4))
+    A[:, :, :3] = (2.0 * u / d)[:, :, None] * D
+    A[:, :, 3] = 1.0
+    b = u * u
+    M = np.einsum("kni,knj->kij", A, A)
+    with np.errstate(all="ignore"):
+        try:
+            x = np.linalg.solve(M, np.einsum("kni,kn->ki", A, b)[:, :, None])[:, :, 0]
+            # One step of refinement: the normal equations square the condition number.
+            res = b - np.einsum("kni,ki->kn", A, x)
+            x += np.linalg.solve(M, np.einsum("kni,kn->ki", A, res)[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            raise ValueError("rows are not S-Celestial rows (degenerate)") from None
+        err = np.abs(np.einsum("kni,ki->kn", A, x) - b).max(axis=1) / b.max(axis=1)
+    worst = float(np.nanmax(err, initial=0.0)) if np.isfinite(err).all() else np.inf
+    if worst > RESOLVE_TOL[W.dtype] or not (x[:, 3] > 0).all():
+        raise ValueError(f"re-solved rows differ from the cached ones (relative residual "
+                         f"{worst:.3g})")

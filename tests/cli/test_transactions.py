@@ -148,16 +148,17 @@ def test_read_only_folder_is_refused_before_any_output(work, tmp_path):
 
 
 def test_full_folder_is_refused_with_the_estimate(work, tmp_path):
-    """A folder on a 256 kB file system: refused up front with what the output needs."""
+    """A folder on a 64 kB file system: refused up front with what the output needs."""
     full = tmp_path / "full"
     full.mkdir()
-    mount = f"mount -t tmpfs -o size=256k tmpfs '{full}'"
+    mount = f"mount -t tmpfs -o size=64k tmpfs '{full}'"
     mesh = str(work / "ball.vtp")
     for args, flag in [
         (["animate", mesh, "--motion", "breathing", "--frames", "400",
           "--export-dir", str(full / "frames")], "--export-dir"),
         (["animate", mesh, "--motion", "breathing", "--frames", "2000", "--size", "640x480",
           "--video", str(full / "v.mp4")], "--video"),
+        (["weights", mesh, "--out", str(full / "w.npy")], "--out"),
     ]:
         line = one_line_error(_ns_run(work, mount, full, *args), flag, "need about", "free")
         print(line)
@@ -332,3 +333,14 @@ def test_malformed_markups_values_are_one_line(work, tmp_path, markup, words):
     one_line_error(run(work, "animate", str(work / "ball.vtp"), "--motion", "breathing",
                        "--controls", str(f), "--metrics", str(tmp_path / "m.csv")), *words)
     assert snapshot(tmp_path) == before
+
+
+def test_mount_point_as_series_folder_is_refused_up_front(work, tmp_path):
+    """Its staging folder would be on another file system: no one-step swap is possible."""
+    mnt = tmp_path / "usb"
+    mnt.mkdir()
+    r = _ns_run(work, f"mount -t tmpfs tmpfs '{mnt}'", mnt, "animate", str(work / "ball.vtp"),
+                "--motion", "breathing", "--frames", "3", "--export-dir", str(mnt),
+                "--metrics", str(tmp_path / "m.csv"))
+    one_line_error(r, "--export-dir", "mount point")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["usb"]

@@ -469,7 +469,12 @@ def test_crafted_matrix_is_caught_by_resolving_rows(tmp_path, weights):
     assert f.exists()
     assert cache.get(sha, controls, len(pts), points=pts) is None
     assert not f.exists()
-    # The genuine matrix passes, and the check's cost is printed (never asserted).
+    # A slightly perturbed matrix (1e-6 toward the crafted rows) is caught too; the genuine
+    # one and its float32 copy pass, and the check's cost is printed (never asserted).
+    cache.put(sha, controls, (1 - 1e-6) * W + 1e-6 * crafted)
+    assert cache.get(sha, controls, len(pts), points=pts) is None
+    cache.put(sha, controls, W.astype(np.float32))
+    assert cache.get(sha, controls, len(pts), points=pts) is not None
     cache.put(sha, controls, W)
     t0 = time.perf_counter()
     assert cache.get(sha, controls, len(pts), points=pts) is not None
@@ -477,5 +482,5 @@ def test_crafted_matrix_is_caught_by_resolving_rows(tmp_path, weights):
     t0 = time.perf_counter()
     s_celestial_weights(pts, controls)
     full = time.perf_counter() - t0
-    print(f"\ncache load with {16} re-solved rows: {1e3 * with_check:.1f} ms; "
+    print(f"\ncache load re-solving all {len(pts)} rows: {1e3 * with_check:.1f} ms; "
           f"full solve of {len(pts)} rows: {1e3 * full:.1f} ms")

@@ -245,3 +245,14 @@ def test_input_inside_the_series_is_refused(tmp_path):
     pts = np.eye(3)
     with pytest.raises(ExportError, match="is an input file and part of the series"):
         write_frame_series(out, [pts], [[0, 1, 2]], [0.0], protect=[files[0]])
+
+
+def test_a_symlinked_series_folder_is_written_through_the_link(tmp_path):
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "link").symlink_to("real")
+    _series(tmp_path / "link", 4)
+    _series(tmp_path / "link", 2)
+    assert (tmp_path / "link").is_symlink()
+    assert sorted(p.name for p in real.iterdir()) == ["frame.pvd", "frame_0000.vtp",
+                                                      "frame_0001.vtp"]

@@ -131,16 +131,27 @@ def test_weights_come_from_the_cache(tmp_path, ball_path, inside_point):
     first.add_control(inside_point(first))
     w_s = first.compute_weights()
     assert list(cache.glob("*.npy"))
-    # Put different but valid weights (T-Celestial) under the same key: a second session with
-    # the same mesh and controls must return them, which proves it read the cache.
+    # The same weights stored as float32 under the key: a second session with the same mesh
+    # and controls returns exactly those rounded values, which proves it read the cache.
+    job = first.weights_job()
+    w32 = w_s.astype(np.float32)
+    assert np.abs(w32.astype(np.float64) - w_s).max() > 0
+    job.cache.put(job.mesh_key, job.controls, w32, scheme="s")
+
+    def reopened() -> np.ndarray:
+        s = Session(cache_dir=cache)
+        s.open_mesh(ball_path)
+        s.add_control(inside_point(s))
+        return s.compute_weights()
+
+    np.testing.assert_array_equal(reopened(), w32.astype(np.float64))
+    # Valid-looking weights of another scheme (T-Celestial: rows non-negative, summing to
+    # one, reproducing the mesh) under the same key are caught by re-solving rows, and
+    # recomputed (issue 9: a crafted matrix must not be used silently).
     w_t = t_celestial_weights(first.rest_points, first.controls.points)
     assert np.abs(w_t - w_s).max() > 1e-4
-    job = first.weights_job()
     job.cache.put(job.mesh_key, job.controls, w_t, scheme="s")
-    second = Session(cache_dir=cache)
-    second.open_mesh(ball_path)
-    second.add_control(inside_point(second))
-    np.testing.assert_allclose(second.compute_weights(), w_t, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(reopened(), w_s, rtol=0, atol=1e-9)
 
 
 def test_cancelled_weights_install_nothing(session, inside_point):
