@@ -292,5 +292,5 @@ class OutputPlan:
                 continue
             if need > free:
                 raise ExportError(f"{' + '.join(flags)}: need about {_human(need)} but only "
-                                  f"{_human(free)} is free in {where}; free some space, "
-                                  "write elsewhere or export fewer frames")
+                                  f"{_human(free)} is free in {where}; free some space or "
+                                  "write elsewhere")
