@@ -110,6 +110,12 @@ def run_convert(args: argparse.Namespace) -> int:
     mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout, unit=args.unit)
     print_unit_notice(mesh.report, mesh.path.name)
     frame = resolve_export(mesh.frame, args.export_unit, args.export_space)
+    from medideform.io.outputs import OutputPlan, mesh_bytes
+
+    plan = OutputPlan()  # folder writable, room on the disk: one line before writing
+    plan.input("the input mesh", Path(args.input))
+    plan.output("OUTPUT", out, bytes=mesh_bytes(len(mesh.points), len(mesh.faces)))
+    plan.check()
     write_mesh(out, mesh.points, mesh.faces, protect=(args.input,), frame=frame)
     r = mesh.report
     print(f"wrote {out} ({r.vertices:,} vertices, {r.faces:,} triangles, {frame.space} {frame.unit})")
