@@ -161,23 +161,24 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
         for _ in frames():
             pass
     else:
-        from medideform.io.series import pvd_path, write_frame_series
+        from medideform.io.series import series_index_path, write_frame_series
 
         created = not series.directory.exists()
         t0 = time.perf_counter()
         try:
             files = list(write_frame_series(series.directory, frames(), session.faces, times,
                                             fmt=series.fmt, prefix=series.prefix,
-                                            protect=tuple(series.protect)))
+                                            protect=tuple(series.protect),
+                                            rest=session.rest_points))
         except BaseException:
             if created:
                 _remove_empty_tree(series.directory)
             raise
         finally:
             tm.seconds["export"] += time.perf_counter() - t0 - inner[0]
-        pvd = pvd_path(series.directory, series.prefix)
-        if series.fmt == "vtp" and pvd.is_file():
-            files.append(pvd)
+        index = series_index_path(series.directory, series.prefix, series.fmt)
+        if index.is_file():
+            files.append(index)
     ejection = None
     if metrics and session.requested_ejection_fraction() is not None:
         with tm.measure("metrics"):

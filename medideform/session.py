@@ -980,15 +980,29 @@ class Session:
         self._emit_history()
         return warnings
 
-    def import_controls(self, path: str | Path) -> None:
-        """Replace the controls with those of a .mrk.json file (one undo step)."""
+    def import_controls(self, path: str | Path, *,
+                        markups_index: int | None = None) -> list[str]:
+        """Replace the controls with those of a control-point file (one undo step).
+
+        Parameters
+        ----------
+        path : .mrk.json, .fcsv or .csv
+        markups_index : which markups list of a .mrk.json holding several (0-based).
+
+        Returns
+        -------
+        list of str
+            Notes for the user (e.g. points Slicer marks as missing, skipped).
+        """
         from medideform.io.controls import read_controls
 
-        cp = read_controls(path)
+        notes: list[str] = []
+        cp = read_controls(path, markups_index=markups_index, notes=notes)
         if not np.any(cp.is_hull):
             # A file of free points only (e.g. landmarks from Slicer): wrap it in our hull.
             cp = cp.with_hull(hull_points(self.rest_points))
         self.set_controls(cp)
+        return notes
 
     def export_controls(self, path: str | Path) -> None:
         """Write the controls as .mrk.json (LPS)."""
@@ -1025,7 +1039,8 @@ class Session:
         frames = (self.deformed_points(t=t) for t in times)
         try:
             written = write_frame_series(directory, frames, self._faces, times, fmt=fmt,
-                                         progress=progress, protect=self._protected())
+                                         progress=progress, protect=self._protected(),
+                                         rest=self._rest)
         except OSError as exc:
             raise ExportError(f"could not write the frame series to {directory}: {exc}") from exc
         return [Path(p) for p in (written or [])]

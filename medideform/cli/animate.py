@@ -18,6 +18,8 @@ from medideform.errors import MedideformError
 
 #: Default frame size of a video.
 DEFAULT_SIZE = (1280, 720)
+#: Video frame rate when neither --fps nor --frames is given.
+DEFAULT_FPS = 30.0
 #: Highest frame rate a video accepts.
 MAX_FPS = 240
 #: Width of the text progress bar.
@@ -26,6 +28,14 @@ BAR_WIDTH = 30
 LOG_INTERVAL_S = 2.0
 
 SESSION_SUFFIX = ".mdf.json"
+#: Which built-in motions start at rest (checked against the plugins by the tests).
+STARTS_AT_REST = ("breathing", "heartbeat", "keyframes")
+REST_POSE_NOTE = (
+    "Frame 0 is the rest pose for breathing (end-expiration), heartbeat (end-diastole) and "
+    "keyframes (the keyframe at t = 0); not for stomach, whose peristaltic waves are already "
+    "travelling at t = 0 (no frame of its cycle is the rest pose).")
+#: Playback speeds --speed accepts (motion seconds per video second).
+SPEED_RANGE = (0.01, 100.0)
 
 
 def register(subparsers) -> None:
@@ -33,8 +43,12 @@ def register(subparsers) -> None:
         "animate",
         help="animate a mesh with a motion: video, frame series, metrics",
         description=(
-            "Animate MESH (or a .mdf.json session) with a cyclic motion. Frame 0 is the rest "
-            "pose; frames span the cycles uniformly so the result loops seamlessly."),
+            "Animate MESH (or a .mdf.json session) with a cyclic motion. Frames span the "
+            "cycles uniformly, so the result loops seamlessly, and frame 0 is t = 0. "
+            f"{REST_POSE_NOTE} "
+            "A video lasts cycles x period / speed seconds whatever --frames says: --frames "
+            "sets the samples and the frame rate follows; without --frames, --fps sets the "
+            "frame rate and the samples follow. The burned-in time is the motion's time."),
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file, or a .mdf.json session")
     p.add_argument("--motion", help="motion name (see `medideform motions`); "
@@ -44,14 +58,30 @@ def register(subparsers) -> None:
                         "suggested controls; the default for a mesh)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="set a motion parameter (repeatable)")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--fps", type=float, default=None,
+                   help=f"video frames per second when --frames is absent (default "
+                        f"{DEFAULT_FPS:g}; adjusted slightly so the video lasts exactly "
+                        "cycles x period / speed)")
     p.add_argument("--cycles", type=float, default=1.0, help="motion cycles (default 1)")
     p.add_argument("--frames", type=int, default=None,
-                   help="exact number of frames over the cycles (default: cycles x period x fps)")
+                   help="exact number of frames over the cycles; the video's frame rate "
+                        "follows (default: cycles x period / speed x fps)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="playback speed: 1 = real time (default), 0.5 = slow motion, "
+                        "2 = twice as fast")
     p.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a video")
     p.add_argument("--export-dir", metavar="DIR", help="write one mesh per frame here")
     p.add_argument("--format", default="vtp", help="frame series format: vtp (+ .pvd) or stl")
     p.add_argument("--metrics", metavar="OUT.csv", help="write per-frame metrics as CSV")
+    p.add_argument("--controls-out", metavar="OUT.mrk.json",
+                   help="save the control points used (auto ones included) as 3D Slicer "
+                        "markups (LPS mm; .fcsv and .csv also work)")
+    p.add_argument("--trajectory-out", metavar="OUT.csv",
+                   help="write every control point's position per frame as CSV: "
+                        "time_s,label,x_mm,y_mm,z_mm (LPS)")
+    p.add_argument("--markups-index", type=int, default=None, metavar="N",
+                   help="which markups list (0-based) of a --controls .mrk.json file "
+                        "holding several")
     p.add_argument("--size", default=None, metavar="WxH",
                    help=f"video frame size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
     p.add_argument("--camera", default=None,
@@ -108,6 +138,8 @@ class Plan:
     fmt: str
     metrics: Path | None
     size: tuple[int, int]
+    controls_out: Path | None = None
+    trajectory_out: Path | None = None
 
 
 def check_outputs(args, input_paths: list[Path]) -> Plan:
@@ -118,8 +150,14 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
     from medideform.render.scene import CAMERA_PRESETS
 
     size = parse_size(args.size)
-    if not args.fps > 0 or args.fps > MAX_FPS:
+    if args.fps is not None and (not args.fps > 0 or args.fps > MAX_FPS):
         raise MedideformError(f"--fps {args.fps:g}: give a number of frames per second in (0, {MAX_FPS}]")
+    if args.fps is not None and args.frames is not None:
+        raise MedideformError("--fps and --frames: give one; with --frames the frame rate "
+                              "follows (frames / (cycles x period / speed))")
+    if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
+        raise MedideformError(f"--speed {args.speed:g}: give a playback speed from "
+                              f"{SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g} (1 = real time)")
     if not args.cycles > 0 or args.cycles > 1000:
         raise MedideformError(f"--cycles {args.cycles:g}: give a positive number of cycles (at most 1000)")
     if args.frames is not None and not 1 <= args.frames <= 100000:
@@ -142,11 +180,59 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
     if video is not None:
         from medideform.io.video import MAX_GIF_FPS, check_video_backend
 
-        if video.suffix.lower() == ".gif" and args.fps > MAX_GIF_FPS:
+        if video.suffix.lower() == ".gif" and args.fps is not None and args.fps > MAX_GIF_FPS:
             raise MedideformError(f"--fps {args.fps:g}: a GIF plays at most {MAX_GIF_FPS} "
                                   "frames per second; lower --fps or record an .mp4")
         check_video_backend(video.suffix.lower().lstrip("."))
-    return Plan(video=video, export_dir=export_dir, fmt=fmt, metrics=metrics, size=size)
+    controls_out, trajectory_out = check_point_outputs(args, input_paths,
+                                                       [p for p in (video, metrics) if p])
+    return Plan(video=video, export_dir=export_dir, fmt=fmt, metrics=metrics, size=size,
+                controls_out=controls_out, trajectory_out=trajectory_out)
+
+
+def check_point_outputs(args, input_paths: list[Path],
+                        others: list[Path]) -> tuple[Path | None, Path | None]:
+    """Validate --controls-out and --trajectory-out (and --markups-index) before any writing."""
+    from medideform.io.atomic import same_file
+    from medideform.io.controls import _kind
+
+    if args.markups_index is not None and (args.controls in (None, "auto", "keep")
+                                           or _kind(Path(args.controls)) != "json"):
+        raise MedideformError("--markups-index picks a list of a --controls FILE.mrk.json; "
+                              "give that file too")
+    outs: list[tuple[str, Path]] = []
+    if args.controls_out:
+        path = Path(args.controls_out)
+        try:
+            _kind(path)
+        except MedideformError:
+            raise MedideformError(f"--controls-out {path}: use a .mrk.json (or .fcsv, .csv) "
+                                  "file name") from None
+        outs.append(("--controls-out", path))
+    if args.trajectory_out:
+        path = Path(args.trajectory_out)
+        if path.suffix.lower() != ".csv":
+            raise MedideformError(f"--trajectory-out {path}: use a .csv file name")
+        outs.append(("--trajectory-out", path))
+    for k, (flag, path) in enumerate(outs):
+        if path.is_dir():
+            raise MedideformError(f"{flag} {path}: is a folder; give a file name")
+        if any(same_file(path, p) for p in input_paths):
+            raise MedideformError(f"{flag} {path}: is an input file; choose another name")
+        if any(same_file(path, p) for p in [*others, *(q for _, q in outs[:k])]):
+            raise MedideformError(f"{flag} {path}: another output has this name; "
+                                  "choose another")
+    found = dict(outs)
+    return found.get("--controls-out"), found.get("--trajectory-out")
+
+
+def plan_clock(args, session, plan: Plan):
+    """Samples and frame rate so the video lasts cycles x period / speed (checked, one line)."""
+    from medideform.io.video import video_clock
+
+    fmt = plan.video.suffix.lower().lstrip(".") if plan.video is not None else "mp4"
+    return video_clock(session.period, args.cycles, fps=args.fps, frames=args.frames,
+                       speed=args.speed, fmt=fmt, default_fps=DEFAULT_FPS)
 
 
 # ---------------------------------------------------------------------------- progress
@@ -224,7 +310,25 @@ def _apply_controls(session, args, from_session: bool) -> None:
     if choice == "auto":
         session.use_suggested_controls()
     elif choice != "keep":
-        session.import_controls(choice)
+        for note in session.import_controls(choice, markups_index=args.markups_index):
+            print(f"medideform: warning: {note}", file=sys.stderr)
+
+
+def _write_point_outputs(session, plan: Plan, times) -> list[Path]:
+    """The controls used (--controls-out) and their positions per frame (--trajectory-out)."""
+    import numpy as np
+
+    from medideform.io.controls import write_controls, write_trajectory_csv
+
+    written = []
+    if plan.controls_out is not None:
+        write_controls(plan.controls_out, session.controls)
+        written.append(plan.controls_out)
+    if plan.trajectory_out is not None:
+        positions = np.stack([session.controls_at(float(t)) for t in times])
+        write_trajectory_csv(plan.trajectory_out, times, session.controls.labels, positions)
+        written.append(plan.trajectory_out)
+    return written
 
 
 def _fmt_ef(v: float | None) -> str:
@@ -243,9 +347,12 @@ def run(args: argparse.Namespace) -> int:
         inputs = _open(session, args)
         from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
         _apply_motion(session, args)
+        if args.controls not in (None, "auto", "keep"):
+            inputs.append(Path(args.controls))  # never written over
         plan = check_outputs(args, [p for p in inputs if p is not None])
+        clock = plan_clock(args, session, plan)
         _apply_controls(session, args, from_session)
-        times = session.frame_times(fps=args.fps, cycles=args.cycles, frames=args.frames)
+        times = clock.frame_times()
 
     progress = ProgressReporter(args.progress_lines)
     progress.phase("weights")
@@ -275,12 +382,14 @@ def run(args: argparse.Namespace) -> int:
             opts = SceneOptions(size=plan.size, heatmap=args.heatmap, ghost=args.ghost,
                                 show_hull=args.show_hull, camera=camera,
                                 parallel=args.parallel,
-                                multi_samples=4 if args.antialias else 0)
+                                multi_samples=4 if args.antialias else 0,
+                                speed=clock.speed)
             with tm.measure("setup"):
                 scene = prepare_scene(session, opts, times)
             render = scene_renderer(scene)
-            writer_cm = VideoWriter(plan.video, args.fps, plan.size,
-                                    protect=tuple(p for p in inputs if p is not None))
+            writer_cm = VideoWriter(plan.video, clock.fps, plan.size,
+                                    protect=tuple(p for p in inputs if p is not None),
+                                    frames=clock.frames)
             writer = writer_cm.__enter__()
             encode = writer.append
         if plan.export_dir is not None:
@@ -303,6 +412,7 @@ def run(args: argparse.Namespace) -> int:
             write_metrics_csv(plan.metrics, result.rows, result.ejection,
                               protect=[p for p in inputs if p is not None])
             written.append(plan.metrics)
+        written += _write_point_outputs(session, plan, result.times)
     except BaseException as exc:
         progress.end()
         if writer_cm is not None:
@@ -313,17 +423,18 @@ def run(args: argparse.Namespace) -> int:
         if scene is not None:
             scene.close()
 
-    _summary(session, args, result, written, time.perf_counter() - t_start)
+    _summary(session, args, result, written, time.perf_counter() - t_start, clock)
     return 0
 
 
-def _summary(session, args, result, written: list[Path], wall: float) -> None:
+def _summary(session, args, result, written: list[Path], wall: float, clock) -> None:
     out = sys.stdout if not args.progress_lines else sys.stderr
     n = result.frames
     motion = session.motion.name if session.motion else "none"
-    print(f"animated {n} frames of {motion} at {args.fps:g} fps "
-          f"({result.times[-1] + (result.times[1] - result.times[0] if n > 1 else 0):.3g} s, "
-          f"{len(session.controls.labels)} controls, {len(session.rest_points)} vertices)",
+    speed = "" if clock.speed == 1 else f" at {clock.speed:g}x speed"
+    print(f"animated {n} frames of {motion} over {clock.motion_s:.4g} s of motion "
+          f"({len(session.controls.labels)} controls, {len(session.rest_points)} vertices); "
+          f"video {clock.duration_s:.4g} s at {float(clock.fps):.4g} fps{speed}",
           file=out)
     if result.ejection is not None:
         produced, requested = result.ejection

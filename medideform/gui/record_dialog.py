@@ -23,6 +23,9 @@ log = logging.getLogger("medideform.gui")
 DEFAULT_SIZE = (1280, 720)
 DEFAULT_FPS = 30
 DEFAULT_CYCLES = 2.0
+#: Playback speed: 1 = real time (the video lasts cycles x period).
+DEFAULT_SPEED = 1.0
+SPEED_RANGE = (0.1, 10.0)
 #: Frame sides are multiples of this (H.264 macroblocks; imageio would resize otherwise).
 SIZE_STEP = 16
 MAX_SIDE = 4096
@@ -44,13 +47,17 @@ class RecordJob(QtCore.QObject):
     phaseChanged = QtCore.pyqtSignal(str)
 
     def __init__(self, session_file: Path, out: Path, *, fps: int, cycles: float,
-                 size: tuple[int, int], options: list[str] | None = None,
+                 size: tuple[int, int], speed: float = DEFAULT_SPEED,
+                 options: list[str] | None = None,
                  parent: QtCore.QObject | None = None) -> None:
         super().__init__(parent)
         self.out = Path(out)
         self.session_file = Path(session_file)
+        # --fps without --frames: the recorder samples cycles x period / speed x fps frames
+        # and plays them so the video lasts cycles x period / speed seconds.
         self.args = ["-m", "medideform", "animate", str(session_file), "--video", str(out),
                      "--fps", str(int(fps)), "--cycles", f"{float(cycles):g}",
+                     "--speed", repr(float(speed)),
                      "--size", f"{size[0]}x{size[1]}", "--progress-lines", *(options or [])]
         self.proc = QtCore.QProcess(self)
         self.proc.setProcessChannelMode(QtCore.QProcess.SeparateChannels)
@@ -182,6 +189,15 @@ class RecordDialog(QtWidgets.QDialog):
         self.cycles.setValue(DEFAULT_CYCLES)
         self.cycles.setToolTip("How many motion cycles the video shows (it loops seamlessly)")
         form.addRow("Cycles", self.cycles)
+        self.speed = QtWidgets.QDoubleSpinBox()
+        self.speed.setRange(*SPEED_RANGE)
+        self.speed.setDecimals(2)
+        self.speed.setSingleStep(0.25)
+        self.speed.setValue(DEFAULT_SPEED)
+        self.speed.setSuffix(" x")
+        self.speed.setToolTip("Playback speed: 1 x plays the motion in real time (the video "
+                              "lasts cycles x period), 0.5 x in slow motion")
+        form.addRow("Speed", self.speed)
         size_row = QtWidgets.QHBoxLayout()
         self.width_box = QtWidgets.QSpinBox()
         self.height_box = QtWidgets.QSpinBox()
@@ -270,7 +286,8 @@ class RecordDialog(QtWidgets.QDialog):
         if self.ghost.isChecked():
             opts.append("--ghost")
         self.job = RecordJob(tmp, out, fps=self.fps.value(), cycles=self.cycles.value(),
-                             size=self.size(), options=opts, parent=self)
+                             size=self.size(), speed=self.speed.value(), options=opts,
+                             parent=self)
         self.job.progress.connect(self._progress)
         self.job.finished.connect(self._finished)
         self.progress.setRange(0, 0)  # busy until the first progress line (weights, start-up)

@@ -17,6 +17,7 @@ import csv
 import io
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +32,13 @@ MARKUPS_SCHEMA_URL = (
     "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/"
     "Resources/Schema/markups-schema-v1.0.3.json#"
 )
+#: ``@schema`` values 3D Slicer reads (its ``ACCEPTED_MARKUPS_SCHEMA_REGEX``, matched on the
+#: lower-cased URL): any v1.x.y markups schema, wherever it is hosted.
+ACCEPTED_SCHEMA = re.compile(r".*markups-schema-v1\.[0-9]+\.[0-9]+\.json#*$")
+#: ``positionStatus`` of a point Slicer lists but has not placed (e.g. a skipped landmark).
+MISSING_STATUS = "missing"
+#: Columns of a control-point trajectory (one row per frame and control point, LPS mm).
+TRAJECTORY_COLUMNS = ("time_s", "label", "x_mm", "y_mm", "z_mm")
 #: ``description`` of a hull control point (free points get an empty description, as in Slicer).
 HULL_DESCRIPTION = "medideform:hull"
 #: Name given to the markups node we write.
@@ -167,12 +175,19 @@ class ControlPoints:
 # ----------------------------------------------------------------------------------- reading
 
 
-def read_controls(path: str | os.PathLike) -> ControlPoints:
+def read_controls(path: str | os.PathLike, *, markups_index: int | None = None,
+                  notes: list[str] | None = None) -> ControlPoints:
     """Read a ``.mrk.json`` (Slicer markups), ``.fcsv`` (Slicer fiducials) or ``.csv`` file.
 
     Parameters
     ----------
     path : path-like
+    markups_index : int, optional
+        Which list of a markups file holding several (0-based, as in the file). Without it a
+        file with more than one markups list is refused.
+    notes : list of str, optional
+        Receives one line per thing the user should know (e.g. points Slicer marks as
+        missing, which are skipped).
 
     Returns
     -------
@@ -188,7 +203,9 @@ def read_controls(path: str | os.PathLike) -> ControlPoints:
     kind = _kind(path)
     text = _read_text(path)
     if kind == "json":
-        return _parse_markups(text, path.name)
+        return _parse_markups(text, path.name, markups_index, notes)
+    if markups_index is not None:
+        raise ControlsFileError(f"{path.name}: --markups-index applies to .mrk.json files only")
     if kind == "fcsv":
         return _parse_fcsv(text, path.name)
     return _parse_csv(text, path.name)
@@ -235,7 +252,32 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not a valid coordinate")
 
 
-def _parse_markups(text: str, name: str) -> ControlPoints:
+def _pick_list(doc: dict, name: str, index: int | None) -> dict:
+    """The one markups list to read: the only one, or the one ``index`` names."""
+    lists = doc["markups"]
+    def describe(i: int, m: object) -> str:
+        if not isinstance(m, dict):
+            return f"{i}: not a markups list"
+        label = f" {m['name']!r}" if isinstance(m.get("name"), str) and m["name"] else ""
+        return f"{i}:{label} {m.get('type', 'no type')}"
+    if index is None:
+        if len(lists) > 1:
+            kinds = "; ".join(describe(i, m) for i, m in enumerate(lists))
+            raise ControlsFileError(f"{name}: holds {len(lists)} markups lists ({kinds}); "
+                                    f"choose one with --markups-index 0..{len(lists) - 1}")
+        index = 0
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(lists):
+        raise ControlsFileError(f"{name}: --markups-index {index} is out of range: the file "
+                                f"holds {len(lists)} markups list(s), 0..{len(lists) - 1}")
+    m = lists[index]
+    if not isinstance(m, dict) or m.get("type") != "Fiducial":
+        raise ControlsFileError(f"{name}: markups list {describe(index, m)} is not a point list "
+                                "(markups type 'Fiducial')")
+    return m
+
+
+def _parse_markups(text: str, name: str, index: int | None = None,
+                   notes: list[str] | None = None) -> ControlPoints:
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except RecursionError:
@@ -246,18 +288,19 @@ def _parse_markups(text: str, name: str) -> ControlPoints:
         raise ControlsFileError(f"{name}: not valid JSON ({msg}{where})") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("markups"), list):
         raise ControlsFileError(f"{name}: not a 3D Slicer markups file (no 'markups' list)")
-    schema = doc.get("@schema", "")
-    if isinstance(schema, str) and "markups-schema-v" in schema and "v1.0." not in schema:
-        raise ControlsFileError(f"{name}: markups schema {schema.rsplit('/', 1)[-1]} is not "
-                                "supported (only v1.0.x); save it as v1.0.3 markups JSON")
-    fiducials = [m for m in doc["markups"] if isinstance(m, dict) and m.get("type") == "Fiducial"]
-    if not fiducials:
-        kinds = sorted({str(m.get("type")) for m in doc["markups"] if isinstance(m, dict)})
-        found = f" (found {', '.join(kinds)})" if kinds else ""
-        raise ControlsFileError(f"{name}: no point list (markups type 'Fiducial'){found}")
+    schema = doc.get("@schema")
+    if schema is not None and not (isinstance(schema, str)
+                                   and ACCEPTED_SCHEMA.fullmatch(schema.lower())):
+        shown = schema.rsplit("/", 1)[-1][:80] if isinstance(schema, str) else repr(schema)[:80]
+        raise ControlsFileError(f"{name}: @schema {shown!r} is not a v1.x markups schema; "
+                                "save the points from 3D Slicer as markups JSON")
+    if not doc["markups"]:
+        raise ControlsFileError(f"{name}: the markups list is empty")
+    fiducials = [_pick_list(doc, name, index)]
     pts: list[list[float]] = []
     labels: list[str] = []
     hull: list[bool] = []
+    missing: list[str] = []
     for m in fiducials:
         system = m.get("coordinateSystem", "LPS")
         if system not in COORDINATE_SYSTEMS:
@@ -276,6 +319,11 @@ def _parse_markups(text: str, name: str) -> ControlPoints:
             label = cp.get("label", "")
             if not isinstance(label, str):
                 raise ControlsFileError(f"{name}: control point {k} has a non-text label")
+            if cp.get("positionStatus") == MISSING_STATUS:
+                # Slicer's "missing": listed (e.g. a landmark skipped on purpose) but not
+                # placed; it has no position to move, so it is left out.
+                missing.append(label or f"point {len(pts) + len(missing) + 1}")
+                continue
             if cp.get("positionStatus", "defined") == "undefined":
                 raise ControlsFileError(
                     f"{name}: control point {k} ({label or 'no label'}) has no position; "
@@ -295,6 +343,12 @@ def _parse_markups(text: str, name: str) -> ControlPoints:
             pts.append(p.tolist())
             labels.append(label)
             hull.append(cp.get("description") == HULL_DESCRIPTION)
+    if missing and notes is not None:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        notes.append(f"{name}: skipped {len(missing)} control point(s) Slicer marks as missing "
+                     f"(no position): {shown}")
+    if missing and not pts:
+        raise ControlsFileError(f"{name}: every control point is marked missing (no position)")
     return ControlPoints(np.array(pts, dtype=np.float64).reshape(-1, 3), labels, np.array(hull))
 
 
@@ -504,3 +558,34 @@ def _csv_text(cp: ControlPoints, pts: NDArray, system: str) -> str:
     for i in range(cp.n):
         w.writerow([cp.labels[i], *(repr(float(v)) for v in pts[i]), int(cp.is_hull[i])])
     return buf.getvalue()
+
+
+def write_trajectory_csv(path: str | os.PathLike, times: ArrayLike, labels: list[str],
+                         positions: ArrayLike) -> None:
+    """Write control-point positions per frame as CSV (``time_s,label,x_mm,y_mm,z_mm``), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    times : (F,) float
+        Frame times in seconds.
+    labels : list of str, length n
+    positions : (F, n, 3) float
+        Positions in LPS millimetres, one row per frame and point (frames in time order,
+        points in label order).
+    """
+    t = np.asarray(times, dtype=np.float64).reshape(-1)
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.shape != (len(t), len(labels), 3):
+        raise ControlsFileError(f"trajectory positions have shape {pos.shape}, expected "
+                                f"({len(t)}, {len(labels)}, 3)")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(TRAJECTORY_COLUMNS)
+    for k, tk in enumerate(t):
+        for i, label in enumerate(labels):
+            w.writerow([repr(float(tk)), label, *(repr(float(v)) for v in pos[k, i])])
+    try:
+        write_text_atomic(Path(path), buf.getvalue())
+    except OSError as exc:
+        raise ControlsFileError(f"{path}: cannot be written ({exc.strerror or exc})") from None

@@ -1,9 +1,12 @@
-"""Frame-series export: one mesh file per frame (VTP or STL), plus a ParaView ``.pvd``.
+"""Frame-series export: one mesh file per frame (VTP or STL), plus a time index for ParaView.
 
 Every frame has the same faces and the same vertex order, so a CFD/FSI user can follow each
-vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``; for VTP a
-``<prefix>.pvd`` collection lists them with their time values, which ParaView plays as an
-animation. Each file is written atomically. A cancelled or failed export removes the files of
+vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``. A time index lists
+them with their times in seconds, which ParaView plays as an animation: for VTP a
+``<prefix>.pvd`` collection; for STL a ``<prefix>.stl.series`` file (ParaView's JSON file-series
+index), because ParaView's ``.pvd`` reader opens only VTK XML files. VTP frames also carry
+point ``Normals`` and, given the rest pose, a ``displacement`` vector per vertex (frame minus
+rest, in the mesh's unit: mm). Each file is written atomically. A cancelled or failed export removes the files of
 this series it already wrote, so the folder never holds half a series of ours.
 
 This module talks to VTK directly (no dependency on :mod:`medideform.io.meshes`) because it
@@ -12,6 +15,7 @@ writes one fixed topology many times: the polydata is built once and only its po
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -29,6 +33,12 @@ FORMATS = ("vtp", "stl")
 MIN_DIGITS = 4
 #: Binary STL headers hold 80 bytes.
 _STL_HEADER_BYTES = 80
+#: ParaView's JSON file-series index: suffix and format version.
+SERIES_SUFFIX = ".series"
+SERIES_VERSION = "1.0"
+#: Point-data arrays of a VTP frame.
+NORMALS_ARRAY = "Normals"
+DISPLACEMENT_ARRAY = "displacement"
 
 
 def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
@@ -40,6 +50,36 @@ def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
 def pvd_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
     """Where :func:`write_frame_series` puts the ``.pvd`` collection of a VTP series."""
     return Path(directory) / f"{prefix}.pvd"
+
+
+def series_index_path(directory: str | os.PathLike, prefix: str = "frame",
+                      fmt: str = "vtp") -> Path:
+    """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
+    if str(fmt).lower().lstrip(".") == "vtp":
+        return pvd_path(directory, prefix)
+    return Path(directory) / f"{prefix}.{str(fmt).lower().lstrip('.')}{SERIES_SUFFIX}"
+
+
+def write_series_index(path: str | os.PathLike, files: Sequence[str | os.PathLike],
+                       times: Sequence[float]) -> None:
+    """Write ParaView's JSON file-series index (``*.stl.series``) listing ``files`` at ``times``.
+
+    ParaView opens ``NAME.stl.series`` with the reader of ``.stl`` and plays the files at the
+    given times (seconds); entries are relative to the index's folder.
+    """
+    path = Path(path)
+    t = _check_times(times)
+    if len(files) != len(t):
+        raise ExportError(f"{len(files)} files but {len(t)} time values")
+    base = os.path.abspath(path.parent)
+    entries = [{"name": Path(os.path.relpath(os.path.abspath(f), base)).as_posix(),
+                "time": float(ti)} for f, ti in zip(files, t, strict=True)]
+    doc = {"file-series-version": SERIES_VERSION, "files": entries}
+    data = (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
+    try:
+        write_bytes_atomic(path, data)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def _check_times(times: Sequence[float]) -> NDArray[np.float64]:
@@ -123,6 +163,19 @@ def _set_points(poly, points: NDArray) -> None:
     poly.Modified()
 
 
+def _set_point_arrays(poly, points: NDArray, normals, rest: NDArray | None) -> None:
+    """Point normals of this frame and, with a rest pose, its displacement from rest."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+
+    n = numpy_to_vtk(np.ascontiguousarray(normals(points)), deep=True)
+    n.SetName(NORMALS_ARRAY)
+    poly.GetPointData().SetNormals(n)
+    if rest is not None:
+        d = numpy_to_vtk(np.ascontiguousarray(points - rest), deep=True)
+        d.SetName(DISPLACEMENT_ARRAY)
+        poly.GetPointData().AddArray(d)
+
+
 def _write_one(poly, target: Path, fmt: str, header: str) -> None:
     if fmt == "vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
@@ -158,8 +211,9 @@ def write_frame_series(
     prefix: str = "frame",
     progress: Callable[[int, int], bool | None] | None = None,
     protect: Sequence[str | os.PathLike] = (),
+    rest: ArrayLike | None = None,
 ) -> list[Path]:
-    """Write one mesh file per frame (and, for VTP, a ``<prefix>.pvd`` collection).
+    """Write one mesh file per frame and a time index (:func:`series_index_path`).
 
     Parameters
     ----------
@@ -178,11 +232,14 @@ def write_frame_series(
         Called after each file; returning False cancels.
     protect : sequence of path-like
         Files that must never be overwritten (e.g. the input mesh).
+    rest : (N, 3) float, optional
+        The rest pose: VTP frames then carry a ``displacement`` vector array (frame - rest).
+        VTP frames always carry point ``Normals``.
 
     Returns
     -------
     list of Path
-        The frame files, in time order (the ``.pvd`` is at :func:`pvd_path`).
+        The frame files, in time order (the time index is at :func:`series_index_path`).
 
     Raises
     ------
@@ -205,8 +262,13 @@ def write_frame_series(
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
     targets = [directory / frame_name(prefix, i, total, fmt) for i in range(total)]
-    pvd = pvd_path(directory, prefix) if fmt == "vtp" else None
-    for target in [*targets, *([pvd] if pvd else [])]:
+    index = series_index_path(directory, prefix, fmt)
+    rest_pts = None
+    if rest is not None:
+        rest_pts = np.asarray(rest, dtype=np.float64)
+        if rest_pts.ndim != 2 or rest_pts.shape[1] != 3:
+            raise ExportError(f"the rest pose must be an (N, 3) array, got shape {rest_pts.shape}")
+    for target in [*targets, index]:
         if any(same_file(target, p) for p in protect):
             raise ExportError(f"{target.name}: refusing to overwrite an input file")
     try:
@@ -216,6 +278,7 @@ def write_frame_series(
 
     written: list[Path] = []
     poly = None
+    normals = None
     try:
         it = iter(frames)
         for i, target in enumerate(targets):
@@ -234,7 +297,14 @@ def write_frame_series(
                         f"faces reference vertex {int(tri.max())} but frames have "
                         f"{len(p)} vertices"
                     )
+                if rest_pts is not None and rest_pts.shape != p.shape:
+                    raise ExportError(f"the rest pose has {len(rest_pts)} points but frames "
+                                      f"have {len(p)}")
                 poly = _polydata(np.ascontiguousarray(p), tri)
+                if fmt == "vtp":
+                    from medideform.core.normals import NormalsMaker
+
+                    normals = NormalsMaker(tri, len(p))
             elif p.shape != (poly.GetNumberOfPoints(), 3):
                 raise ExportError(
                     f"frame {i} has shape {p.shape} but frame 0 has "
@@ -244,13 +314,17 @@ def write_frame_series(
                 _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
+            if normals is not None:
+                _set_point_arrays(poly, p, normals, rest_pts)
             _write_one(poly, target, fmt, f"medideform {prefix} {i} t={t[i]:.6g}s SPACE=LPS")
             written.append(target)
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled(f"frame export cancelled; the {len(written)} files written "
                                 "were removed")
-        if pvd is not None:
-            write_pvd(pvd, targets, t)
+        if fmt == "vtp":
+            write_pvd(index, targets, t)
+        else:
+            write_series_index(index, targets, t)
     except BaseException as exc:
         for f in written:
             try:

@@ -11,6 +11,7 @@ over the target at the end and deleted on any failure or interruption.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import os
@@ -21,7 +22,7 @@ from pathlib import Path
 from types import TracebackType
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import ExportError
 from medideform.io.atomic import FILE_MODE, same_file
@@ -36,10 +37,123 @@ FINISH_TIMEOUT_S = 600.0
 MAX_SIDE = 8192
 #: GIF frame delays are whole centiseconds and browsers slow anything under 2 cs to 10 cs.
 MAX_GIF_FPS = 50
+#: Highest frame rate a video may play at.
+MAX_FPS = 240
+#: GIF frame delays are counted in these units per second (centiseconds).
+GIF_TICKS_PER_S = 100
+#: Frame rates are handed to ffmpeg as fractions with at most this denominator (NTSC's 1001):
+#: the clip's length is then exact to well under a millisecond.
+FPS_MAX_DENOMINATOR = 1001
 #: Characters of ffmpeg's error output kept in a message.
 _ERR_CHARS = 300
 SUFFIXES = (".mp4", ".gif")
 _INSTALL_HINT = "pip install imageio-ffmpeg"
+
+
+@dataclasses.dataclass(frozen=True)
+class VideoClock:
+    """How a motion is sampled and played back so the video runs in real time.
+
+    Attributes
+    ----------
+    frames : int
+        Samples over the cycles (one video frame each).
+    fps : Fraction
+        Playback frame rate: ``frames / duration_s``.
+    duration_s : float
+        Length of the clip in video seconds: ``cycles * period / speed``.
+    motion_s : float
+        Motion time the clip spans: ``cycles * period``.
+    speed : float
+        Motion seconds per video second (1 = real time, 0.5 = slow motion).
+    """
+
+    frames: int
+    fps: Fraction
+    duration_s: float
+    motion_s: float
+    speed: float
+
+    def frame_times(self) -> NDArray[np.float64]:
+        """(frames,) motion times of the samples in seconds: ``k * motion_s / frames``."""
+        return np.arange(self.frames, dtype=np.float64) * (self.motion_s / self.frames)
+
+
+def video_clock(period_s: float, cycles: float = 1.0, *, fps: float | None = None,
+                frames: int | None = None, speed: float = 1.0, fmt: str = "mp4",
+                default_fps: float = 30.0) -> VideoClock:
+    """Sample count and frame rate of a clip lasting ``cycles * period_s / speed`` seconds.
+
+    Parameters
+    ----------
+    period_s : float
+        Motion period in seconds.
+    cycles : float
+        Cycles shown.
+    fps : float, optional
+        Wanted frame rate; the sample count is ``round(duration * fps)`` and the rate is then
+        adjusted so the clip lasts exactly its duration. Not together with ``frames``.
+    frames : int, optional
+        Exact sample count; the frame rate follows (``frames / duration``).
+    speed : float
+        Playback speed (2 = twice as fast as the organ moves).
+    fmt : {"mp4", "gif"}
+        GIFs play at most ``MAX_GIF_FPS`` frames per second.
+    default_fps : float
+        Frame rate when neither ``fps`` nor ``frames`` is given.
+
+    Raises
+    ------
+    ExportError
+        One line when the combination cannot play in real time.
+    """
+    if fps is not None and frames is not None:
+        raise ExportError("give --frames (samples; the frame rate follows) or --fps, not both")
+    for name, v in (("period", period_s), ("cycles", cycles), ("speed", speed)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ExportError(f"{name} must be a positive number, got {v!r}")
+    motion_s = float(cycles) * float(period_s)
+    duration = motion_s / float(speed)
+    top = MAX_GIF_FPS if fmt == "gif" else MAX_FPS
+    if frames is None:
+        want = default_fps if fps is None else fps
+        if not (math.isfinite(want) and 0 < want <= top):
+            raise ExportError(f"--fps {want:g}: a{'' if fmt == 'gif' else 'n'} {fmt.upper()} "
+                              f"plays 0 to {top} frames per second")
+        n = max(1, int(round(duration * want)))
+    else:
+        n = int(frames)
+        if n < 1:
+            raise ExportError(f"--frames {frames}: give at least 1 frame")
+    rate = n / duration
+    if rate > top:
+        kind = "a GIF" if fmt == "gif" else "a video"
+        raise ExportError(
+            f"{n} frames in {duration:.3g} s would play at {rate:.4g} frames per second; "
+            f"{kind} plays at most {top}: use at most {int(top * duration)} frames"
+            + (" or record an .mp4" if fmt == "gif" else "") + ", or a lower --speed")
+    fr = Fraction(n) / Fraction(duration)
+    fr = fr.limit_denominator(FPS_MAX_DENOMINATOR) if fr.denominator > FPS_MAX_DENOMINATOR else fr
+    return VideoClock(frames=n, fps=fr, duration_s=duration, motion_s=motion_s,
+                      speed=float(speed))
+
+
+def gif_final_delay(frames: int, fps: Fraction) -> int:
+    """Delay of the last GIF frame (centiseconds) that makes all delays add up to the clip.
+
+    ffmpeg's GIF muxer rounds each frame's start time to centiseconds (so the delays of frames
+    0..n-2 add up to ``round((n - 1) / fps)`` cs) and repeats the previous delay for the last
+    frame, which can leave the clip a centisecond or more off. The last delay is what is left.
+    """
+    ticks = Fraction(GIF_TICKS_PER_S) / Fraction(fps)
+    total = _round_half_up(frames * ticks)
+    start_last = _round_half_up((frames - 1) * ticks)
+    return max(1, total - start_last)
+
+
+def _round_half_up(x: Fraction) -> int:
+    # ffmpeg's av_rescale_q rounds halves away from zero (AV_ROUND_NEAR_INF).
+    return int(math.floor(x + Fraction(1, 2)))
 
 
 @functools.lru_cache(maxsize=8)
@@ -103,6 +217,9 @@ class VideoWriter:
         error, never resized.
     protect : sequence of path-like
         Files that must not be overwritten (e.g. the input mesh).
+    frames : int, optional
+        How many frames will come. A GIF then gets the last frame's delay that makes the
+        delays add up to ``frames / fps`` (GIF delays are whole centiseconds).
 
     Examples
     --------
@@ -112,13 +229,13 @@ class VideoWriter:
     """
 
     def __init__(self, path: str | os.PathLike, fps: float = 30, size: tuple[int, int] | None = None,
-                 *, protect: tuple = ()) -> None:
+                 *, protect: tuple = (), frames: int | None = None) -> None:
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in SUFFIXES:
             raise ExportError(f"{self.path.name}: video must be .mp4 or .gif")
         self.format = suffix[1:]
-        if not (isinstance(fps, (int, float, Fraction)) and math.isfinite(fps) and 0 < fps <= 240):
+        if not (isinstance(fps, (int, float, Fraction)) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
             raise ExportError(f"frame rate {fps!r} must be between 0 and 240 frames per second")
         if self.format == "gif" and fps > MAX_GIF_FPS:
             raise ExportError(
@@ -133,8 +250,10 @@ class VideoWriter:
             w, h = (int(v) for v in size)
             self._check_size(w, h)
             size = (w, h)
-        self.fps = Fraction(fps).limit_denominator(1001)
+        fr = Fraction(fps)
+        self.fps = fr.limit_denominator(FPS_MAX_DENOMINATOR) if fr.denominator > FPS_MAX_DENOMINATOR else fr
         self.size = size
+        self.expected_frames = int(frames) if frames is not None and frames >= 1 else None
         self.frames_written = 0
         self._proc: subprocess.Popen | None = None
         self._err = None
@@ -216,6 +335,9 @@ class VideoWriter:
             cmd += ["-vf", "split[a][b];[a]palettegen=stats_mode=single[p];"
                            "[b][p]paletteuse=new=1",
                     "-loop", "0", "-f", "gif"]
+            if self.expected_frames is not None:
+                # The delays then add up to frames / fps (to the centisecond).
+                cmd += ["-final_delay", str(gif_final_delay(self.expected_frames, self.fps))]
         return [*cmd, str(out)]
 
     def _start(self, w: int, h: int) -> None:

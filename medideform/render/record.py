@@ -49,18 +49,23 @@ def scene_renderer(scene: OffscreenScene) -> Callable:
     return render
 
 
-def record_video(session, path: str | Path, *, fps: float = 30, cycles: float = 1.0,
-                 frames: int | None = None, size: tuple[int, int] = (1280, 720),
+def record_video(session, path: str | Path, *, fps: float | None = None, cycles: float = 1.0,
+                 frames: int | None = None, speed: float = 1.0,
+                 size: tuple[int, int] = (1280, 720),
                  options: SceneOptions | None = None, progress: Progress | None = None,
                  timings: Timings | None = None) -> int:
-    """Render the session's motion into a video file, atomically.
+    """Render the session's motion into a video file lasting ``cycles * period / speed``, atomically.
 
     Parameters
     ----------
     session : Session
         Weights are computed first if needed.
     path : .mp4 or .gif
-    fps, cycles, frames : see ``Session.frame_times``.
+    fps : video frame rate when ``frames`` is not given (default 30); adjusted slightly so
+        the clip lasts exactly its duration.
+    cycles : motion cycles shown.
+    frames : exact number of samples; the frame rate follows. Not together with ``fps``.
+    speed : playback speed (1 = real time).
     size : (width, height), even.
     options : SceneOptions; its size is replaced by ``size``.
     progress : ``progress(done, total)`` over the frames; False cancels (``Cancelled``) and no
@@ -71,20 +76,22 @@ def record_video(session, path: str | Path, *, fps: float = 30, cycles: float = 
     int
         Frames written.
     """
-    from medideform.io.video import VideoWriter
+    from medideform.io.video import VideoWriter, video_clock
 
     size = check_size(size)
     path = check_video_path(path, protect=(session.mesh_path,) if session.mesh_path else ())
+    clock = video_clock(session.period, cycles, fps=fps, frames=frames, speed=speed,
+                        fmt=path.suffix.lower().lstrip("."))
     tm = timings or Timings()
     if not session.weights_ready:
         with tm.measure("weights"):
             session.compute_weights()
-    times = session.frame_times(fps=fps, cycles=cycles, frames=frames)
-    opts = dataclasses.replace(options or SceneOptions(), size=size)
+    times = clock.frame_times()
+    opts = dataclasses.replace(options or SceneOptions(), size=size, speed=clock.speed)
     with tm.measure("setup"):
         scene = prepare_scene(session, opts, times)
     try:
-        with VideoWriter(path, fps, size) as writer:
+        with VideoWriter(path, clock.fps, size, frames=clock.frames) as writer:
             result = run_animation(session, times, metrics=False, render=scene_renderer(scene),
                                    encode=writer.append, progress=progress, timings=tm)
     finally:

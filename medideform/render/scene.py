@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+# Re-exported: the viewport and older callers import them from here.
+from medideform.core.normals import NormalsMaker, vertex_normals  # noqa: F401
+
 #: Soft-tissue red of the organ surface (RGB 0..1).
 ORGAN_COLOR = (0.83, 0.40, 0.38)
 #: Free control points.
@@ -69,7 +72,9 @@ class SceneOptions:
     camera : a preset name from ``CAMERA_PRESETS`` or a dict with position / focal_point /
         view_up (as the GUI stores it).
     parallel : parallel projection instead of perspective.
-    show_time : write the time of each frame in a corner.
+    show_time : write the time of each frame in a corner (the motion's time, in seconds).
+    speed : playback speed of the recording; other than 1 it is written beside the time, so
+        a label that runs ahead of or behind the video clock says why.
     multi_samples : MSAA samples for smoother edges; 0 by default because software OpenGL
         (headless machines) renders about 3x slower with 4 samples.
     """
@@ -83,6 +88,7 @@ class SceneOptions:
     camera: str | dict | None = "anterior"
     parallel: bool = False
     show_time: bool = True
+    speed: float = 1.0
     multi_samples: int = 0
     color: tuple[float, float, float] = ORGAN_COLOR
     background: tuple = field(default=BACKGROUND)
@@ -104,60 +110,10 @@ def check_size(size: Sequence[int]) -> tuple[int, int]:
     return w, h
 
 
-class NormalsMaker:
-    """Area-weighted unit vertex normals of a fixed-topology mesh, fast for many frames.
-
-    The vertex-face incidence is built once as a sparse matrix; each call is three 1-D
-    gathers, a few products and one sparse product (about 10x faster than scattering with
-    ``np.bincount`` on a 100k-vertex mesh).
-
-    Parameters
-    ----------
-    faces : (M, 3) int
-    n_points : int
-    """
-
-    def __init__(self, faces: ArrayLike, n_points: int) -> None:
-        from scipy.sparse import csr_matrix
-
-        f = np.asarray(faces, dtype=np.int64)
-        self._cols = tuple(np.ascontiguousarray(f[:, k]) for k in range(3))
-        m = len(f)
-        rows = f.T.reshape(-1)
-        cols = np.tile(np.arange(m), 3)
-        self._incidence = csr_matrix((np.ones(3 * m), (rows, cols)), shape=(n_points, m))
-
-    def __call__(self, points: ArrayLike) -> NDArray[np.float32]:
-        """(N, 3) float32 unit normals for vertex positions ``points`` (N, 3)."""
-        p = np.asarray(points, dtype=np.float64)
-        x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
-        a, b, c = self._cols
-        ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
-        vx, vy, vz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
-        fn = np.empty((len(a), 3))
-        fn[:, 0] = uy * vz - uz * vy
-        fn[:, 1] = uz * vx - ux * vz
-        fn[:, 2] = ux * vy - uy * vx
-        n = self._incidence @ fn
-        length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        length[length == 0] = 1.0
-        return (n / length).astype(np.float32)
-
-
-def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float32]:
-    """Area-weighted unit vertex normals (for one frame; use ``NormalsMaker`` for many).
-
-    Parameters
-    ----------
-    points : (N, 3) float
-    faces : (M, 3) int
-
-    Returns
-    -------
-    (N, 3) float32
-    """
-    p = np.asarray(points, dtype=np.float64)
-    return NormalsMaker(faces, len(p))(p)
+def time_label(t: float, speed: float = 1.0) -> str:
+    """The burned-in time: ``t = 1.25 s``, plus ``(2x speed)`` when not played in real time."""
+    text = f"t = {t:.2f} s"
+    return text if speed == 1 else f"{text} ({speed:g}x speed)"
 
 
 def _vtk_faces(faces: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -383,7 +339,7 @@ class OffscreenScene:
             self._glyph_mesh.points[:] = self._glyph_base + offsets
             self._glyph_mesh.GetPoints().Modified()
         if t is not None and self._time_actor is not None:
-            self._time_actor.SetText(2, f"t = {t:.2f} s")
+            self._time_actor.SetText(2, time_label(t, self.options.speed))
 
     def render(self) -> NDArray[np.uint8]:
         """Render and return the frame as (height, width, 3) uint8."""

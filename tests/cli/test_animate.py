@@ -267,7 +267,8 @@ def test_ctrl_c_leaves_no_half_written_files(work, tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     cmd = [sys.executable, "-m", "medideform", "animate", str(work / "ball.vtp"), "--motion",
-           "heartbeat", "--frames", "3000", "--video", str(out / "v.mp4"), "--export-dir",
+           "heartbeat", "--frames", "3000", "--cycles", "20", "--video", str(out / "v.mp4"),
+           "--export-dir",
            str(out / "f"), "--metrics", str(out / "m.csv"), "--size", "160x120",
            "--progress-lines", "--cache-dir", str(work / "cache")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

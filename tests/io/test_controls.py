@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from medideform.errors import ControlsFileError
-from medideform.io.controls import ControlPoints, read_controls, write_controls
+from medideform.io.controls import MARKUPS_SCHEMA_URL, ControlPoints, read_controls, write_controls
 
 SCHEMA = Path(__file__).resolve().parents[1] / "data" / "schemas" / (
     "markups-schema-v1.0.3.json"
@@ -97,7 +97,7 @@ def test_reads_a_slicer_written_file(tmp_path):
 
 
 def test_micrometre_units_are_scaled(tmp_path):
-    doc = {"@schema": "x", "markups": [{"type": "Fiducial", "coordinateUnits": "um",
+    doc = {"@schema": MARKUPS_SCHEMA_URL, "markups": [{"type": "Fiducial", "coordinateUnits": "um",
                                         "controlPoints": [{"position": [1000, 2000, -500]}]}]}
     path = tmp_path / "um.mrk.json"
     path.write_text(json.dumps(doc))
