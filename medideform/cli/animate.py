@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import re
 import sys
 import time
@@ -219,11 +220,18 @@ def check_point_outputs(args, input_paths: list[Path],
             raise MedideformError(f"{flag} {path}: is a folder; give a file name")
         if any(same_file(path, p) for p in input_paths):
             raise MedideformError(f"{flag} {path}: is an input file; choose another name")
-        if any(same_file(path, p) for p in [*others, *(q for _, q in outs[:k])]):
+        if any(_same_target(path, p) for p in [*others, *(q for _, q in outs[:k])]):
             raise MedideformError(f"{flag} {path}: another output has this name; "
                                   "choose another")
     found = dict(outs)
     return found.get("--controls-out"), found.get("--trajectory-out")
+
+
+def _same_target(a: Path, b: Path) -> bool:
+    """Two outputs that would land in one file (neither needs to exist yet)."""
+    from medideform.io.atomic import same_file
+
+    return same_file(a, b) or os.path.realpath(a) == os.path.realpath(b)
 
 
 def plan_clock(args, session, plan: Plan):

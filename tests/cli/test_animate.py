@@ -48,6 +48,35 @@ def ffprobe(path: Path) -> tuple[int, int, int]:
     return int(s["nb_read_frames"]), int(s["width"]), int(s["height"])
 
 
+def duration(path: Path) -> float:
+    """The container's duration in seconds, as ffprobe (Debian's ffmpeg) reads it."""
+    out = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
+                          "csv=p=0", str(path)], capture_output=True, text=True, check=True)
+    return float(out.stdout)
+
+
+def frame_clock(path: Path) -> np.ndarray:
+    """When each decoded frame is shown (video seconds)."""
+    out = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries",
+                          "frame=pts_time", "-of", "csv=p=0", str(path)],
+                         capture_output=True, text=True, check=True)
+    return np.array([float(v.strip(",")) for v in out.stdout.split()])
+
+
+def point_arrays(path: Path) -> dict[str, np.ndarray]:
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+    r = vtkXMLPolyDataReader()
+    r.SetFileName(str(path))
+    r.Update()
+    pd = r.GetOutput().GetPointData()
+    out = {pd.GetArrayName(k): vtk_to_numpy(pd.GetArray(k)).astype(float)
+           for k in range(pd.GetNumberOfArrays())}
+    out["points"] = vtk_to_numpy(r.GetOutput().GetPoints().GetData()).astype(float)
+    return out
+
+
 def read_vtp(path: Path) -> tuple[np.ndarray, int]:
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
@@ -153,10 +182,20 @@ def test_real_closed_meshes(work, mesh, motion):
                 "--metrics", str(out / "m.csv"), "--size", "160x120")
     assert r.returncode == 0, r.stderr
     assert ffprobe(out / "v.mp4") == (5, 160, 120)
+    period = {"breathing": 4.0, "stomach": 20.0}[motion]
+    assert duration(out / "v.mp4") == pytest.approx(period, abs=1e-3)  # real time
     tree = ET.parse(out / "f" / "frame.pvd")
     sets = tree.getroot().findall(".//DataSet")
     times = [float(d.get("timestep")) for d in sets]
     assert len(sets) == 5 and times == sorted(times) and times[0] == 0.0
+    np.testing.assert_allclose(times, np.arange(5) * period / 5)  # seconds
+    arrays = [point_arrays(out / "f" / d.get("file")) for d in sets]
+    rest = arrays[0]["points"] - arrays[0]["displacement"]
+    for a in arrays:  # every frame's displacement is from the same rest pose, in mm
+        np.testing.assert_allclose(a["points"] - a["displacement"], rest, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.linalg.norm(a["Normals"], axis=1), 1.0, atol=1e-5)
+    if motion == "breathing":  # starts at rest
+        assert np.abs(arrays[0]["displacement"]).max() < 1e-9
     frames = [read_vtp(out / "f" / d.get("file")) for d in sets]
     assert len({f[0].shape for f in frames}) == 1 and len({f[1] for f in frames}) == 1
     assert max(np.abs(f[0] - frames[0][0]).max() for f in frames) > 0.5  # it moves (mm)
@@ -295,3 +334,202 @@ def test_ctrl_c_leaves_no_half_written_files(work, tmp_path):
     assert all_files(out) == []
     assert not (out / "f").exists()
     assert os.listdir(out) == []
+
+
+# ------------------------------------------------------------------ video in real time
+@pytest.mark.parametrize("motion, args, video, frames, seconds, speed", [
+    # The issue's example: 20 samples of the 4 s breathing cycle played over 4 s (was 0.67 s).
+    ("breathing", ["--frames", "20"], "v.mp4", 20, 4.0, 1.0),
+    ("breathing", ["--frames", "20"], "v.gif", 20, 4.0, 1.0),
+    ("heartbeat", ["--frames", "7", "--cycles", "2"], "v.mp4", 7, 2 * 60 / 72, 1.0),
+    ("heartbeat", ["--fps", "12", "--cycles", "3"], "v.gif", 30, 3 * 60 / 72, 1.0),
+    ("breathing", ["--fps", "10", "--speed", "2"], "v.mp4", 20, 2.0, 2.0),
+    ("breathing", ["--frames", "10", "--speed", "0.5"], "v.mp4", 10, 8.0, 0.5),
+])
+def test_video_lasts_cycles_times_period_over_speed(work, tmp_path, motion, args, video, frames,
+                                                    seconds, speed):
+    """Decoded by ffprobe: the clip's length, its frame count, and when each frame shows."""
+    out = tmp_path / "out"
+    r = animate(work, str(work / "ball.vtp"), "--motion", motion, *args, "--video",
+                str(out / video), "--metrics", str(out / "m.csv"), "--export-dir",
+                str(out / "f"), "--size", "96x64")
+    assert r.returncode == 0, r.stderr
+    path = out / video
+    # GIF delays are whole centiseconds: the sum is within half of one of the clip.
+    tol = 0.005 + 1e-9 if video.endswith(".gif") else 1e-3
+    assert abs(duration(path) - seconds) <= tol
+    assert ffprobe(path)[0] == frames
+    with open(out / "m.csv", newline="") as fh:
+        csv_times = np.array([float(row["time_s"]) for row in csv.DictReader(fh)])
+    pvd = ET.parse(out / "f" / "frame.pvd").getroot().findall(".//DataSet")
+    pvd_times = np.array([float(d.get("timestep")) for d in pvd])
+    # The time burned into frame k is the motion time of sample k (the CSV's and the .pvd's),
+    # and frame k is shown at that time divided by the speed.
+    np.testing.assert_allclose(pvd_times, np.arange(frames) * seconds * speed / frames,
+                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(csv_times, pvd_times, rtol=1e-5)  # the CSV keeps 6 digits
+    shown = frame_clock(path)
+    assert len(shown) == frames
+    np.testing.assert_allclose(shown * speed, pvd_times, atol=(tol + 1e-3) * speed)
+    assert f"video {seconds:.4g} s" in r.stdout
+
+
+def test_time_label_states_the_speed():
+    from medideform.render.scene import time_label
+
+    assert time_label(2.0) == "t = 2.00 s"
+    assert time_label(2.0, 0.5) == "t = 2.00 s (0.5x speed)"
+
+
+def test_help_says_which_motions_start_at_rest(work):
+    """The help's claim is checked against every built-in motion's pose at t = 0."""
+    from medideform.cli.animate import REST_POSE_NOTE, STARTS_AT_REST
+    from medideform.session import Session
+
+    r = subprocess.run([sys.executable, "-m", "medideform", "animate", "--help"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0
+    assert " ".join(REST_POSE_NOTE.split()[:6]) in " ".join(r.stdout.split())
+    s = Session(cache_dir=work / "cache")
+    s.open_mesh(work / "ball.vtp")
+    for name in s.motion_names():
+        s.set_motion(name)
+        s.use_suggested_controls()
+        at_rest = np.abs(s.controls_at(0.0) - s.controls.points).max() < 1e-9
+        assert at_rest == (name in STARTS_AT_REST), name
+        assert name in REST_POSE_NOTE
+
+
+# ------------------------------------------------------------------ files to reopen
+def test_controls_and_trajectory_out(work, tmp_path):
+    """The controls used (auto) as Slicer markups, valid against Slicer's schema, and their
+    positions per frame; the VTP frames' displacement is points minus the rest mesh."""
+    import jsonschema
+
+    from medideform.io.controls import read_controls
+    from medideform.session import Session
+
+    out = tmp_path / "out"
+    r = animate(work, str(work / "ball.vtp"), "--motion", "breathing", "--frames", "6",
+                "--controls-out", str(out / "used.mrk.json"), "--trajectory-out",
+                str(out / "traj.csv"), "--export-dir", str(out / "f"))
+    assert r.returncode == 0, r.stderr
+    assert f"wrote {out / 'used.mrk.json'}" in r.stdout and f"wrote {out / 'traj.csv'}" in r.stdout
+    schema = json.loads((MESHES.parent / "schemas" / "markups-schema-v1.0.3.json").read_text())
+    doc = json.loads((out / "used.mrk.json").read_text())
+    jsonschema.Draft7Validator(schema).validate(doc)
+    used = read_controls(out / "used.mrk.json")
+    s = Session(cache_dir=work / "cache")
+    s.open_mesh(work / "ball.vtp")
+    s.set_motion("breathing")
+    s.use_suggested_controls()
+    assert used == s.controls  # auto controls included, hull flags kept
+    with open(out / "traj.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time_s", "label", "x_mm", "y_mm", "z_mm"]
+    assert len(rows) == 1 + 6 * used.n
+    pvd = ET.parse(out / "f" / "frame.pvd").getroot().findall(".//DataSet")
+    times = [float(d.get("timestep")) for d in pvd]
+    body = rows[1:]
+    for k, t in enumerate(times):
+        block = body[k * used.n:(k + 1) * used.n]
+        assert {float(row[0]) for row in block} == {t}
+        assert [row[1] for row in block] == used.labels
+        got = np.array([[float(v) for v in row[2:]] for row in block])
+        np.testing.assert_allclose(got, s.controls_at(t), rtol=0, atol=1e-12)
+        if k == 0:
+            np.testing.assert_array_equal(got, used.points)  # breathing starts at rest
+        frame = point_arrays(out / "f" / pvd[k].get("file"))
+        np.testing.assert_allclose(frame["displacement"], frame["points"] - s.rest_points,
+                                   rtol=0, atol=1e-9)
+    moved = np.abs(np.array([[float(v) for v in row[2:]] for row in body[3 * used.n:4 * used.n]])
+                   - used.points).max()
+    assert moved > 0.5  # mm: the controls move
+
+
+def test_stl_series_has_a_time_index_in_seconds(work, tmp_path):
+    import pyvista as pv
+
+    out = tmp_path / "out"
+    r = animate(work, str(work / "ball.vtp"), "--motion", "heartbeat", "--frames", "5",
+                "--export-dir", str(out), "--format", "stl")
+    assert r.returncode == 0, r.stderr
+    index = out / "frame.stl.series"
+    assert f"wrote {index}" in r.stdout
+    reader = pv.get_reader(str(index))
+    np.testing.assert_allclose(reader.time_values, np.arange(5) * (60 / 72) / 5)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "frame.stl.series", *(f"frame_{k:04d}.stl" for k in range(5))]
+
+
+def _two_lists(path: Path) -> None:
+    from medideform.io.controls import MARKUPS_SCHEMA_URL
+
+    def lst(name, pts, status):
+        return {"type": "Fiducial", "name": name, "coordinateSystem": "LPS",
+                "controlPoints": [{"label": f"{name}{i}", "position": p, "positionStatus": st}
+                                  for i, (p, st) in enumerate(zip(pts, status, strict=True))]}
+    doc = {"@schema": MARKUPS_SCHEMA_URL.replace("v1.0.3", "v1.1.0"), "markups": [
+        lst("A", [[0.0, 0.0, 12.0]], ["defined"]),
+        lst("B", [[0.0, 0.0, 12.0], [0, 0, 0], [10.0, 0.0, 0.0]],
+            ["defined", "missing", "defined"])]}
+    path.write_text(json.dumps(doc))
+
+
+def test_markups_index_and_missing_points(work, tmp_path):
+    _two_lists(tmp_path / "two.mrk.json")
+    out = tmp_path / "out"
+    out.mkdir()
+    r = animate(work, str(work / "ball.vtp"), "--motion", "breathing", "--controls",
+                str(tmp_path / "two.mrk.json"), "--frames", "3", "--metrics",
+                str(out / "m.csv"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "2 markups lists" in r.stderr and "--markups-index" in r.stderr
+    assert list(out.iterdir()) == []
+    r = animate(work, str(work / "ball.vtp"), "--motion", "breathing", "--controls",
+                str(tmp_path / "two.mrk.json"), "--markups-index", "1", "--frames", "3",
+                "--metrics", str(out / "m.csv"), "--controls-out", str(out / "used.mrk.json"))
+    assert r.returncode == 0, r.stderr
+    warnings = [ln for ln in r.stderr.splitlines() if "warning" in ln]
+    assert len(warnings) == 1 and "missing" in warnings[0] and "B1" in warnings[0]
+    from medideform.io.controls import read_controls
+
+    used = read_controls(out / "used.mrk.json")
+    assert [lb for lb, h in zip(used.labels, used.is_hull, strict=True) if not h] == ["B0", "B2"]
+    assert "10 controls" in r.stdout  # 8 hull + the 2 placed points of list 1
+
+
+@pytest.mark.parametrize("extra, expect", [
+    (["--frames", "20", "--fps", "10"], "--fps and --frames"),
+    (["--frames", "300"], "at most 240"),           # 360 fps over the 0.83 s heartbeat
+    (["--speed", "0"], "--speed"),
+    (["--controls-out", "c.txt"], ".mrk.json"),
+    (["--trajectory-out", "t.json"], ".csv"),
+    (["--trajectory-out", "m.csv"], "another output"),
+    (["--controls-out", "m.csv"], "another output"),
+    (["--markups-index", "1"], "--markups-index"),
+])
+def test_new_options_checked_before_anything_is_written(work, tmp_path, extra, expect):
+    out = tmp_path / "out"
+    out.mkdir()
+    extra = [str(out / a) if a.endswith((".txt", ".json", ".csv")) else a for a in extra]
+    r = animate(work, str(work / "ball.vtp"), "--motion", "heartbeat", *extra, "--video",
+                str(out / "v.mp4"), "--export-dir", str(out / "f"), "--metrics",
+                str(out / "m.csv"), timeout=120)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in r.stderr and expect in err[0]
+    assert "phase weights" not in r.stdout
+    assert all_files(out) == []
+
+
+def test_controls_out_never_over_the_controls_read(work, tmp_path):
+    from medideform.io.controls import ControlPoints, write_controls
+
+    path = tmp_path / "pts.mrk.json"
+    write_controls(path, ControlPoints(np.array([[0.0, 0.0, 12.0]]), ["a"]))
+    before = path.read_bytes()
+    r = animate(work, str(work / "ball.vtp"), "--motion", "breathing", "--controls", str(path),
+                "--controls-out", str(path), "--frames", "2", timeout=120)
+    assert r.returncode == 2 and "input file" in r.stderr
+    assert path.read_bytes() == before

@@ -216,6 +216,10 @@ BAD_FILES = {
     "undef.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", "positionStatus": "undefined"}]}]}',
     "deep.mrk.json": "[" * 100000 + "]" * 100000,
     "oldschema.mrk.json": '{"@schema": "https://x/markups-schema-v2.0.0.json#", "markups": []}',
+    "otherschema.mrk.json": '{"@schema": "https://x/table-schema-v1.0.0.json#", "markups": []}',
+    "nolists.mrk.json": '{"markups": []}',
+    "allmissing.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", "positionStatus": "missing"}]}]}',
+    "twolists.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": []}, {"type": "Fiducial", "controlPoints": []}]}',
     "binary.mrk.json": b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe",
     "empty.csv": "",
     "noheader.csv": "1,2,3\n",
@@ -264,3 +268,94 @@ def test_invalid_construction_rejected():
         ControlPoints(np.zeros((2, 3)), ["a"])
     with pytest.raises(ControlsFileError):
         ControlPoints(np.zeros((2, 2)))
+
+
+def _slicer_doc(schema: str, lists: list) -> dict:
+    return {"@schema": schema, "markups": lists}
+
+
+def _point_list(name: str, points: list, status: list | None = None) -> dict:
+    status = status or ["defined"] * len(points)
+    return {"type": "Fiducial", "name": name, "coordinateSystem": "LPS", "coordinateUnits": "mm",
+            "controlPoints": [{"id": str(i + 1), "label": f"{name}-{i + 1}", "position": p,
+                               "positionStatus": st}
+                              for i, (p, st) in enumerate(zip(points, status, strict=True))]}
+
+
+@pytest.mark.parametrize("schema", [
+    MARKUPS_SCHEMA_URL,
+    "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
+    "Schema/markups-schema-v1.0.0.json#",
+    "https://raw.githubusercontent.com/Slicer/Slicer/main/Modules/Loadable/Markups/Resources/"
+    "Schema/markups-schema-v1.1.0.json#",
+    "https://example.org/MARKUPS-SCHEMA-V1.12.7.json",  # Slicer lower-cases before matching
+    "markups-schema-v1.0.3.json##",
+])
+def test_any_v1_schema_slicer_accepts_is_read(tmp_path, schema):
+    path = tmp_path / "p.mrk.json"
+    path.write_text(json.dumps(_slicer_doc(schema, [_point_list("F", [[1, 2, 3]])])))
+    assert read_controls(path).points.tolist() == [[1.0, 2.0, 3.0]]
+
+
+@pytest.mark.parametrize("schema", [
+    "https://x/markups-schema-v2.0.0.json#", "https://x/markups-schema-v1.0.json#",
+    "https://x/markups-schema-v1.0.3.json#/extra", "x"])
+def test_schemas_slicer_refuses_are_refused_in_one_line(tmp_path, schema):
+    path = tmp_path / "p.mrk.json"
+    path.write_text(json.dumps(_slicer_doc(schema, [_point_list("F", [[1, 2, 3]])])))
+    with pytest.raises(ControlsFileError, match="v1.x markups schema") as info:
+        read_controls(path)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_points_are_skipped_with_one_note(tmp_path):
+    lst = _point_list("L", [[1, 2, 3], [0, 0, 0], [4, 5, 6], [0, 0, 0]],
+                      ["defined", "missing", "defined", "missing"])
+    lst["controlPoints"][1].pop("position")  # Slicer may leave the position out
+    path = tmp_path / "landmarks.mrk.json"
+    path.write_text(json.dumps(_slicer_doc(MARKUPS_SCHEMA_URL, [lst])))
+    notes: list[str] = []
+    cp = read_controls(path, notes=notes)
+    assert cp.labels == ["L-1", "L-3"]
+    np.testing.assert_array_equal(cp.points, [[1, 2, 3], [4, 5, 6]])
+    assert len(notes) == 1 and "\n" not in notes[0]
+    assert "skipped 2" in notes[0] and "L-2" in notes[0] and "L-4" in notes[0]
+    assert read_controls(path) == cp  # without a notes list: same points, nothing printed
+
+
+def test_several_lists_need_markups_index(tmp_path):
+    doc = _slicer_doc(MARKUPS_SCHEMA_URL, [
+        _point_list("A", [[1, 2, 3]]),
+        {"type": "Line", "name": "ruler", "controlPoints": []},
+        _point_list("B", [[7, 8, 9], [10, 11, 12]])])
+    path = tmp_path / "scene.mrk.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ControlsFileError) as info:
+        read_controls(path)
+    msg = str(info.value)
+    assert "\n" not in msg and "3 markups lists" in msg and "--markups-index" in msg
+    assert "'A' Fiducial" in msg and "'ruler' Line" in msg
+    assert read_controls(path, markups_index=0).labels == ["A-1"]
+    assert read_controls(path, markups_index=2).labels == ["B-1", "B-2"]
+    for bad, expect in ((1, "not a point list"), (3, "out of range"), (-1, "out of range")):
+        with pytest.raises(ControlsFileError, match=expect):
+            read_controls(path, markups_index=bad)
+
+
+def test_trajectory_csv_is_read_back(tmp_path):
+    from medideform.io.controls import write_trajectory_csv
+
+    times = np.array([0.0, 0.5, 1.0])
+    pos = np.arange(18, dtype=float).reshape(3, 2, 3) / 7.0
+    path = tmp_path / "traj.csv"
+    write_trajectory_csv(path, times, ["H1", "C1"], pos)
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time_s", "label", "x_mm", "y_mm", "z_mm"]
+    assert len(rows) == 1 + 6
+    assert [r[1] for r in rows[1:]] == ["H1", "C1"] * 3
+    got = np.array([[float(v) for v in r[2:]] for r in rows[1:]]).reshape(3, 2, 3)
+    np.testing.assert_array_equal(got, pos)  # repr floats: exact
+    np.testing.assert_array_equal([float(r[0]) for r in rows[1::2]], times)
+    with pytest.raises(ControlsFileError):
+        write_trajectory_csv(path, times, ["H1"], pos)

@@ -175,3 +175,81 @@ def test_write_pvd_relative_paths(tmp_path):
                                                                   ("sub/b.vtp", "0.25")]
     with pytest.raises(ExportError):
         write_pvd(tmp_path / "d.pvd", files, [0.0])
+
+
+def _point_array(path, name):
+    r = vtkXMLPolyDataReader()
+    r.SetFileName(str(path))
+    r.Update()
+    arr = r.GetOutput().GetPointData().GetArray(name)
+    return None if arr is None else vtk_to_numpy(arr).astype(np.float64)
+
+
+def test_vtp_frames_carry_normals_and_displacement_from_rest(tmp_path, mesh):
+    """VTK reads back unit outward normals and displacement = points - rest (mm)."""
+    from vtkmodules.vtkFiltersCore import vtkPolyDataNormals
+
+    points, faces = mesh
+    n = 5
+    files = write_frame_series(tmp_path, _frames(points, n), faces, [0.2 * k for k in range(n)],
+                               rest=points)
+    for f, exp in zip(files, _frames(points, n), strict=True):
+        pts, _ = _read_vtp(f)
+        disp = _point_array(f, "displacement")
+        assert disp.shape == pts.shape
+        np.testing.assert_allclose(disp, pts - points, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(disp, exp - points, rtol=0, atol=1e-9)
+        r = vtkXMLPolyDataReader()
+        r.SetFileName(str(f))
+        r.Update()
+        normals = r.GetOutput().GetPointData().GetNormals()
+        assert normals is not None and normals.GetName() == "Normals"
+        nrm = vtk_to_numpy(normals).astype(np.float64)
+        np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, atol=1e-6)
+        centre = pts.mean(axis=0)
+        assert (np.einsum("ij,ij->i", nrm, pts - centre) > 0).all()  # outward on a sphere
+        # VTK's own point normals of the same frame agree.
+        ref = vtkPolyDataNormals()
+        ref.SetInputData(r.GetOutput())
+        ref.SplittingOff()
+        ref.ConsistencyOff()
+        ref.ComputePointNormalsOn()
+        ref.Update()
+        vtk_n = vtk_to_numpy(ref.GetOutput().GetPointData().GetNormals()).astype(np.float64)
+        assert np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", nrm, vtk_n), -1, 1))).max() < 5
+    # Without the rest pose the normals are still there, the displacement is not.
+    other = write_frame_series(tmp_path / "norest", _frames(points, 2), faces, [0, 1])
+    assert _point_array(other[0], "displacement") is None
+    assert _point_array(other[0], "Normals") is not None
+
+
+def test_stl_series_has_a_paraview_time_index_in_seconds(tmp_path, mesh):
+    """ParaView's .pvd reader opens only VTK XML files, so STL gets a JSON .series index."""
+    import json
+
+    from medideform.io.series import series_index_path
+
+    points, faces = mesh
+    times = [0.0, 0.25, 0.5, 0.75]
+    files = write_frame_series(tmp_path, _frames(points, 4), faces, times, fmt="stl",
+                               prefix="beat")
+    index = series_index_path(tmp_path, "beat", "stl")
+    assert index.name == "beat.stl.series" and index.is_file()
+    doc = json.loads(index.read_text())
+    assert doc["file-series-version"] == "1.0"
+    assert [e["name"] for e in doc["files"]] == [f.name for f in files]
+    assert [e["time"] for e in doc["files"]] == times
+    reader = pv.get_reader(str(index))  # pyvista's reader of ParaView's .series files
+    np.testing.assert_allclose(reader.time_values, times)
+    reader.set_active_time_value(0.5)
+    m = reader.read()
+    corners = np.asarray(m.points)[m.faces.reshape(-1, 4)[:, 1:]]
+    np.testing.assert_allclose(corners, list(_frames(points, 4))[2][faces], atol=1e-4)
+
+
+def test_rest_pose_of_another_mesh_is_refused(tmp_path, mesh):
+    points, faces = mesh
+    with pytest.raises(ExportError, match="rest pose"):
+        write_frame_series(tmp_path / "x", _frames(points, 2), faces, [0, 1],
+                           rest=points[:-1])
+    assert not list((tmp_path / "x").glob("*.vtp"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ import pytest
 from PIL import Image
 
 from medideform.errors import ExportError
-from medideform.io.video import VideoWriter, check_video_backend
+from medideform.io.video import VideoWriter, check_video_backend, video_clock
 
 FFPROBE = "/usr/bin/ffprobe"
 FFMPEG = "/usr/bin/ffmpeg"
@@ -199,3 +200,93 @@ def test_finished_file_has_normal_permissions(tmp_path):
     with VideoWriter(path, fps=5) as vw:
         vw.append(_frame(0, 16, 16))
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
+
+
+# ------------------------------------------------------------------ real-time clock
+def _duration(path: Path) -> float:
+    out = subprocess.run([FFPROBE, "-v", "error", "-show_entries", "format=duration", "-of",
+                          "csv=p=0", str(path)], capture_output=True, text=True, check=True)
+    return float(out.stdout)
+
+
+def _gif_delays_ms(path: Path) -> list[int]:
+    with Image.open(path) as im:
+        delays = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            delays.append(int(im.info["duration"]))
+    return delays
+
+
+@pytest.mark.parametrize("period, cycles, frames, fps, speed, n, rate", [
+    (4.0, 1, 20, None, 1.0, 20, Fraction(5)),        # the issue's breathing --frames 20
+    (4.0, 1, None, None, 1.0, 120, Fraction(30)),
+    (4.0, 2, None, 12, 1.0, 96, Fraction(12)),
+    (60 / 72, 2, 7, None, 1.0, 7, Fraction(21, 5)),
+    (4.0, 1, 40, None, 0.5, 40, Fraction(5)),        # slow motion: 8 s of video
+    (4.0, 1, None, None, 2.0, 60, Fraction(30)),
+    (60 / 70, 1, None, None, 1.0, 26, Fraction(91, 3)),  # the rate follows the rounded count
+])
+def test_video_clock_lasts_cycles_times_period_over_speed(period, cycles, frames, fps, speed,
+                                                          n, rate):
+    c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed)
+    assert c.frames == n and c.fps == rate
+    assert c.duration_s == pytest.approx(cycles * period / speed, rel=1e-12)
+    assert c.frames / float(c.fps) == pytest.approx(c.duration_s, rel=1e-6)
+    t = c.frame_times()
+    assert t[0] == 0.0 and len(t) == n
+    assert t[-1] + t[1] - t[0] == pytest.approx(cycles * period, rel=1e-12) if n > 1 else True
+
+
+@pytest.mark.parametrize("kwargs, expect", [
+    ({"frames": 20, "fps": 10}, "not both"),
+    ({"frames": 1000}, "at most 240"),                       # 250 fps over 4 s
+    ({"frames": 201, "fmt": "gif"}, "GIF plays at most 50"),  # 50.25 fps
+    ({"fps": 60, "fmt": "gif"}, "GIF"),
+    ({"speed": 0}, "speed"),
+])
+def test_video_clock_refuses_what_cannot_play_in_real_time(kwargs, expect):
+    with pytest.raises(ExportError) as e:
+        video_clock(4.0, 1, **kwargs)
+    assert expect in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("period, cycles, frames, fps, speed", [
+    (4.0, 1, 20, None, 1.0),
+    (60 / 72, 2, None, None, 1.0),   # 30 fps: delays of 3 and 4 cs
+    (60 / 72, 2, 7, None, 1.0),
+    (4.0, 1, None, 45, 1.0),
+    (60 / 70, 3, None, None, 1.0),
+    (4.0, 1, None, None, 2.5),
+])
+def test_gif_delays_add_up_to_the_clip(tmp_path, period, cycles, frames, fps, speed):
+    """GIF delays are whole centiseconds: their sum is the clip's length to half of one."""
+    c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed, fmt="gif")
+    path = tmp_path / "clock.gif"
+    with VideoWriter(path, c.fps, frames=c.frames) as vw:
+        for k in range(c.frames):
+            vw.append(_frame(k % 20, 64, 48))
+    delays = _gif_delays_ms(path)
+    assert len(delays) == c.frames
+    assert abs(sum(delays) / 1000 - c.duration_s) <= 0.005 + 1e-9
+    assert min(delays) >= 20  # browsers slow anything under 2 cs down to 10 cs
+    assert abs(_duration(path) - c.duration_s) <= 0.005 + 1e-9
+
+
+@pytest.mark.parametrize("period, cycles, frames, fps, speed", [
+    (4.0, 1, 20, None, 1.0), (60 / 72, 2, 7, None, 1.0), (60 / 70, 1, None, None, 1.0),
+    (4.0, 1, 10, None, 0.5)])
+def test_mp4_lasts_the_clip_and_frames_sit_on_the_clock(tmp_path, period, cycles, frames,
+                                                       fps, speed):
+    c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed)
+    path = tmp_path / "clock.mp4"
+    with VideoWriter(path, c.fps, frames=c.frames) as vw:
+        for k in range(c.frames):
+            vw.append(_frame(k % 20, 64, 48))
+    assert _duration(path) == pytest.approx(c.duration_s, abs=1e-3)
+    out = subprocess.run([FFPROBE, "-v", "error", "-select_streams", "v:0", "-show_entries",
+                          "frame=pts_time", "-of", "csv=p=0", str(path)],
+                         capture_output=True, text=True, check=True)
+    shown = np.array([float(v.strip(",")) for v in out.stdout.split()])
+    # Frame k is shown at video time k / fps: the motion time it carries divided by the speed.
+    np.testing.assert_allclose(shown * c.speed, c.frame_times(), atol=1e-3 * c.speed)
