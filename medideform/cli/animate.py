@@ -45,7 +45,7 @@ def register(subparsers) -> None:
         help="animate a mesh with a motion: video, frame series, metrics",
         description=(
             "Animate MESH (or a .mdf.json session) with a cyclic motion. Frames span the "
-            "cycles uniformly, so the result loops seamlessly, and frame 0 is t = 0. "
+            "cycles uniformly from t = 0, so the result loops seamlessly. "
             f"{REST_POSE_NOTE} "
             "A video lasts cycles x period / speed seconds whatever --frames says: --frames "
             "sets the samples and the frame rate follows; without --frames, --fps sets the "

@@ -5,9 +5,11 @@ play, deform, export, record, save and reopen. Outcomes are checked with indepen
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 import vtk
 from gui_helpers import open_and_wait, wait_weights
 from PyQt5 import QtCore
@@ -249,6 +251,7 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     dlg.path_edit.setText(str(out))
     dlg.fps.setValue(10)
     dlg.cycles.setValue(1.0)
+    dlg.speed.setValue(0.5)  # slow motion: the video lasts period / 0.5
     dlg.width_box.setValue(320)
     dlg.height_box.setValue(240)
     with qtbot.waitSignal(dlg.recorded, timeout=180_000) as sig:
@@ -260,9 +263,13 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     win.play(False)
     assert Path(sig.args[0]) == out
     frames = list(iio.imiter(out))
-    assert len(frames) == len(s.frame_times(fps=10, cycles=1.0))
+    assert len(frames) == round(s.period / 0.5 * 10)
     assert frames[0].shape[:2] == (240, 320)
     assert dlg.job.total_frames == len(frames)
+    probe = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
+                            "csv=p=0", str(out)], capture_output=True, text=True, check=True)
+    assert float(probe.stdout) == pytest.approx(s.period / 0.5, abs=1e-3)  # real time / 0.5
+    dlg.speed.setValue(1.0)
 
     # Cancel a long recording after its first frames: no file is left behind.
     long_out = tmp_path / "long.gif"
