@@ -179,8 +179,21 @@ def test_real_closed_meshes(work, mesh, motion):
     out = work / mesh
     r = animate(work, str(MESHES / mesh), "--motion", motion, "--controls", "auto",
                 "--frames", "5", "--video", str(out / "v.mp4"), "--export-dir", str(out / "f"),
-                "--metrics", str(out / "m.csv"), "--size", "160x120")
+                "--metrics", str(out / "m.csv"), "--size", "160x120",
+                "--controls-out", str(out / "used.mrk.json"), "--trajectory-out",
+                str(out / "traj.csv"))
     assert r.returncode == 0, r.stderr
+    import jsonschema
+
+    from medideform.io.controls import read_controls
+
+    schema = json.loads((MESHES.parent / "schemas" / "markups-schema-v1.0.3.json").read_text())
+    jsonschema.Draft7Validator(schema).validate(json.loads((out / "used.mrk.json").read_text()))
+    used = read_controls(out / "used.mrk.json")
+    assert used.n > 8  # the hull and the motion's suggested controls
+    with open(out / "traj.csv", newline="") as fh:
+        traj = list(csv.DictReader(fh))
+    assert len(traj) == 5 * used.n and [t["label"] for t in traj[:used.n]] == used.labels
     assert ffprobe(out / "v.mp4") == (5, 160, 120)
     period = {"breathing": 4.0, "stomach": 20.0}[motion]
     assert duration(out / "v.mp4") == pytest.approx(period, abs=1e-3)  # real time

@@ -54,3 +54,17 @@ def test_never_over_the_input(beating, tmp_path):
     with pytest.raises(ExportError):
         record_video(beating, tmp_path / "ball.avi", frames=2, size=(96, 64))
     assert np.isfinite(beating.rest_points).all()
+
+
+@pytest.mark.parametrize("kwargs, seconds", [({"frames": 5}, 60 / 72),
+                                              ({"fps": 12, "cycles": 2}, 2 * 60 / 72),
+                                              ({"frames": 6, "speed": 0.5}, 2 * 60 / 72)])
+def test_recording_lasts_cycles_times_period_over_speed(beating, tmp_path, kwargs, seconds):
+    """Decoded by Debian's ffprobe: the clip plays in real time whatever the sample count."""
+    import subprocess
+
+    path = tmp_path / "beat.mp4"
+    record_video(beating, path, size=(96, 64), **kwargs)
+    out = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
+                          "csv=p=0", str(path)], capture_output=True, text=True, check=True)
+    assert float(out.stdout) == pytest.approx(seconds, abs=1e-3)
