@@ -195,17 +195,17 @@ def check_point_outputs(args, input_paths: list[Path],
                         others: list[Path]) -> tuple[Path | None, Path | None]:
     """Validate --controls-out and --trajectory-out (and --markups-index) before any writing."""
     from medideform.io.atomic import same_file
-    from medideform.io.controls import _kind
+    from medideform.io.controls import file_kind
 
     if args.markups_index is not None and (args.controls in (None, "auto", "keep")
-                                           or _kind(Path(args.controls)) != "json"):
+                                           or file_kind(args.controls) != "json"):
         raise MedideformError("--markups-index picks a list of a --controls FILE.mrk.json; "
                               "give that file too")
     outs: list[tuple[str, Path]] = []
     if args.controls_out:
         path = Path(args.controls_out)
         try:
-            _kind(path)
+            file_kind(path)
         except MedideformError:
             raise MedideformError(f"--controls-out {path}: use a .mrk.json (or .fcsv, .csv) "
                                   "file name") from None

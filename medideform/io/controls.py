@@ -211,6 +211,11 @@ def read_controls(path: str | os.PathLike, *, markups_index: int | None = None,
     return _parse_csv(text, path.name)
 
 
+def file_kind(path: str | os.PathLike) -> str:
+    """``"json"``, ``"fcsv"`` or ``"csv"`` for a control-point file name; ControlsFileError otherwise."""
+    return _kind(Path(path))
+
+
 def _kind(path: Path) -> str:
     name = path.name.lower()
     if name.endswith(".json"):
