@@ -39,8 +39,9 @@ MAX_SIDE = 8192
 MAX_GIF_FPS = 50
 #: Highest frame rate a video may play at.
 MAX_FPS = 240
-#: GIF frame delays are counted in these units per second (centiseconds).
+#: GIF frame delays are counted in these units per second (centiseconds), in 16 bits.
 GIF_TICKS_PER_S = 100
+GIF_MAX_DELAY_CS = 65535
 #: Frame rates are handed to ffmpeg as fractions with at most this denominator (NTSC's 1001):
 #: the clip's length is then exact to well under a millisecond.
 FPS_MAX_DENOMINATOR = 1001
@@ -148,7 +149,7 @@ def gif_final_delay(frames: int, fps: Fraction) -> int:
     ticks = Fraction(GIF_TICKS_PER_S) / Fraction(fps)
     total = _round_half_up(frames * ticks)
     start_last = _round_half_up((frames - 1) * ticks)
-    return max(1, total - start_last)
+    return min(max(1, total - start_last), GIF_MAX_DELAY_CS)
 
 
 def _round_half_up(x: Fraction) -> int:
