@@ -1,12 +1,16 @@
-"""Frame-series export: one mesh file per frame (VTP or STL), plus a ParaView ``.pvd``.
+"""Frame-series export: one mesh file per frame (VTP or STL), plus a time index for ParaView.
 
 Every frame has the same faces and the same vertex order, so a CFD/FSI user can follow each
-vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``; for VTP a
-``<prefix>.pvd`` collection lists them with their time values, which ParaView plays as an
-animation. A series is written into a staging folder beside the target (a temporary name of
-:mod:`medideform.io.atomic`) and replaces the old series in one step at the end
-(:func:`commit_series`), so an interrupted or failed export leaves the old series intact, and a
-finished one is complete: a reader never sees a mix of old and new frames under one ``.pvd``.
+vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``. A time index lists
+them with their times in seconds, which ParaView plays as an animation: for VTP a
+``<prefix>.pvd`` collection; for STL a ``<prefix>.stl.series`` file (ParaView's JSON file-series
+index), because ParaView's ``.pvd`` reader opens only VTK XML files. VTP frames also carry
+point ``Normals`` and, given the rest pose, a ``displacement`` vector per vertex (frame minus
+rest, in millimetres, along the file's axes). A series is written into a staging folder beside
+the target (a temporary name of :mod:`medideform.io.atomic`) and replaces the old series in one
+step at the end (:func:`commit_series`), so an interrupted or failed export leaves the old series
+intact, and a finished one is complete: a reader never sees a mix of old and new frames under
+one index.
 
 This module talks to VTK directly (no dependency on :mod:`medideform.io.meshes`) because it
 writes one fixed topology many times: the polydata is built once and only its points change.
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import math
 import os
 import re
@@ -44,6 +49,12 @@ FORMATS = ("vtp", "stl")
 MIN_DIGITS = 4
 #: Binary STL headers hold 80 bytes.
 _STL_HEADER_BYTES = 80
+#: ParaView's JSON file-series index: suffix and format version.
+SERIES_SUFFIX = ".series"
+SERIES_VERSION = "1.0"
+#: Point-data arrays of a VTP frame.
+NORMALS_ARRAY = "Normals"
+DISPLACEMENT_ARRAY = "displacement"
 
 
 def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
@@ -55,6 +66,36 @@ def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
 def pvd_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
     """Where :func:`write_frame_series` puts the ``.pvd`` collection of a VTP series."""
     return Path(directory) / f"{prefix}.pvd"
+
+
+def series_index_path(directory: str | os.PathLike, prefix: str = "frame",
+                      fmt: str = "vtp") -> Path:
+    """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
+    if str(fmt).lower().lstrip(".") == "vtp":
+        return pvd_path(directory, prefix)
+    return Path(directory) / f"{prefix}.{str(fmt).lower().lstrip('.')}{SERIES_SUFFIX}"
+
+
+def write_series_index(path: str | os.PathLike, files: Sequence[str | os.PathLike],
+                       times: Sequence[float]) -> None:
+    """Write ParaView's JSON file-series index (``*.stl.series``) listing ``files`` at ``times``.
+
+    ParaView opens ``NAME.stl.series`` with the reader of ``.stl`` and plays the files at the
+    given times (seconds); entries are relative to the index's folder.
+    """
+    path = Path(path)
+    t = _check_times(times)
+    if len(files) != len(t):
+        raise ExportError(f"{len(files)} files but {len(t)} time values")
+    base = os.path.abspath(path.parent)
+    entries = [{"name": Path(os.path.relpath(os.path.abspath(f), base)).as_posix(),
+                "time": float(ti)} for f, ti in zip(files, t, strict=True)]
+    doc = {"file-series-version": SERIES_VERSION, "files": entries}
+    data = (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
+    try:
+        write_bytes_atomic(path, data)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def _check_times(times: Sequence[float]) -> NDArray[np.float64]:
@@ -138,6 +179,19 @@ def _set_points(poly, points: NDArray) -> None:
     poly.Modified()
 
 
+def _set_point_arrays(poly, points: NDArray, normals, displacement: NDArray | None) -> None:
+    """Point normals of this frame and, when given, its displacement from rest (mm)."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+
+    n = numpy_to_vtk(np.ascontiguousarray(normals(points)), deep=True)
+    n.SetName(NORMALS_ARRAY)
+    poly.GetPointData().SetNormals(n)
+    if displacement is not None:
+        d = numpy_to_vtk(np.ascontiguousarray(displacement), deep=True)
+        d.SetName(DISPLACEMENT_ARRAY)
+        poly.GetPointData().AddArray(d)
+
+
 def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True) -> None:
     if fmt == "vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
@@ -175,8 +229,9 @@ def write_frame_series(
     progress: Callable[[int, int], bool | None] | None = None,
     protect: Sequence[str | os.PathLike] = (),
     file_frame: FileFrame | None = None,
+    rest: ArrayLike | None = None,
 ) -> list[Path]:
-    """Write one mesh file per frame (and, for VTP, a ``<prefix>.pvd`` collection).
+    """Write one mesh file per frame and a time index (:func:`series_index_path`).
 
     Frames come in LPS millimetres and are written in ``file_frame``'s unit and space, each file
     tagged as 3D Slicer reads it (``SPACE=...`` in the STL header, a ``SPACE`` field array in
@@ -201,11 +256,14 @@ def write_frame_series(
         Files that must never be overwritten (e.g. the input mesh).
     file_frame : FileFrame, optional
         Unit and patient space of the files (default LPS millimetres).
+    rest : (N, 3) float, optional
+        The rest pose: VTP frames then carry a ``displacement`` vector array (frame - rest).
+        VTP frames always carry point ``Normals``.
 
     Returns
     -------
     list of Path
-        The frame files, in time order (the ``.pvd`` is at :func:`pvd_path`).
+        The frame files, in time order (the time index is at :func:`series_index_path`).
 
     Raises
     ------
@@ -236,7 +294,6 @@ def write_frame_series(
         raise ExportError(f"{directory}: exists and is not a folder")
     check_series_folder(directory)
     names = [frame_name(prefix, i, total, fmt) for i in range(total)]
-    pvd_name = pvd_path(directory, prefix).name if fmt == "vtp" else None
     for p in protect:
         # The old series is replaced as a whole: an input among its files would be lost.
         if (Path(p).parent.is_dir() and directory.is_dir()
@@ -247,6 +304,12 @@ def write_frame_series(
     sweep_stale(directory.parent)
     if directory.is_dir():
         sweep_stale(directory)
+    index_name = series_index_path(directory, prefix, fmt).name
+    rest_pts = None
+    if rest is not None:
+        rest_pts = np.asarray(rest, dtype=np.float64)
+        if rest_pts.ndim != 2 or rest_pts.shape[1] != 3:
+            raise ExportError(f"the rest pose must be an (N, 3) array, got shape {rest_pts.shape}")
     try:
         stage = make_temp_dir(directory.parent, directory.name + STAGE_SUFFIX)
     except OSError as exc:
@@ -255,6 +318,7 @@ def write_frame_series(
 
     written: list[Path] = []
     poly = None
+    normals = None
     try:
         it = iter(frames)
         for i, name in enumerate(names):
@@ -273,10 +337,17 @@ def write_frame_series(
                         f"faces reference vertex {int(tri.max())} but frames have "
                         f"{len(p)} vertices"
                     )
+                if rest_pts is not None and rest_pts.shape != p.shape:
+                    raise ExportError(f"the rest pose has {len(rest_pts)} points but frames "
+                                      f"have {len(p)}")
                 poly = _polydata(np.ascontiguousarray(p), tri)
                 from medideform.io.meshes import add_frame_field_data
 
                 add_frame_field_data(poly, out_frame)
+                if fmt == "vtp":
+                    from medideform.core.normals import NormalsMaker
+
+                    normals = NormalsMaker(tri, len(p))
             elif p.shape != (poly.GetNumberOfPoints(), 3):
                 raise ExportError(
                     f"frame {i} has shape {p.shape} but frame 0 has "
@@ -286,14 +357,22 @@ def write_frame_series(
                 _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
+            if normals is not None:
+                # Displacement in millimetres along the file's axes (rotated, never scaled).
+                disp = (None if rest_pts is None else
+                        out_frame.directions_from_lps(np.asarray(frame, dtype=np.float64) - rest_pts))
+                _set_point_arrays(poly, p, normals, disp)
             # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
             _write_one(poly, stage / name, fmt,
                        f"medideform {prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}", atomic=False)
             written.append(directory / name)
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled("frame export cancelled; the old series (if any) is untouched")
-        if pvd_name is not None:
-            write_pvd(stage / pvd_name, [stage / n for n in names], t)
+        staged = [stage / n for n in names]
+        if fmt == "vtp":
+            write_pvd(stage / index_name, staged, t)
+        else:
+            write_series_index(stage / index_name, staged, t)
         commit_series(stage, directory, prefix)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -313,8 +392,10 @@ OLD_SUFFIX = ".old"
 
 
 def is_series_name(name: str, prefix: str = "frame") -> bool:
-    """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl``, ``prefix.pvd``."""
-    return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd)", name) is not None
+    """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl`` and its index
+    (``prefix.pvd``, ``prefix.stl.series``)."""
+    return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd|\.stl{re.escape(SERIES_SUFFIX)})",
+                        name) is not None
 
 
 def check_series_folder(directory: Path) -> None:
