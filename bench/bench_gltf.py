@@ -73,14 +73,16 @@ def page_load(html: Path, prof: Path) -> tuple[float, float]:
         subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu",
                         "--disable-background-networking", "--no-first-run",
                         f"--user-data-dir={prof}", "--window-size=1280,800",
-                        "--virtual-time-budget=2000", f"--screenshot={prof / 'shot.png'}", url],
+                        "--virtual-time-budget=500", f"--screenshot={prof / 'shot.png'}", url],
                        capture_output=True, check=True)
         return time.perf_counter() - t0
 
     empty = html.parent / "empty.html"
     empty.write_text("<!DOCTYPE html><title>empty</title>")
     shot(empty.as_uri())  # warm the profile
-    return shot(html.as_uri()), shot(empty.as_uri())
+    # ?t=0: paused after the first frame, so the time is loading + decoding + one render
+    # (a playing page renders every frame the virtual-time budget allows).
+    return shot(html.as_uri() + "?t=0"), shot(empty.as_uri())
 
 
 def main() -> None:
