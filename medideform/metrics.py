@@ -13,6 +13,9 @@ from numpy.typing import ArrayLike, NDArray
 
 #: mm^3 per millilitre.
 MM3_PER_ML = 1000.0
+#: Frames x faces gathered at once by the vectorised volumes: bounds the ~20 temporaries to
+#: ~3 MB each, which stay in cache (a block of 2e6 was slower, not faster).
+FRAME_BLOCK_ELEMENTS = 400_000
 
 
 def edge_counts(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -126,6 +129,10 @@ class _CappedMesh:
         centres = np.array([points[loop].mean(axis=0) for loop in self.loops])
         return self.meter.volume_mm3(np.vstack([points, centres]))
 
+    def volumes_mm3(self, frames: NDArray[np.float64]) -> NDArray[np.float64]:
+        centres = np.stack([frames[:, loop].mean(axis=1) for loop in self.loops], axis=1)
+        return self.meter.volumes_mm3(np.concatenate([frames, centres], axis=1))
+
 
 class VolumeMeter:
     """Enclosed volume of a fixed-topology mesh, evaluated quickly for many vertex positions.
@@ -185,6 +192,55 @@ class VolumeMeter:
         per_part = np.bincount(self._components, weights=signed, minlength=self._n_components)
         return float(np.abs(per_part).sum())
 
+    def _part_matrix(self):
+        """(M, components) sparse 0/1: which component each face belongs to."""
+        if getattr(self, "_parts", None) is None:
+            from scipy.sparse import csr_matrix
+
+            m = len(self.faces)
+            self._parts = csr_matrix((np.ones(m), (np.arange(m), self._components)),
+                                     shape=(m, max(self._n_components, 1)))
+        return self._parts
+
+    def volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
+        """Enclosed volume of each frame, vectorised over the frames; ``None`` for an open mesh.
+
+        Parameters
+        ----------
+        frames : (F, N, 3) float
+
+        Returns
+        -------
+        (F,) float64, mesh units cubed
+        """
+        if not self.closed:
+            return None
+        p = np.asarray(frames, dtype=np.float64)
+        out = np.empty(len(p))
+        step = max(1, FRAME_BLOCK_ELEMENTS // max(len(self.faces), 1))
+        f0, f1, f2 = self._cols
+        for a in range(0, len(p), step):
+            block = p[a:a + step]
+            q = block - block.mean(axis=1, keepdims=True)
+            # Vertex-major (N, frames) columns: each face gathers contiguous rows of frames.
+            x, y, z = (np.ascontiguousarray(q[..., k].T) for k in range(3))
+            x0, y0, z0 = x[f0], y[f0], z[f0]
+            x1, y1, z1 = x[f1], y[f1], z[f1]
+            x2, y2, z2 = x[f2], y[f2], z[f2]
+            signed = (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
+                      + z0 * (x1 * y2 - y1 * x2)) / 6.0
+            per_part = self._part_matrix().T @ signed
+            out[a:a + step] = np.abs(np.asarray(per_part)).sum(axis=0)
+        return out
+
+    def capped_volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
+        """``capped_volume_mm3`` of each frame, vectorised: (F, N, 3) -> (F,) or ``None``."""
+        if self.closed:
+            return self.volumes_mm3(frames)
+        if self._capped is None:
+            return None
+        return self._capped.volumes_mm3(np.asarray(frames, dtype=np.float64))
+
     @property
     def holes(self) -> int:
         """Holes closed by ``capped_volume_mm3`` (0 when closed or not cappable)."""
@@ -233,3 +289,65 @@ def ejection_fraction(volumes: ArrayLike) -> float | None:
     if edv <= 0:
         return None
     return 100.0 * (edv - float(v.min())) / edv
+
+
+def two_ring_mean(faces: ArrayLike, n_points: int):
+    """(N, N) sparse operator averaging each vertex's 2-ring (itself included, uniform weights).
+
+    Parameters
+    ----------
+    faces : (M, 3) int
+    n_points : int
+    """
+    from scipy.sparse import coo_matrix, diags
+
+    f = np.asarray(faces, dtype=np.int64)
+    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0],
+                           np.arange(n_points)])
+    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2],
+                           np.arange(n_points)])
+    ring = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_points, n_points)).tocsr()
+    ring.data[:] = 1.0
+    two = ring @ ring
+    two.data[:] = 1.0
+    return diags(1.0 / np.asarray(two.sum(axis=1)).ravel()) @ two
+
+
+def displacement_roughness(rest: ArrayLike, frames: ArrayLike, faces: ArrayLike,
+                           still: float = 0.01) -> tuple[float, int, int]:
+    """How far a motion's displacement field is from smooth on the surface (0 = smooth).
+
+    For each frame, the displacement of every vertex minus its mean over the vertex's 2-ring,
+    divided by the frame's largest displacement; the worst over vertices and frames. A rigid
+    or affine motion scores ~0; a crater pulled by one control scores about the share of the
+    frame's motion it concentrates in a few vertices. Frames that barely move (below ``still``
+    of the largest displacement of all frames) are skipped: their ratio is rounding noise.
+
+    Parameters
+    ----------
+    rest : (N, 3) float
+    frames : (F, N, 3) float
+    faces : (M, 3) int
+
+    Returns
+    -------
+    (worst, frame index, vertex index)
+    """
+    p0 = np.asarray(rest, dtype=np.float64)
+    mean = two_ring_mean(faces, len(p0))
+    disp = [np.asarray(f, dtype=np.float64) - p0 for f in frames]
+    peaks = [float(np.sqrt(np.einsum("ij,ij->i", d, d)).max()) for d in disp]
+    top = max(peaks, default=0.0)
+    worst, where = 0.0, (0, 0)
+    size = float(np.ptp(p0, axis=0).max()) if len(p0) else 0.0
+    if top <= 1e-12 * size:
+        return worst, *where  # nothing moves: perfectly smooth, whatever the rounding says
+    for k, (d, peak) in enumerate(zip(disp, peaks, strict=True)):
+        if peak <= still * top or peak == 0.0:
+            continue
+        dev = d - mean @ d
+        r = np.sqrt(np.einsum("ij,ij->i", dev, dev)) / peak
+        v = int(np.argmax(r))
+        if r[v] > worst:
+            worst, where = float(r[v]), (k, v)
+    return worst, *where

@@ -11,6 +11,8 @@ Events are ``(name, payload)`` pairs delivered synchronously on the calling thre
 - ``"motion"`` ``{"name": str|None, "params": dict}``
 - ``"pose"`` ``{"indices": [...]}`` (hand-deformed control positions changed; no undo step)
 - ``"history"`` ``{"can_undo": bool, "can_redo": bool}``
+- ``"ejection"`` ``{"key": str, "calibration": Calibration|None}`` (the heartbeat's controls
+  were solved so the mesh ejects the fraction asked; see :mod:`medideform.ejection`)
 """
 
 from __future__ import annotations
@@ -36,9 +38,21 @@ from medideform.core import (
     outside_hull_mask,
     s_celestial_weights,
 )
+from medideform.ejection import (
+    EF_BASIS,
+    EF_PARAM,
+    Calibration,
+    CalibrationCache,
+    CalibrationJob,
+    calibration_key,
+    controls_ejection_fraction,
+    controls_over_cycle,
+    mesh_ejection_fraction,
+    sample_times,
+)
 from medideform.errors import Cancelled, ExportError, MedideformError, MeshLoadError, MotionError
 from medideform.history import History
-from medideform.metrics import VolumeMeter, displacement_stats, ejection_fraction
+from medideform.metrics import VolumeMeter, displacement_stats
 
 log = logging.getLogger(__name__)
 
@@ -50,20 +64,17 @@ BLAS_THREADS = 1
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Period used for timelines when no motion is chosen, in seconds.
 DEFAULT_PERIOD_S = 1.0
-#: Time samples per cycle used to measure the ejection fraction a heartbeat produces.
-EF_SAMPLES_PER_CYCLE = 60
-#: Tolerance (fraction, 0.005 = half a percentage point) and step cap of EF matching.
-EF_MATCH_TOL = 0.005
-EF_MATCH_MAX_STEPS = 12
-#: Motion parameter holding the requested ejection fraction.
-EF_PARAM = "ejection_fraction"
+#: Calibrations kept in memory (a slider dragged through values makes one each).
+CALIBRATIONS_KEPT = 64
 #: Weight scheme stored in the cache key.
 WEIGHT_SCHEME = "s"
 #: Columns of the metrics CSV, each named with its unit.
 METRICS_COLUMNS = ("time_s", "volume_ml", "volume_change_pct", "max_displacement_mm",
                    "mean_displacement_mm")
-#: Extra columns for a heartbeat: the cycle's ejection fraction, produced and requested.
-EF_COLUMNS = ("ejection_fraction_produced_pct", "ejection_fraction_requested_pct")
+#: Extra columns for a heartbeat: the cycle's ejection fraction, produced (by the mesh) and
+#: requested, and the one of the control points' own configuration.
+EF_COLUMNS = ("ejection_fraction_produced_pct", "ejection_fraction_requested_pct",
+              "ejection_fraction_controls_pct")
 
 Callback = Callable[[str, dict], None]
 Progress = Callable[[int, int], bool | None]
@@ -198,6 +209,14 @@ class Session:
         self._weights_for = ""
         self._pose: NDArray[np.float64] | None = None
         self._motions: dict | None = None
+        self._calibrations: dict[str, Calibration | None] = {}
+        self._calibrating: set[str] = set()
+        self._last_calibration: Calibration | None = None
+        #: Solve a missing calibration when a frame needs it (headless use). A window sets
+        #: False and runs ``calibration_job()`` on a worker instead.
+        self.solve_on_demand = True
+        self._ef_cache = (None if self._cache is None
+                          else CalibrationCache(self._cache.directory))
         self.camera: dict | None = None
         self.extra: dict = {}
 
@@ -717,7 +736,7 @@ class Session:
         if motion is None:
             return np.array(st.points)
         pos = motion.positions(np.array(st.points), np.array(st.is_hull, dtype=bool), float(t),
-                               st.motion_params)
+                               self._plugin_params(st))
         pos = np.asarray(pos, dtype=np.float64)
         if pos.shape != st.points.shape:
             raise MotionError(
@@ -798,91 +817,133 @@ class Session:
         value = self._state.motion_params.get(EF_PARAM)
         return None if value is None else float(value)
 
+    # ------------------------------------------------------------------ ejection calibration
+    def _calibration_key(self, st: _State) -> str | None:
+        """Key of the calibration ``st`` needs, or None when its parameters are used as given.
+
+        A heartbeat whose ``ejection_basis`` is ``"mesh"`` on a mesh with a measurable volume
+        needs one, once the weights are ready (the mesh's response depends on them).
+        """
+        if (st.motion_params.get(EF_BASIS) != "mesh" or EF_PARAM not in st.motion_params
+                or self.ejection_fraction_basis is None or not self.weights_ready):
+            return None
+        return calibration_key(self._mesh_key, st.points, np.array(st.is_hull, dtype=bool),
+                               str(st.motion_name), st.motion_params)
+
+    def calibration_job(self) -> CalibrationJob | None:
+        """A snapshot to solve on a worker (``job.run()``), then ``install_calibration``.
+
+        ``None`` when nothing needs solving (no mesh-basis heartbeat, no volume, weights not
+        ready, already solved, or being solved). Until the result is installed, the motion plays with a
+        provisional contraction instead of solving on the calling (GUI) thread.
+        """
+        key = self._calibration_key(self._state)
+        if key is None or key in self._calibrations or key in self._calibrating:
+            return None
+        return self._calibration_job(key)
+
+    def _calibration_job(self, key: str) -> CalibrationJob:
+        st = self._state
+        self._calibrating.add(key)
+        return CalibrationJob(key=key, meter=self._volume, weights=self._weights,
+                              motion=self._get_motion(st.motion_name),
+                              rest_controls=np.array(st.points),
+                              is_hull=np.array(st.is_hull, dtype=bool),
+                              params=copy.deepcopy(st.motion_params), cache=self._ef_cache)
+
+    def install_calibration(self, key: str, calibration: Calibration | None) -> None:
+        """Keep a worker's calibration (any key: a later edit may come back to it); emits
+        ``"ejection"``. ``calibration=None`` (failed or cancelled) only clears the pending mark."""
+        self._calibrating.discard(key)
+        if calibration is None:
+            return
+        while len(self._calibrations) >= CALIBRATIONS_KEPT:
+            self._calibrations.pop(next(iter(self._calibrations)))
+        self._calibrations[key] = calibration
+        self._last_calibration = calibration
+        self._emit("ejection", {"key": key, "calibration": calibration})
+
+    def calibrate_ejection(self) -> Calibration | None:
+        """Solve now (on this thread) what the current heartbeat needs; returns it, or None
+        when its parameters are used as given."""
+        st = self._state
+        key = self._calibration_key(st)
+        if key is None:
+            return None
+        if key not in self._calibrations:
+            job = self._calibration_job(key)
+            try:
+                cal = job.run()
+            except BaseException:
+                self._calibrating.discard(key)
+                raise
+            self.install_calibration(key, cal)
+        return self._calibrations.get(key)
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The current heartbeat's calibration, when solved (else None)."""
+        key = self._calibration_key(self._state)
+        return None if key is None else self._calibrations.get(key)
+
+    def _plugin_params(self, st: _State) -> dict:
+        """The parameters handed to the plugin: the solved controls' value for a mesh basis."""
+        key = self._calibration_key(st)
+        if key is None:
+            return st.motion_params
+        cal = self._calibrations.get(key)
+        if (cal is None and self.solve_on_demand and key not in self._calibrating
+                and st is self._state):
+            cal = self.calibrate_ejection()
+        if cal is not None:
+            value = cal.controls
+        else:
+            # Being solved on a worker: play the last solution scaled to the new target.
+            last = self._last_calibration
+            asked = float(st.motion_params[EF_PARAM])
+            value = asked if last is None or last.target <= 0 else asked * last.controls / last.target
+            spec = self._get_motion(st.motion_name).parameter(EF_PARAM)
+            value = min(max(value, float(spec.minimum or 0.0)), float(spec.maximum or 1.0))
+        return {**st.motion_params, EF_PARAM: value, EF_BASIS: "controls"}
+
+    def _cycle_controls(self, st: _State, times: Iterable[float]) -> NDArray[np.float64]:
+        motion = self._get_motion(st.motion_name)
+        return controls_over_cycle(motion, np.array(st.points), np.array(st.is_hull, dtype=bool),
+                                   self._plugin_params(st), np.asarray(list(times), dtype=float))
+
     def ejection_fraction(self, times: Iterable[float] | None = None
                           ) -> tuple[float | None, float | None]:
         """(produced, requested) ejection fraction as fractions (0..1).
 
         ``produced`` is ``(EDV - ESV) / EDV`` of the mesh's enclosed volume over ``times``
-        (default: a dense sampling of one cycle, so a short video does not miss end-systole);
-        An open mesh whose holes are simple loops (an atrium's vein openings) is measured with
-        each hole capped by a fan (see ``ejection_fraction_basis``). ``None`` when no volume
-        can be measured, without weights, or for a motion without an ``ejection_fraction``
-        parameter (then ``requested`` is ``None`` too).
+        (default: ``medideform.ejection.EF_SAMPLES_PER_CYCLE`` samples of one cycle, so a
+        short video does not miss end-systole); an open mesh whose holes are simple loops (an atrium's vein openings) is
+        measured with each hole capped by a fan (see ``ejection_fraction_basis``). ``None``
+        when no volume can be measured, without weights, or for a motion without an
+        ``ejection_fraction`` parameter (then ``requested`` is ``None`` too).
         """
         requested = self.requested_ejection_fraction()
         if requested is not None and requested > 1.0:  # a plugin that counts in percent
             requested /= 100.0
-        if requested is None or self.ejection_fraction_basis is None or not self.weights_ready:
+        st, w = self._state, self.weights
+        if requested is None or self.ejection_fraction_basis is None or w is None:
             return None, requested
         if times is None:
-            times = np.arange(EF_SAMPLES_PER_CYCLE) * (self.period / EF_SAMPLES_PER_CYCLE)
-        vols = [self._volume.capped_volume_mm3(self.deformed_points(t=float(t)))
-                for t in times]
-        ef_pct = ejection_fraction(vols)
-        return (None if ef_pct is None else ef_pct / 100.0), requested
+            times = sample_times(self.period)
+        produced = mesh_ejection_fraction(self._volume, w, self._cycle_controls(st, times))
+        return produced, requested
 
-    def match_ejection_fraction(self, target: float | None = None, *,
-                                tol: float = EF_MATCH_TOL) -> tuple[float, float | None]:
-        """Set the heartbeat's ``ejection_fraction`` parameter so the MESH ejects ``target``.
-
-        The heartbeat's parameter is the ejection fraction of the control points' configuration;
-        the mesh between them ejects less. This solves for the parameter value (within its
-        declared range) whose mesh ejection fraction is ``target`` (default: the current
-        parameter), by bracketed secant steps on a monotone curve. One undo step.
-
-        Returns
-        -------
-        (parameter value set, mesh ejection fraction it produces); when even the parameter's
-        maximum ejects less than ``target`` the maximum is set.
-
-        Raises
-        ------
-        MotionError
-            The motion has no ejection fraction parameter, or the mesh has no volume.
-        """
-        motion = self.motion
-        if motion is None or EF_PARAM not in self._state.motion_params:
-            raise MotionError("matching the ejection fraction needs the heartbeat motion")
-        if self.ejection_fraction_basis is None:
-            raise MotionError("this mesh has no measurable volume, so its ejection fraction "
-                              "cannot be matched")
-        if not self.weights_ready:
-            raise MedideformError("the weights are not computed yet; compute them first")
-        spec = motion.parameter(EF_PARAM)
-        lo_p = float(spec.minimum) if spec.minimum is not None else 0.0
-        hi_p = float(spec.maximum) if spec.maximum is not None else 0.95
-        goal = float(self._state.motion_params[EF_PARAM] if target is None else target)
-        if goal > 1.0:
-            goal /= 100.0
-        base = self._state
-
-        def produced(value: float) -> float:
-            self._state = self._replace(motion_params={**base.motion_params, EF_PARAM: value})
-            try:
-                return self.ejection_fraction()[0] or 0.0
-            finally:
-                self._state = base
-
-        f_lo, f_hi = produced(lo_p) - goal, produced(hi_p) - goal
-        best = hi_p if f_hi < 0 else lo_p if f_lo > 0 else None
-        a, b = lo_p, hi_p
-        for _ in range(EF_MATCH_MAX_STEPS if best is None else 0):
-            # Illinois-style false position: secant steps that keep the root bracketed.
-            x = b - f_hi * (b - a) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (a + b)
-            fx = produced(x) - goal
-            if abs(fx) <= tol:
-                best = x
-                break
-            if (fx < 0) == (f_lo < 0):
-                a, f_lo = x, fx
-                f_hi *= 0.5
-            else:
-                b, f_hi = x, fx
-                f_lo *= 0.5
-        if best is None:
-            best = 0.5 * (a + b)
-        self.set_motion_param(EF_PARAM, float(best))
-        return float(best), self.ejection_fraction()[0]
+    def controls_ejection_fraction(self, times: Iterable[float] | None = None) -> float | None:
+        """Ejection fraction (0..1) of the control points' own configuration: the convex hull
+        of the free controls over ``times`` (default: one cycle's samples). ``None`` for a
+        motion without an ``ejection_fraction`` or fewer than four free controls."""
+        st = self._state
+        if self.requested_ejection_fraction() is None:
+            return None
+        if times is None:
+            times = sample_times(self.period)
+        return controls_ejection_fraction(self._cycle_controls(st, times),
+                                          np.array(st.is_hull, dtype=bool))
 
     def metrics_rows(self, times: Iterable[float], progress: Progress | None = None
                      ) -> list[dict]:
@@ -900,9 +961,11 @@ class Session:
                           progress: Progress | None = None) -> Path:
         """Write per-frame metrics at ``times`` as CSV (atomically); returns the path."""
         rows = self.metrics_rows(times, progress)
-        ejection = (self.ejection_fraction() if self.requested_ejection_fraction() is not None
-                    else None)
-        return write_metrics_csv(path, rows, ejection, protect=self._protected())
+        heartbeat = self.requested_ejection_fraction() is not None
+        ejection = self.ejection_fraction() if heartbeat else None
+        controls = self.controls_ejection_fraction() if heartbeat else None
+        return write_metrics_csv(path, rows, ejection, protect=self._protected(),
+                                 controls_ef=controls)
 
     # ------------------------------------------------------------------ keyframes
     def add_keyframe(self, t: float) -> None:
@@ -1039,11 +1102,13 @@ def format_value(v: float | None, digits: int = 6) -> str:
 
 
 def metrics_csv_text(rows: Sequence[dict],
-                     ejection: tuple[float | None, float | None] | None = None) -> str:
+                     ejection: tuple[float | None, float | None] | None = None,
+                     controls_ef: float | None = None) -> str:
     """CSV text of metrics rows.
 
-    ``ejection`` (produced, requested) as fractions adds two constant columns in percent, the
-    ejection fraction of the whole cycle next to the one asked for (heartbeat).
+    ``ejection`` (produced, requested) as fractions adds three constant columns in percent:
+    the mesh's ejection fraction over the whole cycle, the one asked for (heartbeat), and
+    ``controls_ef``, the one of the control points' own configuration (blank when unknown).
     """
     cols = list(METRICS_COLUMNS)
     if ejection is not None:
@@ -1052,14 +1117,15 @@ def metrics_csv_text(rows: Sequence[dict],
     for row in rows:
         cells = [format_value(row.get(c)) for c in METRICS_COLUMNS]
         if ejection is not None:
-            cells += [format_value(None if v is None else 100.0 * v) for v in ejection]
+            cells += [format_value(None if v is None else 100.0 * v)
+                      for v in (*tuple(ejection)[:2], controls_ef)]
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
 
 
 def write_metrics_csv(path: str | Path, rows: Sequence[dict],
                       ejection: tuple[float | None, float | None] | None = None,
-                      protect: Sequence[Path] = ()) -> Path:
+                      protect: Sequence[Path] = (), controls_ef: float | None = None) -> Path:
     """Write metrics rows as CSV atomically, never over a protected (input) file."""
     from medideform.io.atomic import same_file, write_text_atomic
 
@@ -1068,7 +1134,7 @@ def write_metrics_csv(path: str | Path, rows: Sequence[dict],
         if same_file(path, p):
             raise ExportError(f"{path} is the input mesh; choose another file for the metrics")
     try:
-        write_text_atomic(path, metrics_csv_text(rows, ejection))
+        write_text_atomic(path, metrics_csv_text(rows, ejection, controls_ef))
     except OSError as exc:
         raise ExportError(f"could not write {path}: {exc}") from exc
     return path

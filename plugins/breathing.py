@@ -14,7 +14,7 @@ import numpy as np
 from medideform.core.constants import HULL_MARGIN
 from medideform.core.hull import hull_points
 from medideform.core.motion import Parameter, axis_vector, cycle_phase
-from medideform.core.placement import stand_off
+from medideform.placement import stand_off
 
 NAME = "breathing"
 TITLE = "Breathing (abdominal organ)"

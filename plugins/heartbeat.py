@@ -20,7 +20,7 @@ from medideform.core.motion import (
     principal_frame,
     rotate_about,
 )
-from medideform.core.placement import stand_off
+from medideform.placement import stand_off
 
 NAME = "heartbeat"
 TITLE = "Heartbeat (left ventricle)"

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from medideform.core.hull import hull_points
 from medideform.core.motion import Parameter, axis_vector, cycle_phase, smoothstep
-from medideform.core.placement import stand_off
+from medideform.placement import stand_off
 
 NAME = "stomach"
 TITLE = "Stomach peristalsis"
@@ -89,6 +89,10 @@ RING_DEPTH = 1.6
 #: member of a round ring came within 0.2-5 mm of the wall and pulled a crater around itself
 #: as the wave passed (2-ring roughness 0.15 of the peak displacement on the synthetic stomach,
 #: 0.3-0.66 on the other organs). The whole ring widens, so it stays a ring of one radius.
+#: The margin is at least MARGIN_FLOOR of the organ's largest size, so the narrow pylorus's
+#: ring does not sit within a few edge lengths of the wall (0.4 x its radius alone gave 4 mm
+#: there, and roughness 0.15; the floor gives 0.055). Members the hull's box keeps closer are
+#: left out (and a ring with too few to surround its centre).
 RING_MARGIN = 0.4
 MARGIN_FLOOR = 0.05
 #: Relative tolerance of "equal distance" that makes controls a ring around a centre, and the
@@ -373,7 +377,7 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
     offset = pts - centre
     radial = offset - np.sum(offset * tangent, axis=1, keepdims=True) * tangent
     dist = np.linalg.norm(radial, axis=1)
-    controls, origins, margins, groups, centres, walls = [], [], [], [], [], []
+    controls, origins, margins, groups, centres = [], [], [], [], []
     floor = MARGIN_FLOOR * float(np.ptp(mesh_points, axis=0).max())
     for g, level in enumerate(RING_LEVELS):
         near = np.flatnonzero(np.abs(s - level) <= 0.06)
@@ -388,7 +392,6 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
         e2 = np.cross(tg, e1)
         # One radius per ring, so that positions() can recognise the ring (see ring_structure).
         wall = float(np.median(dist[near]))
-        walls.append(wall)
         rho = RING_DEPTH * wall
         centres.append(c)
         for j in range(RING_SIZE):
@@ -401,11 +404,14 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
     rings, clear = stand_off(np.asarray(controls), np.asarray(origins), mesh_points,
                              np.asarray(margins), groups=np.asarray(groups),
                              box=(hull.min(axis=0), hull.max(axis=0)))
+    # Rings where the default waves never reach (the fundus) do not move, so they cannot
+    # pull a dent wherever they stand.
+    still = occlusion(np.asarray(RING_LEVELS), {p.name: p.default for p in PARAMETERS}) == 0
     out = []
     for g, c in enumerate(centres):
         # Members the hull's box keeps too close to the wall would pull dents: leave them out,
         # and the whole ring when too few are left to surround their centre.
-        keep = clear[g * RING_SIZE:(g + 1) * RING_SIZE]
+        keep = clear[g * RING_SIZE:(g + 1) * RING_SIZE] | still[g]
         members = rings[g * RING_SIZE:(g + 1) * RING_SIZE][keep]
         unit = members - c
         unit /= np.maximum(np.linalg.norm(unit, axis=1, keepdims=True), 1e-300)

@@ -64,9 +64,9 @@ def register(subparsers) -> None:
                    help="parallel projection (no perspective), e.g. to compare sizes")
     p.add_argument("--antialias", action="store_true",
                    help="smoother edges (4x multisampling; slower in software OpenGL)")
-    p.add_argument("--match-ef", action="store_true",
-                   help="heartbeat: tune the motion so the MESH ejects the requested fraction "
-                        "(the parameter is the control points' ejection fraction)")
+    # Matching the mesh's ejection fraction is the default now (ejection_basis=mesh); the
+    # flag stays accepted so older command lines still run.
+    p.add_argument("--match-ef", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--decimate", type=int, default=None, metavar="N",
                    help="decimate the mesh to about N vertices first")
     p.add_argument("--cache-dir", default=None, help="weights cache folder")
@@ -252,15 +252,10 @@ def run(args: argparse.Namespace) -> int:
     with tm.measure("weights"):
         session.compute_weights(progress=progress)
     progress.end()
-    target = None
-    if args.match_ef:
-        target = session.requested_ejection_fraction()
-        with tm.measure("ef-matching"):
-            value, got = session.match_ejection_fraction()
-        reach = "" if got is not None and got >= target - 0.01 else (
-            f" (the most this motion can give this mesh; {100 * target:.0f}% is out of reach)")
-        print(f"matched ejection fraction: motion parameter {value:.3f} makes the mesh eject "
-              f"{100 * (got or 0):.1f}%{reach}", file=sys.stderr)
+    with tm.measure("ef"):
+        calibration = session.calibrate_ejection()
+    if calibration is not None and calibration.note():
+        print(f"medideform: note: {calibration.note()}", file=sys.stderr)
 
     scene = writer_cm = None
     series = None
@@ -296,12 +291,12 @@ def run(args: argparse.Namespace) -> int:
                 cm.__exit__(None, None, None)
             written.append(plan.video)
         written += result.files
-        if target is not None and result.ejection is not None:
-            # Report against what the user asked for, not the tuned parameter.
-            result.ejection = (result.ejection[0], target)
+        controls_ef = (session.controls_ejection_fraction() if result.ejection is not None
+                       else None)
         if plan.metrics is not None:
             write_metrics_csv(plan.metrics, result.rows, result.ejection,
-                              protect=[p for p in inputs if p is not None])
+                              protect=[p for p in inputs if p is not None],
+                              controls_ef=controls_ef)
             written.append(plan.metrics)
     except BaseException as exc:
         progress.end()
@@ -313,11 +308,12 @@ def run(args: argparse.Namespace) -> int:
         if scene is not None:
             scene.close()
 
-    _summary(session, args, result, written, time.perf_counter() - t_start)
+    _summary(session, args, result, written, time.perf_counter() - t_start, controls_ef)
     return 0
 
 
-def _summary(session, args, result, written: list[Path], wall: float) -> None:
+def _summary(session, args, result, written: list[Path], wall: float,
+             controls_ef: float | None = None) -> None:
     out = sys.stdout if not args.progress_lines else sys.stderr
     n = result.frames
     motion = session.motion.name if session.motion else "none"
@@ -334,7 +330,8 @@ def _summary(session, args, result, written: list[Path], wall: float) -> None:
             basis = session.ejection_fraction_basis
             note = f" (mesh volume, {basis})" if basis != "closed surface" else ""
             print(f"ejection fraction: produced {_fmt_ef(produced)} vs requested "
-                  f"{_fmt_ef(requested)}{note}", file=out)
+                  f"{_fmt_ef(requested)}{note}; the controls' own {_fmt_ef(controls_ef)}",
+                  file=out)
     if result.rows and result.rows[0]["volume_ml"] is not None:
         vols = [r["volume_ml"] for r in result.rows]
         print(f"volume: {min(vols):.2f} .. {max(vols):.2f} ml", file=out)

@@ -70,6 +70,9 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         from medideform.session import Session
 
         self.session = session if session is not None else Session()
+        # The heartbeat's ejection fraction is solved on workers (_start_curve), never by a
+        # frame drawn on this thread; until then the motion plays a provisional contraction.
+        self.session.solve_on_demand = False
         self.interactive = interactive
         self.state = state_dir()
         self.log_path = setup_logging()
@@ -315,7 +318,6 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         self.points_dock.exportRequested.connect(self.export_controls_dialog)
         self.motion_dock.failed.connect(self.errors.report)
         self.motion_dock.keyframeRequested.connect(self.record_keyframe)
-        self.motion_dock.matchRequested.connect(self.match_ejection_fraction)
         self.timeline.timeChanged.connect(self.show_time)
         self.timeline.playingChanged.connect(self._playing_changed)
         self.weights.started.connect(self._weights_started)
@@ -345,6 +347,13 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
             self.dirty = True
             self.motion_dock.refresh()
             self.timeline.set_period(self.session.period)
+            self._curve_key = ""
+            self._start_curve()
+            if not self.timeline.playing:
+                self.show_time(self.timeline.t)
+        elif name == "ejection":
+            # The heartbeat's controls were solved for the mesh's ejection fraction: replay
+            # and re-measure with them (the curve restarts when its worker finishes).
             self._curve_key = ""
             self._start_curve()
             if not self.timeline.playing:
@@ -487,6 +496,18 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         s = self.session
         if self._closing or not s.has_mesh or not s.weights_ready or self._curve is not None:
             return
+        job = s.calibration_job()
+        if job is not None:
+            # Solve the heartbeat for the mesh's ejection fraction off this thread first; its
+            # "ejection" event clears the key, so the curve follows when this worker ends.
+            self._curve_key = ""
+            worker = TaskWorker(lambda _progress: ("calibration", job.key, job.run()), self)
+            worker.succeeded.connect(self._curve_done)
+            worker.failed.connect(self.errors.report)
+            worker.finished.connect(self._curve_finished)
+            self._curve = worker
+            worker.start()
+            return
         key = s.weights_key() + json.dumps(s.motion_params, sort_keys=True, default=str) + str(s.motion)
         if key == self._curve_key:
             return
@@ -499,7 +520,8 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
             rows = s.metrics_rows(times, progress)
             vals = [r["volume_change_pct"] if r["volume_change_pct"] is not None
                     else r["mean_displacement_mm"] for r in rows]
-            ef = s.ejection_fraction() if heartbeat else (None, None)
+            ef = ((*s.ejection_fraction(), s.controls_ejection_fraction(), s.calibration)
+                  if heartbeat else (None, None, None, None))
             heat_max = max((r["max_displacement_mm"] or 0.0) for r in rows) if rows else 0.0
             return key, period, np.asarray(vals, dtype=float), ef, heat_max
 
@@ -510,6 +532,9 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         worker.start()
 
     def _curve_done(self, result: tuple) -> None:
+        if result[0] == "calibration":
+            self.session.install_calibration(result[1], result[2])
+            return
         key, period, vals, ef, heat_max = result
         log.info("volume curve ready")
         if key != self._curve_key:
@@ -518,11 +543,13 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         self.viewport.set_heat_max(heat_max)
         self.plot.clear(period)
         self.plot.set_curve(np.append(times, period), np.append(vals, vals[:1]))
-        produced, requested = ef
+        produced, requested, controls, calibration = ef
         if produced is not None:
-            pct = 100.0 if requested is not None and requested <= 1.0 else 1.0
-            self.plot.note = (f"ejection fraction {produced * pct:.0f} % "
-                              f"(asked {requested * pct:.0f} %)")
+            own = "" if controls is None else f", controls {100 * controls:.0f} %"
+            reach = ("" if calibration is None or not calibration.limit
+                     else f"; the {'most' if calibration.limit == 'max' else 'least'} this mesh ejects")
+            self.plot.note = (f"ejection fraction {100 * produced:.0f} % "
+                              f"(asked {100 * requested:.0f} %{own}{reach})")
         self.plot.update()
 
     def _curve_finished(self) -> None:
@@ -573,37 +600,6 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         t = self.timeline.t
         if self._guard(self.session.add_keyframe, t) is not False:
             self.statusBar().showMessage(f"Keyframe recorded at {t:.3f} s.", 5000)
-
-    def match_ejection_fraction(self) -> TaskWorker | None:
-        """Tune the heartbeat so the mesh ejects the fraction asked for (on a worker)."""
-        s = self.session
-        if self._task is not None or not s.weights_ready:
-            self.statusBar().showMessage("Wait for the weights (and any export) to finish.", 5000)
-            return None
-        target = s.requested_ejection_fraction()
-
-        def fn(_progress: Any) -> tuple:
-            return s.match_ejection_fraction()
-
-        def done(result: tuple) -> None:
-            value, produced = result
-            got = "" if produced is None else f": the mesh ejects {100 * produced:.0f} %"
-            self.statusBar().showMessage(
-                f"Ejection fraction parameter set to {value:.3f} (asked {100 * target:.0f} %)"
-                f"{got}", 10000)
-
-        worker = TaskWorker(fn, self)
-        worker.succeeded.connect(done)
-        worker.failed.connect(self.errors.report)
-        worker.finished.connect(self._task_finished)
-        self._task = worker
-        self.motion_dock.match_button.setEnabled(False)
-        worker.finished.connect(lambda: self.motion_dock.match_button.setEnabled(True))
-        self._busy(True, cancel=False)
-        self.progress.setRange(0, 0)
-        self.progress.setFormat("matching EF")
-        worker.start()
-        return worker
 
     def _guard(self, fn: Any, *args: Any, **kw: Any) -> Any:
         try:

@@ -66,7 +66,6 @@ class MotionDock(QtWidgets.QDockWidget):
 
     failed = QtCore.pyqtSignal(object)
     keyframeRequested = QtCore.pyqtSignal()
-    matchRequested = QtCore.pyqtSignal()
 
     def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Motion", parent)
@@ -101,13 +100,6 @@ class MotionDock(QtWidgets.QDockWidget):
                                        "places for the organ (undoable)")
         self.suggest_button.clicked.connect(self.use_suggested)
         lay.addWidget(self.suggest_button)
-        self.match_button = QtWidgets.QPushButton("Match the mesh's ejection fraction", body)
-        self.match_button.setToolTip(
-            "The ejection fraction parameter is that of the control points; the mesh between "
-            "them ejects less. This tunes the parameter so the MESH ejects the value asked for "
-            "(undoable).")
-        self.match_button.clicked.connect(self.matchRequested)
-        lay.addWidget(self.match_button)
         self.keyframe_button = QtWidgets.QPushButton("Record keyframe", body)
         self.keyframe_button.setToolTip("Store the current pose (deform mode) at the timeline's "
                                         "time in the keyframes motion")
@@ -156,7 +148,6 @@ class MotionDock(QtWidgets.QDockWidget):
                                      "No motion: the organ stays at rest.")
             self.description.setToolTip(desc)
             self.suggest_button.setEnabled(s.has_mesh)
-            self.match_button.setVisible("ejection_fraction" in values)
         finally:
             self._updating = False
 

@@ -19,7 +19,7 @@ import pytest
 MESHES = Path(__file__).resolve().parents[1] / "data" / "meshes"
 HEADER = ["time_s", "volume_ml", "volume_change_pct", "max_displacement_mm",
           "mean_displacement_mm", "ejection_fraction_produced_pct",
-          "ejection_fraction_requested_pct"]
+          "ejection_fraction_requested_pct", "ejection_fraction_controls_pct"]
 
 
 @pytest.fixture(scope="module")
@@ -97,9 +97,13 @@ def test_heartbeat_video_series_and_metrics(work):
     vols = [float(r[1]) for r in rows[1:]]
     assert vols[0] == pytest.approx(4 / 3 * np.pi * 20**3 / 1000, rel=0.05)
     assert min(vols) < 0.95 * vols[0]
+    # The mesh ejects what was asked (solved by default); the controls contract more.
     assert float(rows[1][6]) == pytest.approx(60.0)
-    assert 5.0 < float(rows[1][5]) < 90.0
+    assert float(rows[1][5]) == pytest.approx(60.0, abs=1.0)
+    assert (max(vols) - min(vols)) / max(vols) == pytest.approx(0.6, abs=0.03)  # 12 frames
+    assert float(rows[1][7]) > 65.0
     assert "ejection fraction: produced" in r.stdout and "vs requested 60.0%" in r.stdout
+    assert "the controls' own" in r.stdout
     assert "timings:" in r.stdout and "rendering" in r.stdout and "encoding" in r.stdout
 
 
@@ -180,9 +184,20 @@ def test_real_open_atrium_blank_volumes_capped_ejection_fraction(work):
     # An open mesh has no volume; its ejection fraction is measured with the 5 vein
     # openings capped, and said so.
     assert all(row["volume_ml"] == "" for row in rows)
-    assert 1.0 < float(rows[0]["ejection_fraction_produced_pct"]) < 90.0
+    assert float(rows[0]["ejection_fraction_produced_pct"]) == pytest.approx(60.0, abs=1.0)
     assert float(rows[3]["max_displacement_mm"]) > 1.0
     assert "5 holes capped" in r.stdout
+
+
+def test_out_of_reach_ejection_fraction_says_so_in_one_line(work):
+    r = animate(work, str(MESHES / "left_atrium_ls-prior.ply"), "--motion", "heartbeat",
+                "--set", "ejection_fraction=0.85", "--frames", "4")
+    assert r.returncode == 0, r.stderr
+    notes = [line for line in r.stderr.splitlines() if "ejects at most" in line]
+    assert len(notes) == 1 and notes[0].startswith("medideform: note: this mesh ejects at most")
+    most = float(notes[0].split("at most ")[1].split("%")[0])
+    assert 50.0 < most < 85.0
+    assert f"ejection fraction: produced {most:.1f}% vs requested 85.0%" in r.stdout
 
 
 def test_session_file_in_place_of_the_mesh(work):

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import vtk
 from gui_helpers import open_and_wait, wait_weights
 from PyQt5 import QtCore
@@ -277,18 +278,19 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     assert not list(tmp_path.glob("long*"))
 
 
-def test_match_ejection_fraction(qtbot, window):
-    """The heartbeat's button tunes the parameter until the mesh ejects what was asked."""
+def test_window_shows_the_mesh_ejecting_what_was_asked(qtbot, window):
+    """The default window's heartbeat: the mesh ejects the fraction asked, solved off the GUI
+    thread on every change, and the plot says so beside the controls' own."""
     from medideform.gui.app import default_mesh
 
     win, s = window, window.session
+    assert s.solve_on_demand is False  # frames drawn on the GUI thread never solve
     open_and_wait(qtbot, win, default_mesh(), motion="heartbeat", suggested=True)
-    asked = s.requested_ejection_fraction()
-    before, _ = s.ejection_fraction()
-    assert win.motion_dock.match_button.isVisibleTo(win.motion_dock)
-    assert win.match_ejection_fraction() is not None
-    qtbot.waitUntil(lambda: win._task is None, timeout=180_000)
+    qtbot.waitUntil(lambda: "ejection fraction" in win.plot.note, timeout=180_000)
+    assert win.plot.note.startswith("ejection fraction 60 % (asked 60 %, controls ")
     produced, requested = s.ejection_fraction()
-    assert abs(requested - asked) > 1e-6  # the parameter moved
-    assert abs(produced - asked) < abs(before - asked)  # and the mesh ejects closer to the ask
-    assert "ejects" in win.statusBar().currentMessage()
+    assert produced == pytest.approx(requested, abs=0.01)
+    s.set_motion_param("ejection_fraction", 0.5)
+    qtbot.waitUntil(lambda: win.plot.note.startswith("ejection fraction 50 % (asked 50 %"),
+                    timeout=180_000)
+    assert s.ejection_fraction()[0] == pytest.approx(0.5, abs=0.01)

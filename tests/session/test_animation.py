@@ -127,18 +127,3 @@ def test_keyframes_from_hand_poses(session, inside_point):
     np.testing.assert_allclose(session.controls_at(0.0), rest, atol=1e-9)
     session.undo()
     assert len(session.motion_params["keyframes"]) == 1
-
-
-def test_matching_the_mesh_ejection_fraction(animated):
-    s = animated("heartbeat", ejection_fraction=0.3)
-    before, _ = s.ejection_fraction()
-    assert before < 0.28  # the mesh ejects less than its controls
-    value, got = s.match_ejection_fraction(0.3)
-    assert got == pytest.approx(0.3, abs=0.006)
-    assert s.motion_params["ejection_fraction"] == pytest.approx(value) and value > 0.3
-    s.undo()
-    assert s.motion_params["ejection_fraction"] == pytest.approx(0.3)
-    # Out of reach: the parameter's maximum is used and what it gives is reported.
-    value, got = s.match_ejection_fraction(0.99)
-    assert value == pytest.approx(s.motion.parameter("ejection_fraction").maximum)
-    assert got < 0.99

@@ -4,7 +4,8 @@ A control close to the mesh dominates the weights of the few vertices next to it
 moves differently from the controls around it those vertices follow it alone and the surface
 gets a crater (or a pimple) the size of the gap. Standing each control off the surface by a
 margin tied to the organ's local thickness spreads its pull over a patch at least that wide.
-Used by the built-in motions' ``suggest_controls``; numpy and scipy only.
+Used by the built-in motions' ``suggest_controls``; numpy and scipy only (it stays outside
+``core``, which is numpy and numba).
 """
 
 from __future__ import annotations
