@@ -15,7 +15,7 @@ import sys
 from medideform import __version__
 from medideform.core.errors import MedideformError
 
-_SUBCOMMANDS = ("info", "motions", "animate", "gui", "weights")
+_SUBCOMMANDS = ("info", "motions", "animate", "gui", "weights", "batch")
 
 
 def build_parser() -> argparse.ArgumentParser:

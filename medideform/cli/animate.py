@@ -232,6 +232,28 @@ def _fmt_ef(v: float | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    outcome = animate(args)
+    _summary(outcome.session, args, outcome.result, outcome.written, outcome.wall)
+    return 0
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What :func:`animate` did: the session, the animation result, the files written and the
+    wall time in seconds (``medideform batch`` reads these for its summary)."""
+
+    session: object
+    result: object
+    written: list[Path]
+    wall: float
+
+
+def animate(args: argparse.Namespace) -> Outcome:
+    """Everything ``medideform animate`` does except printing its summary.
+
+    ``args`` is this subcommand's parsed arguments; ``medideform batch`` calls this once per case
+    so a case runs exactly the code path of the command.
+    """
     from medideform.animation import SeriesTarget, Timings, run_animation
     from medideform.render.scene import SceneOptions
     from medideform.session import Session, write_metrics_csv
@@ -313,8 +335,7 @@ def run(args: argparse.Namespace) -> int:
         if scene is not None:
             scene.close()
 
-    _summary(session, args, result, written, time.perf_counter() - t_start)
-    return 0
+    return Outcome(session, result, written, time.perf_counter() - t_start)
 
 
 def _summary(session, args, result, written: list[Path], wall: float) -> None:
