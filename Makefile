@@ -23,6 +23,7 @@ test: sysdeps $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_weights.py
 	$(PY) bench/bench_animate.py
+	$(PY) bench/bench_batch.py
 	bash scripts/with-display.sh $(PY) bench/bench_gui.py
 
 lint: $(STAMP)
