@@ -206,9 +206,24 @@ def _figures(outcome, spec: CaseSpec) -> dict:
     }
 
 
+def is_foreign(folder: Path) -> bool:
+    """True when ``folder`` exists but is not a case this command wrote (no case manifest of
+    ours): it is never replaced, so a case name cannot delete a user's own folder."""
+    if not folder.exists() and not folder.is_symlink():
+        return False
+    try:
+        manifest = json.loads((folder / CASE_MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return True
+    return not (isinstance(manifest, dict) and manifest.get("format") == CASE_FORMAT)
+
+
 def _publish(staging: Path, final: Path) -> None:
-    """Rename the finished staging folder to ``final``, replacing an old (incomplete or
-    out-of-date) one; in between, no folder of that name exists, so none looks complete."""
+    """Rename the finished staging folder to ``final``, replacing an old (out-of-date) case;
+    in between, no folder of that name exists, so none looks complete."""
+    if is_foreign(final):
+        raise MedideformError(f"{final} exists and is not a medideform batch case; move it "
+                              "away or choose another --out")
     old = None
     if final.exists():
         old = staging.with_name(staging.name + ".old")

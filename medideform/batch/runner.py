@@ -22,7 +22,7 @@ import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from medideform.batch.case import complete_result, run_case
+from medideform.batch.case import complete_result, is_foreign, run_case
 from medideform.batch.cohort import CaseSpec
 from medideform.batch.constants import (
     ALLOWED_WORKER_DEATHS,
@@ -183,6 +183,12 @@ def run_batch(specs: Sequence[CaseSpec], out: Path, *, workers: int | None = Non
             display.finished(rec)
         else:
             todo.append(spec)
+    foreign = [s.name for s in todo if is_foreign(out / s.name)]
+    if foreign:
+        display.close()
+        raise MedideformError(f"--out {out}: {', '.join(foreign[:3])}"
+                              f"{' ...' if len(foreign) > 3 else ''} exist there and are not "
+                              "medideform batch cases; move them away or choose another folder")
     if not todo:
         display.close()
         return list(records.values())

@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
                         cache_dir=cache, display=Display(total=len(specs)))
     written = write_summary(out, records)
     counts = {s: sum(r.status == s for r in records) for s in ("ok", "skipped", "failed")}
-    print(f"{len(records)} cases: {counts['ok']} ok, {counts['skipped']} skipped (complete "
+    print(f"{len(records)} case{'s' * (len(records) != 1)}: {counts['ok']} ok, {counts['skipped']} skipped (complete "
           f"from an earlier run), {counts['failed']} failed")
     for rec in records:
         if rec.status == "failed":

@@ -196,11 +196,11 @@ def test_manifest_with_per_case_overrides(work):
                                  is_hull=np.ones(8, bool)))
     manifest = work / "cohort.csv"
     manifest.write_text(
-        "path,case,motion,frames,format,ejection_fraction,rate,controls\n"
-        "ball.vtp,beat,heartbeat,6,,0.5,,\n"
-        f"{MESHES / 'liver_sofa.vtk'},liver_a,,3,,,,\n"
-        f"{MESHES / 'liver_sofa.vtk'},liver_b,,,stl,,20,\n"
-        "ball.vtp,outside,,,,,,tiny.mrk.json\n")
+        "path,case,motion,frames,format,ejection_fraction,rate,controls,video,size\n"
+        "ball.vtp,beat,heartbeat,6,,0.5,,,,\n"
+        f"{MESHES / 'liver_sofa.vtk'},liver_a,,3,,,,,yes,96x64\n"
+        f"{MESHES / 'liver_sofa.vtk'},liver_b,,,stl,,20,,,\n"
+        "ball.vtp,outside,,,,,,tiny.mrk.json,,\n")
     out = work / "manifest"
     r = batch(work, str(manifest), "--motion", "breathing", "--frames", "4", "--decimate",
               "300", "--workers", "2", "--out", str(out))
@@ -218,7 +218,15 @@ def test_manifest_with_per_case_overrides(work):
     b = check_case(out, "liver_b", rows["liver_b"])
     assert b["parameters"]["set"] == {"rate": "20"} and b["parameters"]["outputs"]["format"] == "stl"
     a = check_case(out, "liver_a", rows["liver_a"])
-    assert a["parameters"]["options"] == {"decimate": "300", "frames": "3"}
+    assert a["parameters"]["options"] == {"decimate": "300", "frames": "3", "size": "96x64"}
+    # Only liver_a asked for a video: 3 frames of 96x64, decoded by ffprobe.
+    probe = subprocess.run(
+        ["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries",
+         "stream=nb_read_frames,width,height", "-of", "json", str(out / "liver_a" / "liver_a.mp4")],
+        capture_output=True, text=True, check=True).stdout
+    stream = json.loads(probe)["streams"][0]
+    assert (int(stream["nb_read_frames"]), stream["width"], stream["height"]) == (3, 96, 64)
+    assert not list((out / "liver_b").glob("*.mp4")) and not list((out / "beat").glob("*.mp4"))
     # The STL frames are readable by VTK with the vertex count of the summary.
     import pyvista as pv
 
@@ -286,3 +294,39 @@ def test_usage_errors_exit_2_and_write_nothing(work, argv, message, capsys):
     assert code == 2
     assert err.startswith("medideform: error: ") and message in err and "\n" not in err
     assert not out.exists()
+
+
+def test_a_users_folder_named_like_a_case_is_never_replaced(work, capsys):
+    from medideform.cli import main
+
+    out = work / "foreign-out"
+    (out / "ball").mkdir(parents=True)
+    (out / "ball" / "notes.txt").write_text("mine")
+    code = main(["batch", str(work / "ball.vtp"), "--motion", "breathing", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "ball exist there and are not medideform batch cases" in err
+    assert (out / "ball" / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in out.iterdir()) == ["ball"]
+
+
+def test_clashing_stems_get_stable_hashed_names(work, tmp_path):
+    import shutil
+
+    from medideform.batch.cohort import Defaults, plan_cohort
+
+    for sub in ("a", "b"):
+        (tmp_path / sub).mkdir()
+        shutil.copy(work / "ball.vtp", tmp_path / sub / "ball.vtp")
+    shutil.copy(work / "ball.vtp", tmp_path / "kidney.vtp")
+    d = Defaults(motion="breathing")
+    one = plan_cohort([str(tmp_path / "a" / "ball.vtp"), str(tmp_path / "b" / "ball.vtp"),
+                       str(tmp_path / "kidney.vtp")], d, tmp_path / "out")
+    two = plan_cohort([str(tmp_path / "kidney.vtp"), str(tmp_path / "b" / "ball.vtp"),
+                       str(tmp_path / "a" / "ball.vtp"), str(tmp_path / "a" / "ball.vtp")], d,
+                      tmp_path / "out")
+    names = {Path(s.source).parent.name + "/" + Path(s.source).name: s.name for s in one}
+    assert names == {Path(s.source).parent.name + "/" + Path(s.source).name: s.name for s in two}
+    assert len(two) == 3  # the same file twice with the same parameters is one case
+    assert names[f"{tmp_path.name}/kidney.vtp"] == "kidney"
+    a, b = names["a/ball.vtp"], names["b/ball.vtp"]
+    assert a != b and a.startswith("ball-") and b.startswith("ball-") and len(a) == len("ball-") + 8
