@@ -57,6 +57,8 @@ def run(manifest: Path, out: Path, workers: int, args) -> tuple[float, list[dict
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    # Other work on the machine skews every figure: show how busy it was.
+    print(f"  (load average after the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     if proc.returncode not in (0, 1):
         raise SystemExit(f"batch failed: {proc.stderr.strip().splitlines()[-1:]}")
     with open(out / "summary.csv", newline="") as fh:

@@ -46,16 +46,17 @@ class Display:
         else:
             print(text, file=self.stream, flush=True)
 
-    def header(self, where: str, dashboard: str | None) -> None:
+    def header(self, where: str, dashboard: str) -> None:
+        """``where`` the cases run; ``dashboard``: its address, or why there is none."""
         self.line(f"running {self.total - self.done} case{'s' * (self.total - self.done != 1)} "
                   f"{where}")
-        self.line(f"dashboard: {dashboard}" if dashboard else
-                  "dashboard: unavailable (it needs the bokeh package)")
+        self.line(f"dashboard: {dashboard}")
 
     def started(self, case: str, worker: str, pid: int | None, attempt: int) -> None:
         again = "" if attempt <= 1 else (f" again (attempt {attempt}: the worker running it "
                                          "died)")
-        self.line(f"case {case}: started{again} on {worker} (pid {pid})")
+        if self._progress is None or attempt > 1:  # a terminal shows running cases as bars
+            self.line(f"case {case}: started{again} on {worker} (pid {pid})")
         if self._progress is not None:
             if case in self._cases:
                 self._progress.remove_task(self._cases.pop(case))

@@ -111,9 +111,11 @@ def _client(workers: int | None, scheduler: str | None, cache_dir: str | None,
             except TimeoutError:
                 raise MedideformError(f"--scheduler {scheduler}: no worker joined within "
                                       f"{SCHEDULER_WAIT_S:g} s") from None
-            n = len(client.scheduler_info().get("workers", {}))
-            display.header(f"on the cluster at {scheduler} ({n} worker{'s' * (n != 1)})",
-                           client.dashboard_link if dashboard_available() else None)
+            info = client.scheduler_info()
+            n = len(info.get("workers", {}))
+            dash = (client.dashboard_link if "dashboard" in info.get("services", {}) else
+                    "unavailable (the scheduler runs no dashboard)")
+            display.header(f"on the cluster at {scheduler} ({n} worker{'s' * (n != 1)})", dash)
             yield client
         finally:
             client.close()
@@ -133,7 +135,8 @@ def _client(workers: int | None, scheduler: str | None, cache_dir: str | None,
             client = Client(cluster)
             try:
                 display.header(f"on a local cluster of {n} worker process{'es' * (n != 1)} "
-                               "(one thread each)", client.dashboard_link if dash else None)
+                               "(one thread each)", client.dashboard_link if dash else
+                               "unavailable (it needs the bokeh package)")
                 yield client
             finally:
                 client.close()

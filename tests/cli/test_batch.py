@@ -26,12 +26,15 @@ STARTED = "started"
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
-    """Small meshes (a ball, a cube-ish box), broken inputs and a weights cache for this module."""
+    """Small meshes (a ball; the real SOFA liver decimated to ~400 vertices, as binary STL so
+    no case spends its time in a decimation subprocess), a broken input and a weights cache."""
     import pyvista as pv
 
     root = tmp_path_factory.mktemp("batch")
     ball = pv.Sphere(radius=20.0, theta_resolution=12, phi_resolution=12).triangulate().clean()
     ball.save(str(root / "ball.vtp"))
+    liver = pv.read(str(MESHES / "liver_sofa.vtk")).triangulate().clean()
+    liver.decimate(1 - 400 / liver.n_points).clean().save(str(root / "liver.stl"))
     (root / "garbage.stl").write_bytes(b"solid x\n this is not a triangle\n" * 3)
     return root
 
@@ -88,9 +91,10 @@ def no_staging_left(out: Path) -> bool:
 
 def test_mixed_inputs_then_a_resumed_run(work):
     out = work / "mixed"
-    args = [str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"), str(work / "garbage.stl"),
-            str(work / "missing.vtk"), "--motion", "breathing", "--frames", "4",
-            "--decimate", "300", "--metrics", "--workers", "2", "--out", str(out)]
+    broken = work / "garbage.stl"
+    args = [str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"), str(broken),
+            str(work / "missing.vtk"), "--motion", "breathing", "--frames", "4", "--metrics",
+            "--workers", "2", "--out", str(out)]
     r = batch(work, *args)
     assert r.returncode == 1, r.stderr  # some cases failed
     assert "dashboard: http://" in r.stderr
@@ -117,33 +121,24 @@ def test_mixed_inputs_then_a_resumed_run(work):
         "<svg", 1)[0].replace("http://www.w3.org", "")
     assert "volume change from rest (%)" in page and "failed" in page
 
-    # Resume: the complete cases are skipped and keep their files (same mtimes); failed ones
-    # are tried again; a case whose output was damaged is redone.
-    before = {n: tree_times(out / n) for n in ("ball", "liver_sofa")}
+    # Resume after fixing the broken file: the complete case is skipped and keeps its files
+    # (same mtimes); the failed case is tried again (and now works); a case whose output was
+    # damaged is redone; the missing file still fails.
+    before = tree_times(out / "ball")
     frame = sorted((out / "liver_sofa" / "frames").glob("*.vtp"))[1]
     frame.write_bytes(frame.read_bytes()[:-10])
-    del before["liver_sofa"]
+    broken.write_bytes((work / "liver.stl").read_bytes())
     r2 = batch(work, *args)
     assert r2.returncode == 1, r2.stderr
     rows2 = summary(out)
-    assert rows2["ball"]["status"] == "skipped"
-    assert rows2["liver_sofa"]["status"] == "ok"  # redone: an output no longer matched its hash
-    assert rows2["garbage"]["status"] == "failed" and rows2["garbage"]["attempts"] == "1"
-    assert tree_times(out / "ball") == before["ball"]
-    check_case(out, "liver_sofa", rows2["liver_sofa"])
-
-    # The broken file fixed: only it runs; nothing left to fail -> exit 0.
-    import shutil
-
-    shutil.copy(work / "ball.vtp", work / "garbage.vtp")
-    (work / "garbage.stl").unlink()
-    r3 = batch(work, str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"),
-               str(work / "garbage.vtp"), *args[4:])
-    assert r3.returncode == 0, r3.stderr
-    rows3 = summary(out)
-    assert [rows3[n]["status"] for n in ("ball", "liver_sofa", "garbage")] == \
-        ["skipped", "skipped", "ok"]
-    assert tree_times(out / "ball") == before["ball"]
+    assert {k: v["status"] for k, v in rows2.items()} == {
+        "ball": "skipped", "liver_sofa": "ok", "garbage": "ok", "missing": "failed"}
+    assert tree_times(out / "ball") == before
+    for name in ("liver_sofa", "garbage"):
+        check_case(out, name, rows2[name])
+    assert rows2["ball"]["volume_min_ml"] == rows["ball"]["volume_min_ml"]  # from its manifest
+    assert "case ball: skipped" in r2.stderr and "case ball: started" not in r2.stderr
+    assert no_staging_left(out)
 
 
 def test_a_worker_killed_mid_case_has_its_case_retried(work):
@@ -196,14 +191,14 @@ def test_manifest_with_per_case_overrides(work):
                                  is_hull=np.ones(8, bool)))
     manifest = work / "cohort.csv"
     manifest.write_text(
-        "path,case,motion,frames,format,ejection_fraction,rate,controls,video,size\n"
-        "ball.vtp,beat,heartbeat,6,,0.5,,,,\n"
-        f"{MESHES / 'liver_sofa.vtk'},liver_a,,3,,,,,yes,96x64\n"
-        f"{MESHES / 'liver_sofa.vtk'},liver_b,,,stl,,20,,,\n"
-        "ball.vtp,outside,,,,,,tiny.mrk.json,,\n")
+        "path,case,motion,frames,format,ejection_fraction,rate,controls,video,size,decimate\n"
+        "ball.vtp,beat,heartbeat,6,,0.5,,,,,\n"
+        f"{MESHES / 'liver_sofa.vtk'},liver_a,,3,,,,,yes,96x64,300\n"
+        "liver.stl,liver_b,,,stl,,20,,,,\n"
+        "ball.vtp,outside,,,,,,tiny.mrk.json,,,\n")
     out = work / "manifest"
-    r = batch(work, str(manifest), "--motion", "breathing", "--frames", "4", "--decimate",
-              "300", "--workers", "2", "--out", str(out))
+    r = batch(work, str(manifest), "--motion", "breathing", "--frames", "4", "--workers", "2",
+              "--out", str(out))
     assert r.returncode == 1, r.stderr
     rows = summary(out)
     assert {k: v["status"] for k, v in rows.items()} == {
@@ -253,13 +248,12 @@ def test_an_existing_scheduler_on_localhost(work):
                                    "--host", "127.0.0.1"],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         out = work / "remote"
-        r = batch(work, str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"), "--motion",
-                  "breathing", "--frames", "3", "--decimate", "300", "--scheduler", address,
-                  "--out", str(out))
+        r = batch(work, str(work / "ball.vtp"), str(work / "liver.stl"), "--motion",
+                  "breathing", "--frames", "3", "--scheduler", address, "--out", str(out))
         assert r.returncode == 0, r.stderr
         assert f"on the cluster at {address} (1 worker)" in r.stderr
         rows = summary(out)
-        assert {k: v["status"] for k, v in rows.items()} == {"ball": "ok", "liver_sofa": "ok"}
+        assert {k: v["status"] for k, v in rows.items()} == {"ball": "ok", "liver": "ok"}
         assert {row["worker"] for row in rows.values()} <= {
             w for w in r.stderr.split() if w.startswith("tcp://127.0.0.1:")}
         for name, row in rows.items():
