@@ -36,6 +36,8 @@ def work(tmp_path_factory):
     liver = pv.read(str(MESHES / "liver_sofa.vtk")).triangulate().clean()
     liver.decimate(1 - 400 / liver.n_points).clean().save(str(root / "liver.stl"))
     (root / "garbage.stl").write_bytes(b"solid x\n this is not a triangle\n" * 3)
+    data = (root / "ball.vtp").read_bytes()
+    (root / "truncated.vtp").write_bytes(data[: len(data) // 2])  # VTK's reader, sandboxed
     return root
 
 
@@ -93,15 +95,17 @@ def test_mixed_inputs_then_a_resumed_run(work):
     out = work / "mixed"
     broken = work / "garbage.stl"
     args = [str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"), str(broken),
-            str(work / "missing.vtk"), "--motion", "breathing", "--frames", "4", "--metrics",
+            str(work / "missing.vtk"), str(work / "truncated.vtp"), "--motion", "breathing", "--frames", "4", "--metrics",
             "--workers", "2", "--out", str(out)]
     r = batch(work, *args)
     assert r.returncode == 1, r.stderr  # some cases failed
     assert "dashboard: http://" in r.stderr
     rows = summary(out)
     assert {k: v["status"] for k, v in rows.items()} == {
-        "ball": "ok", "liver_sofa": "ok", "garbage": "failed", "missing": "failed"}
+        "ball": "ok", "liver_sofa": "ok", "garbage": "failed", "missing": "failed",
+        "truncated": "failed"}
     assert "no such file" in rows["missing"]["reason"]
+    assert "truncated.vtp" in rows["truncated"]["reason"]
     assert "garbage.stl" in rows["garbage"]["reason"] and "\n" not in rows["garbage"]["reason"]
     for name in ("ball", "liver_sofa"):
         row = rows[name]
@@ -114,7 +118,7 @@ def test_mixed_inputs_then_a_resumed_run(work):
         assert float(row["volume_min_ml"]) == pytest.approx(min(vols), rel=1e-5)
         assert float(row["volume_max_ml"]) == pytest.approx(max(vols), rel=1e-5)
         assert float(row["weights_s"]) >= 0 and float(row["total_s"]) > 0
-    assert not (out / "garbage").exists() and not (out / "missing").exists()
+    assert not any((out / n).exists() for n in ("garbage", "missing", "truncated"))
     assert no_staging_left(out)
     page = (out / "summary.html").read_text()
     assert page.count("<svg") == 2 and "<script" not in page and "http" not in page.split(
@@ -132,7 +136,8 @@ def test_mixed_inputs_then_a_resumed_run(work):
     assert r2.returncode == 1, r2.stderr
     rows2 = summary(out)
     assert {k: v["status"] for k, v in rows2.items()} == {
-        "ball": "skipped", "liver_sofa": "ok", "garbage": "ok", "missing": "failed"}
+        "ball": "skipped", "liver_sofa": "ok", "garbage": "ok", "missing": "failed",
+        "truncated": "failed"}
     assert tree_times(out / "ball") == before
     for name in ("liver_sofa", "garbage"):
         check_case(out, name, rows2[name])
@@ -179,6 +184,50 @@ def test_a_worker_killed_mid_case_has_its_case_retried(work):
     for name, row in rows.items():
         check_case(out, name, row)
     assert no_staging_left(out)
+
+
+CRASHY = '''"""Test motion: still, but it crashes the process in native code on a giant mesh."""
+import ctypes
+
+NAME = "crashy"
+TITLE = "Crashes on giant meshes"
+DESCRIPTION = "The organ stays at rest; a mesh wider than 1 m segfaults the process."
+PERIOD = 1.0
+
+
+def positions(rest_controls, is_hull, t, params):
+    return rest_controls
+
+
+def suggest_controls(mesh_points):
+    if mesh_points[:, 0].max() - mesh_points[:, 0].min() > 1000.0:
+        ctypes.string_at(0)  # a NULL read: SIGSEGV, as a crashing native library would
+    return None
+'''
+
+
+def test_a_case_that_crashes_every_worker_fails_and_the_others_go_on(work, tmp_path):
+    import pyvista as pv
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "crashy.py").write_text(CRASHY)
+    pv.Sphere(radius=5000.0, theta_resolution=8, phi_resolution=8).triangulate().clean().save(
+        str(tmp_path / "giant.vtp"))
+    out = tmp_path / "out"
+    env = {**os.environ, "MEDIDEFORM_PLUGIN_PATH": str(tmp_path / "plugins")}
+    r = subprocess.run([sys.executable, "-m", "medideform", "batch", str(tmp_path / "giant.vtp"),
+                        str(work / "ball.vtp"), "--motion", "crashy", "--frames", "2",
+                        "--workers", "2", "--out", str(out), "--cache-dir", str(work / "cache")],
+                       capture_output=True, text=True, timeout=240, env=env)
+    assert r.returncode == 1, r.stderr
+    rows = summary(out)
+    assert rows["ball"]["status"] == "ok"
+    giant = rows["giant"]
+    assert giant["status"] == "failed" and giant["attempts"] == "3"
+    assert "the worker running this case died every time it was tried" in giant["reason"]
+    assert r.stderr.count("case giant: started") == 3
+    assert not (out / "giant").exists() and no_staging_left(out)
+    check_case(out, "ball", rows["ball"])
 
 
 def test_manifest_with_per_case_overrides(work):
