@@ -17,7 +17,7 @@ import sys
 from medideform import __version__
 from medideform.core.errors import MedideformError
 
-_SUBCOMMANDS = ("info", "motions", "animate", "gui", "weights", "learn", "transfer")
+_SUBCOMMANDS = ("info", "motions", "animate", "gui", "weights", "learn", "transfer", "batch")
 
 
 def build_parser() -> argparse.ArgumentParser:
