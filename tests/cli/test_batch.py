@@ -298,7 +298,7 @@ def test_an_existing_scheduler_on_localhost(work):
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         out = work / "remote"
         r = batch(work, str(work / "ball.vtp"), str(work / "liver.stl"), "--motion",
-                  "breathing", "--frames", "3", "--scheduler", address, "--out", str(out))
+                  "breathing", "--frames", "3", "--gltf", "--scheduler", address, "--out", str(out))
         assert r.returncode == 0, r.stderr
         assert f"on the cluster at {address} (1 worker)" in r.stderr
         rows = summary(out)
@@ -307,6 +307,11 @@ def test_an_existing_scheduler_on_localhost(work):
             w for w in r.stderr.split() if w.startswith("tcp://127.0.0.1:")}
         for name, row in rows.items():
             check_case(out, name, row)
+            # --gltf: each case's animation as one binary glTF, read back by pygltflib.
+            import pygltflib
+
+            glb = pygltflib.GLTF2().load(str(out / name / f"{name}.glb"))
+            assert glb.animations and glb.meshes[0].primitives[0].targets
     finally:
         for p in (worker, sched):
             if p is not None:
@@ -322,7 +327,6 @@ def test_an_existing_scheduler_on_localhost(work):
     (["{ball}", "--motion", "breathing", "--set", "rate=999"], "rate"),
     (["{work}/*.nomesh", "--motion", "breathing"], "matches no mesh file"),
     (["{ball}", "--motion", "breathing", "--frames", "abc"], "--frames"),
-    (["{ball}", "--motion", "breathing", "--gltf"], "--gltf: not available in this build"),
     (["{ball}", "--motion", "breathing", "--format", "obj"], "--format 'obj'"),
     (["{bad_csv}"], "row 2"),
 ])
