@@ -34,11 +34,11 @@ LOG_INTERVAL_S = 2.0
 
 SESSION_SUFFIX = ".mdf.json"
 #: Which built-in motions start at rest (checked against the plugins by the tests).
-STARTS_AT_REST = ("breathing", "heartbeat", "keyframes")
+STARTS_AT_REST = ("breathing", "heartbeat", "keyframes", "learned")
 REST_POSE_NOTE = (
-    "Frame 0 is the rest pose for breathing (end-expiration), heartbeat (end-diastole) and "
-    "keyframes (the keyframe at t = 0); not for stomach, whose peristaltic waves are already "
-    "travelling at t = 0 (no frame of its cycle is the rest pose).")
+    "Frame 0 is the rest pose for breathing (end-expiration), heartbeat (end-diastole), "
+    "keyframes (the keyframe at t = 0) and learned (the series' frame 0); not for stomach, whose "
+    "peristaltic waves are already travelling at t = 0 (no frame of its cycle is the rest pose).")
 #: Playback speeds --speed accepts (motion seconds per video second).
 SPEED_RANGE = (0.01, 100.0)
 
@@ -437,8 +437,6 @@ def animate(args: argparse.Namespace) -> Outcome:
         print_unit_notice(session.report, session.mesh_path.name)
         from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
         _apply_motion(session, args)
-        if args.controls not in (None, "auto", "keep"):
-            inputs.append(Path(args.controls))  # never written over
         plan = check_outputs(args, [p for p in inputs if p is not None])
         shared = check_share_outputs(args.gltf, args.html, args.targets,
                                      [p for p in inputs if p is not None])

@@ -156,7 +156,8 @@ def test_full_folder_is_refused_with_the_estimate(work, tmp_path):
     for args, flag in [
         (["animate", mesh, "--motion", "breathing", "--frames", "400",
           "--export-dir", str(full / "frames")], "--export-dir"),
-        (["animate", mesh, "--motion", "breathing", "--frames", "2000", "--size", "640x480",
+        # 2400 frames at 30 fps (a video plays in real time: --frames would set the rate).
+        (["animate", mesh, "--motion", "breathing", "--cycles", "20", "--size", "640x480",
           "--video", str(full / "v.mp4")], "--video"),
         (["weights", mesh, "--out", str(full / "w.npy")], "--out"),
     ]:
