@@ -198,6 +198,7 @@ class Session:
         self._weights_for = ""
         self._pose: NDArray[np.float64] | None = None
         self._motions: dict | None = None
+        self._motion_problems: list = []
         self.camera: dict | None = None
         self.extra: dict = {}
 
@@ -634,24 +635,35 @@ class Session:
         if self._motions is None:
             from medideform.plugins import discover_motions
 
-            found = discover_motions()
-            # discover_motions may return {name: Motion} or (motions, problems).
-            if isinstance(found, tuple):
-                found = found[0]
-            if not isinstance(found, dict):
-                found = {m.name: m for m in found}
+            found, problems = discover_motions()
             self._motions = dict(found)
+            self._motion_problems = list(problems)
         return self._motions
 
     def motion_names(self) -> list[str]:
         """Names of the motions that loaded."""
         return sorted(self._motion_table())
 
+    @property
+    def motion_problems(self) -> list:
+        """The plugins that were skipped (``PluginProblem``: name, reason, source)."""
+        self._motion_table()
+        return list(self._motion_problems)
+
+    def motion_unavailable(self, name: str) -> str | None:
+        """Why the motion ``name`` cannot be used (one line), or None if it can."""
+        from medideform.plugins import unavailable_reason
+
+        table = self._motion_table()
+        motion = table.get(name)
+        if motion is not None:
+            return getattr(motion, "stopped", None)
+        return unavailable_reason(name, table, self._motion_problems)
+
     def _get_motion(self, name: str):
         table = self._motion_table()
         if name not in table:
-            raise MotionError(
-                f"unknown motion {name!r}; choose one of: {', '.join(sorted(table)) or 'none'}")
+            raise MotionError(self.motion_unavailable(name))
         return table[name]
 
     @property

@@ -23,3 +23,11 @@ CHUNK_SIZE = 32768
 HULL_MARGIN = 0.2
 #: Relative tolerance of the inside-hull test (fraction of the controls' extent).
 HULL_TOL = 1e-12
+
+# --- limits on plugin code (medideform.core.timelimit) ---------------------------------------
+#: Seconds one call of a motion plugin (positions, period, check_params) may run.
+MOTION_TIME_LIMIT_S = 5.0
+#: Seconds a plugin's suggest_controls may run (it sees the whole mesh).
+SUGGEST_TIME_LIMIT_S = 60.0
+#: Environment variable overriding both limits (seconds; tests use a short one).
+MOTION_TIME_LIMIT_ENV = "MEDIDEFORM_MOTION_TIMEOUT_S"

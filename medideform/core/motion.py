@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -24,7 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core.constants import (
+    MOTION_TIME_LIMIT_ENV,
+    MOTION_TIME_LIMIT_S,
+    SUGGEST_TIME_LIMIT_S,
+)
 from medideform.core.errors import MedideformError, MotionParameterError
+from medideform.core.inputs import MAX_JSON_BYTES, read_text_limited
+from medideform.core.timelimit import TimeLimitExceeded, time_limit
 
 #: The kinds of parameter a plugin may declare.
 PARAMETER_KINDS = ("float", "int", "bool", "choice", "json")
@@ -41,6 +49,25 @@ _FALSE = ("0", "false", "no", "off")
 
 class MotionContractError(MedideformError, ValueError):
     """A motion plugin broke the contract (bad declaration, wrong output, or it raised)."""
+
+
+class MotionTimeoutError(MotionContractError):
+    """A motion plugin ran longer than its time limit (``time_limit_s``) and was stopped."""
+
+
+def time_limit_s(what: str = "positions") -> float:
+    """Seconds a plugin function may run: ``MOTION_TIME_LIMIT_S`` (``SUGGEST_TIME_LIMIT_S`` for
+    ``suggest_controls``, which sees the whole mesh); ``MEDIDEFORM_MOTION_TIMEOUT_S`` overrides both.
+    """
+    env = os.environ.get(MOTION_TIME_LIMIT_ENV, "").strip()
+    if env:
+        try:
+            value = float(env)
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value) and value > 0:
+            return value
+    return SUGGEST_TIME_LIMIT_S if what == "suggest_controls" else MOTION_TIME_LIMIT_S
 
 
 @dataclass(frozen=True)
@@ -186,10 +213,10 @@ def _coerce_json(value: Any, bad: Callable[[str], MotionParameterError]) -> Any:
         source = text
     else:
         path = Path(text).expanduser()
-        try:
-            source = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise bad(f"cannot read {path}: {exc.strerror or exc}") from None
+        try:  # a regular file of bounded size only: a FIFO or /dev/zero would hang or fill memory
+            source = read_text_limited(path, "file", MAX_JSON_BYTES)
+        except MedideformError as exc:
+            raise bad(f"cannot read it: {exc}") from None
     try:
         return json.loads(source)
     except json.JSONDecodeError as exc:
@@ -277,6 +304,9 @@ class Motion:
         self._positions = positions
         self._suggest = suggest_controls
         self._check = check_params
+        #: Why the plugin was stopped (it exceeded its time limit), or None; a stopped motion
+        #: fails at once from then on instead of making every frame wait for the limit.
+        self.stopped: str | None = None
 
     @classmethod
     def from_module(cls, module: Any, source: str = "") -> Motion:
@@ -343,10 +373,7 @@ class Motion:
             for p in self.parameters
         }
         if self._check is not None:
-            try:
-                self._check(out)
-            except ValueError as exc:
-                raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
+            self._call("check_params", self._check, out)
         return out
 
     def _unknown(self, key: str) -> str:
@@ -453,8 +480,16 @@ class Motion:
         return out
 
     def _call(self, what: str, func: Callable[..., Any], *args: Any) -> Any:
+        if self.stopped is not None:
+            raise MotionTimeoutError(self.stopped)
+        limit = time_limit_s(what)
         try:
-            return func(*args)
+            with time_limit(limit):
+                return func(*args)
+        except TimeLimitExceeded:
+            self.stopped = (f"motion '{self.name}': {what}() ran longer than {limit:g} s (the time "
+                            f"limit) and was stopped; fix the plugin ({self.source or self.name})")
+            raise MotionTimeoutError(self.stopped) from None
         except MedideformError:
             raise
         except ValueError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -245,3 +246,29 @@ def test_a_huge_rejected_value_is_shortened_in_the_message():
     with pytest.raises(MotionParameterError) as info:
         p.coerce({"x": set(range(10000))}, "m")
     assert len(str(info.value)) < 250 and "..." in str(info.value)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "folder", "huge"])
+def test_json_parameter_file_must_be_a_small_regular_file(tmp_path, kind, monkeypatch):
+    """A FIFO would block open() forever and /dev/zero reads without end: both refused at once."""
+    import os
+
+    import medideform.core.motion as motion_module
+
+    if kind == "fifo":
+        path = tmp_path / "keys.json"
+        os.mkfifo(path)
+        why = "is a pipe (FIFO), not a regular file"
+    elif kind == "device":
+        path, why = Path("/dev/zero"), "is a device, not a regular file"
+    elif kind == "folder":
+        path, why = tmp_path, "is a folder, not a regular file"
+    else:
+        path = tmp_path / "big.json"
+        path.write_text("[" + "0," * 600 + "0]")
+        monkeypatch.setattr(motion_module, "MAX_JSON_BYTES", 1024)
+        why = "the limit is"
+    p = Parameter("frames", [], kind="json")
+    with pytest.raises(MotionParameterError, match="cannot read it") as info:
+        p.coerce(str(path), "m")
+    assert why in str(info.value) and "\n" not in str(info.value)

@@ -91,7 +91,9 @@ def test_get_motion_and_its_errors(tmp_path):
     assert get_motion("stomach").name == "stomach"
     with pytest.raises(MotionError) as info:
         get_motion("hartbeat")
-    assert str(info.value) == "unknown motion 'hartbeat'; available: breathing, heartbeat, keyframes, stomach"
+    assert str(info.value) == (
+        "unknown motion 'hartbeat' (did you mean 'heartbeat'?); "
+        "available: breathing, heartbeat, keyframes, stomach")
     folder = write(tmp_path / "mine", {"raises": BROKEN["raises"]})
     with pytest.raises(MotionError, match="motion 'raises' could not be loaded: .*boom"):
         get_motion("raises", [folder])
