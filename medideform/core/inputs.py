@@ -33,6 +33,15 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
+def irregular(path: str | os.PathLike) -> str | None:
+    """What ``path`` is if it exists but is not a regular file ("a pipe (FIFO)", "a device"...)."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, ValueError):
+        return None
+    return None if stat.S_ISREG(mode) else _kind(mode)
+
+
 def check_regular_file(path: str | os.PathLike, what: str = "file",
                        max_bytes: int | None = None) -> Path:
     """``path`` if it is an existing, readable regular file (of at most ``max_bytes``).

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core.inputs import irregular
 from medideform.errors import ControlsFileError
 from medideform.io.atomic import write_text_atomic
 
@@ -211,6 +212,8 @@ def _read_text(path: Path) -> str:
     try:
         if path.is_dir():
             raise ControlsFileError(f"{path}: is a folder, not a control-point file")
+        if (kind := irregular(path)) is not None:  # a FIFO would block, /dev/zero never ends
+            raise ControlsFileError(f"{path}: is {kind}, not a control-point file")
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
             raise ControlsFileError(

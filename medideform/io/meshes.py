@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from medideform.core.inputs import irregular
 from medideform.errors import ExportError, MeshLoadError
 from medideform.io import _mesh_clean as clean
 from medideform.io import _mesh_parsers as parsers
@@ -166,6 +167,8 @@ def _read_bytes(path: Path) -> bytes:
             raise MeshLoadError(f"{shown} is a directory, not a mesh file")
         if not path.exists():
             raise MeshLoadError(f"no such file: {shown}")
+        if (kind := irregular(path)) is not None:  # a FIFO would block, /dev/zero never ends
+            raise MeshLoadError(f"{shown} is {kind}, not a mesh file")
         data = path.read_bytes()
     except PermissionError:
         raise MeshLoadError(f"cannot read {shown}: permission denied") from None

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from medideform.core.inputs import irregular
 from medideform.errors import SessionFileError
 from medideform.io.atomic import same_file, write_text_atomic
 from medideform.io.controls import ControlPoints
@@ -255,6 +256,8 @@ def _read_json(path: Path) -> Any:
     try:
         if path.is_dir():
             raise SessionFileError(f"{path}: is a folder, not a session file")
+        if (kind := irregular(path)) is not None:  # a FIFO would block, /dev/zero never ends
+            raise SessionFileError(f"{path}: is {kind}, not a session file")
         size = path.stat().st_size
         if size > MAX_SESSION_BYTES:
             raise SessionFileError(f"{path.name}: {size / 1e6:.0f} MB is too big for a session")
