@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
-from medideform.gui.autosave import AUTOSAVE_S, RUNNING_MARKER, AutosaveMixin
-from medideform.gui.errors import ErrorReporter, setup_logging, state_dir
+from medideform.gui.autosave import AUTOSAVE_S, AutosaveMixin
+from medideform.gui.errors import ErrorReporter, setup_logging, usable_state_dir
 from medideform.gui.files import SESSION_SUFFIX, FileActions
 from medideform.gui.motion_dock import MotionDock
 from medideform.gui.plot import VolumePlot
@@ -65,14 +65,21 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         status bar and the log; a crash-restore offer becomes a status message).
     """
 
+    #: A file could not be opened (the one-line message); the dialog shows it too.
+    openFailed = QtCore.pyqtSignal(str)
+
     def __init__(self, session: Any = None, interactive: bool = True) -> None:
         super().__init__()
+        self.open_error: str | None = None
         from medideform.session import Session
 
         self.session = session if session is not None else Session()
         self.interactive = interactive
-        self.state = state_dir()
-        self.log_path = setup_logging()
+        # A broken state folder costs the autosave, never the window (one warning, shown later).
+        self.state, state_warning = usable_state_dir()
+        self.autosave_enabled = state_warning is None
+        self.state_warnings: list[str] = [state_warning] if state_warning else []
+        self.log_path = setup_logging(self.state)
         self.settings = QtCore.QSettings(str(self.state / "settings.ini"), QtCore.QSettings.IniFormat)
         self.errors = ErrorReporter(self, interactive=interactive)
         self.errors.shown.connect(lambda m: self.statusBar().showMessage(m, 10000))
@@ -130,14 +137,19 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         self.record_dialog: RecordDialog | None = None
 
         self.autosave_timer = QtCore.QTimer(self)
-        interval = float(os.environ.get("MEDIDEFORM_AUTOSAVE_S", AUTOSAVE_S))
-        self.autosave_timer.setInterval(int(interval * 1000))
+        self.autosave_timer.setInterval(int(autosave_interval_s() * 1000))
         self.autosave_timer.timeout.connect(self.autosave)
         self.autosave_timer.start()
-        self.restore_candidate = self._check_crash()
-        self._write_marker()
+        self._start_autosave()
+        QtCore.QTimer.singleShot(0, self.report_state_warnings)
         self.motion_dock.refresh_motions()
         self._update_enabled()
+        skipped = self.session.motion_problems
+        if skipped:  # say why a motion is missing from the list (details in the log)
+            for problem in skipped:
+                log.warning("motion plugin skipped: %s", problem)
+            self.statusBar().showMessage(
+                f"{len(skipped)} motion plugin(s) skipped: {skipped[0].name}: {skipped[0].reason}", 15000)
 
     # ------------------------------------------------------------------ construction
     def _build_status(self) -> None:
@@ -720,10 +732,7 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
         if self.record_dialog is not None and self.record_dialog.job is not None:
             self.record_dialog.job.proc.waitForFinished(10000)
         self.bridge.close()
-        try:
-            (self.state / RUNNING_MARKER).unlink()
-        except OSError:
-            pass
+        self._stop_autosave()
         self.viewport.close()
 
     def start_warmup(self) -> None:
@@ -736,6 +745,15 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
                 self.statusBar().showMessage(f"Weights kernel ready ({secs:.1f} s).", 5000)
 
         self._warmup = start_warmup(self, done)
+
+
+def autosave_interval_s() -> float:
+    """``AUTOSAVE_S``, or ``MEDIDEFORM_AUTOSAVE_S`` when that is a sensible number of seconds."""
+    try:
+        value = float(os.environ.get("MEDIDEFORM_AUTOSAVE_S", "") or AUTOSAVE_S)
+    except ValueError:
+        return AUTOSAVE_S
+    return value if 0.1 <= value <= 86400 else AUTOSAVE_S
 
 
 def create_app(argv: list[str] | None = None) -> QtWidgets.QApplication:
@@ -785,12 +803,27 @@ def run(path: str | None = None, *, motion: str | None = None, screenshot: str |
         motion = motion or "heartbeat"
         suggested = True
         play = True if play is None else play
-    QtCore.QTimer.singleShot(0, lambda: win.open_path(path, motion=motion, suggested=suggested,
-                                                      play=bool(play)))
+    status = {"code": 0}
+    if not interactive:
+        def failed(msg: str) -> None:
+            # A scripted run (--screenshot/--quit-after) that cannot open its file stops at once.
+            if not win.session.has_mesh:
+                print(f"medideform: error: {msg}", file=sys.stderr)
+                status["code"] = 2
+                win.close()
+                app.quit()
+
+        win.openFailed.connect(failed)
+
+    def first_open() -> None:
+        if not win.open_path(path, motion=motion, suggested=suggested, play=bool(play)):
+            if not interactive and win.open_error is None:
+                win.openFailed.emit(win.errors.messages[-1] if win.errors.messages else "cannot open")
+
+    QtCore.QTimer.singleShot(0, first_open)
     QtCore.QTimer.singleShot(0, win.offer_restore)
     if look:
         win.set_look(**look)
-    status = {"code": 0}
     if quit_after is not None:
         deadline = time.monotonic() + float(quit_after) + SCREENSHOT_MAX_WAIT_S
 

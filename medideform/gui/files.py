@@ -15,6 +15,8 @@ from typing import Any
 
 from PyQt5 import QtGui, QtWidgets
 
+from medideform.core.errors import MedideformError
+from medideform.core.inputs import check_regular_file
 from medideform.gui.record_dialog import RecordDialog
 from medideform.gui.workers import TaskWorker
 
@@ -31,15 +33,22 @@ class FileActions:
     """Open / save / import / export / record, for the main window."""
 
     def open_path(self, path: str | os.PathLike, *, motion: str | None = None,
-                  suggested: bool = False, play: bool = False) -> bool:
+                  suggested: bool = False, play: bool = False,
+                  restored: tuple[Any, Path | None] | None = None) -> bool:
         """Open a mesh, a session (.mdf.json) or control points (.mrk.json) in the background.
 
-        Returns False if another load is still running. ``motion``/``suggested``/``play`` are
-        applied once the mesh is in (the command line's defaults).
+        Returns False if another load is still running or the path is not a readable regular
+        file (said in a dialog). ``motion``/``suggested``/``play`` are applied once the mesh is
+        in (the command line's defaults). ``restored`` is (slot, origin) for an autosave.
         """
         path = Path(path)
         if self._loading is not None:
             self.statusBar().showMessage("Still loading the previous file…", 4000)
+            return False
+        try:  # a FIFO would block the loader for ever, /dev/zero fill the memory
+            check_regular_file(path, "the file")
+        except MedideformError as exc:
+            self.errors.report(exc, "Cannot open")
             return False
         name = path.name.lower()
         if name.endswith(CONTROLS_SUFFIX) or name.endswith(".fcsv"):
@@ -68,7 +77,7 @@ class FileActions:
             return list(warnings or [])
 
         worker = TaskWorker(fn, self)
-        worker.succeeded.connect(lambda w: self._opened(path, is_session, w, play))
+        worker.succeeded.connect(lambda w: self._opened(path, is_session, w, play, restored))
         worker.failed.connect(self._open_failed)
         worker.finished.connect(self._open_finished)
         self._loading = worker
@@ -80,12 +89,16 @@ class FileActions:
         worker.start()
         return True
 
-    def _opened(self, path: Path, is_session: bool, warnings: list[str], play: bool) -> None:
+    def _opened(self, path: Path, is_session: bool, warnings: list[str], play: bool,
+                restored: tuple[Any, Path | None] | None = None) -> None:
         self.warnings = warnings
         self.session_path = path if is_session else None
         self.last_loaded = str(path)
-        self._add_recent(path)
         self.dirty = False
+        if restored is not None:  # an autosave: it belongs to its project, never to the slot
+            self._restored(*restored)
+        else:
+            self._add_recent(path)
         for w in warnings:
             self.errors.report(w) if self.interactive else log.warning("%s", w)
             self.statusBar().showMessage(w, 10000)
@@ -94,7 +107,8 @@ class FileActions:
         self._pending_play = play
 
     def _open_failed(self, exc: BaseException) -> None:
-        self.errors.report(exc)
+        self.open_error = self.errors.report(exc, "Cannot open")
+        self.openFailed.emit(self.open_error)
         self.weights_label.setText("Weights: -" if not self.session.has_mesh else "")
 
     def _open_finished(self) -> None:
@@ -179,6 +193,7 @@ class FileActions:
             return False
         self.session_path = path
         self.dirty = False
+        self._drop_adopted()  # a restored session is safe in its project now
         self._add_recent(path)
         self.statusBar().showMessage(f"Saved {path}", 5000)
         return True

@@ -23,19 +23,29 @@ CRASHING_RUN = textwrap.dedent("""
     s = win.session
     s.open_mesh(sys.argv[1])
     lo, hi = s.rest_points.min(0), s.rest_points.max(0)
-    s.add_control((lo + hi) / 2 + [1.0, 2.0, 3.0], label="tumour")
+    if sys.argv[4]:
+        win.save_session_to(sys.argv[4])  # the session has a project of its own
+    s.add_control((lo + hi) / 2 + [1.0, 2.0, 3.0], label=sys.argv[3])
     assert win.dirty
     assert win.autosave() is not None
-    os._exit(3)  # a hard crash: no clean shutdown, the running marker stays
+    os._exit(3)  # a hard crash: no clean shutdown, the slot and its autosave stay
 """)
 
 
-def test_crash_then_restore(qtbot, state_dir, liver, tmp_path):
+def crash_with_autosave(state_dir: Path, mesh: Path, cache: Path, label: str = "tumour",
+                        project: Path | None = None) -> subprocess.CompletedProcess:
+    """A real window in another process that autosaves one edit and dies without cleaning up."""
     env = dict(os.environ, MEDIDEFORM_STATE_DIR=str(state_dir))
-    proc = subprocess.run([sys.executable, "-c", CRASHING_RUN, str(liver), str(tmp_path / "cache")],
-                          env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", CRASHING_RUN, str(mesh), str(cache), label,
+                           str(project or "")], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 3, proc.stderr
-    assert (state_dir / "running.json").exists()
+    return proc
+
+
+def test_crash_then_restore(qtbot, state_dir, liver, tmp_path):
+    crash_with_autosave(state_dir, liver, tmp_path / "cache")
+    slots = list((state_dir / "autosave").iterdir())
+    assert len(slots) == 1 and (slots[0] / "running.json").exists()
 
     from medideform.gui.app import MainWindow
     from medideform.session import Session
@@ -43,7 +53,7 @@ def test_crash_then_restore(qtbot, state_dir, liver, tmp_path):
     win = MainWindow(Session(cache_dir=tmp_path / "cache"), interactive=False)
     qtbot.addWidget(win)
     win.show()
-    assert win.restore_candidate == state_dir / "autosave.mdf.json"
+    assert win.restore_candidate == slots[0] / "session.mdf.json"
     win.offer_restore()  # not interactive: a status message, never a blocking dialog
     assert "Restore autosave" in win.statusBar().currentMessage()
     assert win.restore_autosave()
@@ -52,9 +62,11 @@ def test_crash_then_restore(qtbot, state_dir, liver, tmp_path):
     assert len(cp.points) == 9 and cp.labels[-1] == "tumour"
     rest = np.asarray(win.session.rest_points)
     np.testing.assert_allclose(cp.points[-1], (rest.min(0) + rest.max(0)) / 2 + [1, 2, 3])
+    # The restored work is unsaved and had no project: Save must ask, never write the slot.
+    assert win.dirty and win.session_path is None
     win.shutdown()
-    # A clean exit removes the marker: the next launch offers nothing.
-    assert not (state_dir / "running.json").exists()
+    # A clean exit removes this window's slot and the restored one: the next launch offers nothing.
+    assert list((state_dir / "autosave").iterdir()) == []
     again = MainWindow(Session(cache_dir=tmp_path / "cache"), interactive=False)
     qtbot.addWidget(again)
     assert again.restore_candidate is None
