@@ -726,9 +726,13 @@ class MainWindow(FileActions, AutosaveMixin, QtWidgets.QMainWindow):
             if w is not None:
                 w.cancel()
         self.weights.wait(30000)
-        for w in (self._task, self._curve, self._loading, self._warmup):
+        for w in (self._task, self._curve, self._loading):
             if w is not None:
                 w.wait(30000)
+        if self._warmup is not None:
+            # A compile cannot be cancelled, and a QThread destroyed while it runs aborts the
+            # process (signal 6): wait for it to end, however long a busy machine takes.
+            self._warmup.wait()
         if self.record_dialog is not None and self.record_dialog.job is not None:
             self.record_dialog.job.proc.waitForFinished(10000)
         self.bridge.close()
