@@ -36,7 +36,14 @@ from medideform.core import (
     outside_hull_mask,
     s_celestial_weights,
 )
-from medideform.errors import Cancelled, ExportError, MedideformError, MeshLoadError, MotionError
+from medideform.errors import (
+    Cancelled,
+    ExportError,
+    MedideformError,
+    MeshLoadError,
+    MotionError,
+    SessionFileError,
+)
 from medideform.history import History
 from medideform.metrics import VolumeMeter, displacement_stats, ejection_fraction
 
@@ -57,6 +64,13 @@ EF_MATCH_TOL = 0.005
 EF_MATCH_MAX_STEPS = 12
 #: Motion parameter holding the requested ejection fraction.
 EF_PARAM = "ejection_fraction"
+#: Most control points a session holds (hull included): each adds a column to the weights and a
+#: unit of work per vertex; 300k points once asked for 58 GiB.
+MAX_CONTROLS = 2000
+#: Largest weight matrix (vertices x controls x 8 bytes) computed or held.
+MAX_WEIGHTS_BYTES = 4 * 1024**3
+#: Most frames one animation or export samples (cycles x period x fps, or --frames).
+MAX_FRAMES = 100_000
 #: Weight scheme stored in the cache key.
 WEIGHT_SCHEME = "s"
 #: Columns of the metrics CSV, each named with its unit.
@@ -350,6 +364,9 @@ class Session:
     def _replace(self, *, points=None, labels=None, is_hull=None, motion_name=...,
                  motion_params=None, tag: str = "") -> _State:
         st = self._state
+        if points is not None and len(points) > MAX_CONTROLS:
+            raise MedideformError(f"{len(points)} control points are too many: the limit is "
+                                  f"{MAX_CONTROLS} (hull points included)")
         return _State(
             points=_frozen(st.points if points is None else points),
             labels=tuple(st.labels if labels is None else labels),
@@ -599,6 +616,12 @@ class Session:
     def weights_job(self) -> WeightsJob:
         """A snapshot to compute on a worker thread (``job.run(progress)``), then ``install_weights``."""
         self._need_mesh()
+        need = len(self._rest) * len(self._state.points) * 8
+        if need > MAX_WEIGHTS_BYTES:
+            raise MedideformError(
+                f"the weights would take {need / 2**30:.1f} GiB ({len(self._rest):,} vertices x "
+                f"{len(self._state.points)} control points); the limit is "
+                f"{MAX_WEIGHTS_BYTES / 2**30:.0f} GiB: decimate the mesh or use fewer points")
         return WeightsJob(key=self.weights_key(), points=self._rest,
                           controls=np.array(self._state.points), mesh_key=self._mesh_key,
                           cache=self._cache)
@@ -763,11 +786,16 @@ class Session:
             raise MedideformError(f"cycles must be a positive number, got {cycles}")
         duration = cycles * self.period
         if frames is None:
-            n = max(1, int(round(duration * fps)))
+            wanted = duration * fps
+            if not wanted <= MAX_FRAMES:
+                raise MedideformError(
+                    f"{cycles:g} cycles x {self.period:g} s x {fps:g} fps would be {wanted:,.0f} "
+                    f"frames; the limit is {MAX_FRAMES:,}: lower the frame rate or the cycles")
+            n = max(1, int(round(wanted)))
         else:
             n = int(frames)
-            if n < 1:
-                raise MedideformError(f"frames must be at least 1, got {frames}")
+            if not 1 <= n <= MAX_FRAMES:
+                raise MedideformError(f"frames must be from 1 to {MAX_FRAMES:,}, got {frames}")
         return np.arange(n, dtype=np.float64) * (duration / n)
 
     # ------------------------------------------------------------------ metrics
@@ -968,8 +996,10 @@ class Session:
             raise MeshLoadError(warnings[0] if warnings else f"mesh {mesh_path} not found")
         loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"))
         motion_name, params = state.motion, dict(state.motion_params or {})
-        if motion_name is not None and motion_name not in self._motion_table():
-            warnings.append(f"motion {motion_name!r} is not installed; no motion chosen")
+        if motion_name is not None and self.motion_unavailable(motion_name):
+            # The plugin is broken, stopped or gone: open the work anyway and say why.
+            warnings.append(f"{self.motion_unavailable(motion_name)}; the session opens "
+                            "without a motion")
             motion_name, params = None, {}
         if motion_name is not None:
             try:
@@ -977,6 +1007,9 @@ class Session:
             except MotionError as exc:
                 warnings.append(f"motion parameters reset to defaults: {exc}")
                 params = self._validate(self._get_motion(motion_name), {})
+        if len(state.controls.points) > MAX_CONTROLS:
+            raise SessionFileError(f"{Path(path).name}: {len(state.controls.points)} control points "
+                                   f"are too many: the limit is {MAX_CONTROLS}")
         self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
                                                "keep": opts.get("keep", "all")})
         cp = state.controls
