@@ -17,6 +17,7 @@ import json
 import math
 import os
 import re
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -495,7 +496,14 @@ class Motion:
         except ValueError as exc:
             # ValueError is the plugin's way to say "these parameters don't fit these controls".
             raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
-        except Exception as exc:  # a broken plugin must not take the program down
+        except BaseException as exc:  # a broken plugin must not take the program down
+            # A KeyboardInterrupt on the main thread may be the user's Ctrl-C: let it cancel.
+            # Anywhere else (SystemExit, or an interrupt on a worker, which never receives
+            # Ctrl-C) it is the plugin's own doing.
+            if isinstance(exc, KeyboardInterrupt) and threading.current_thread() is threading.main_thread():
+                raise
+            if isinstance(exc, GeneratorExit):
+                raise
             raise MotionContractError(
                 f"motion '{self.name}': {what}() raised {type(exc).__name__}: {one_line(exc)}"
             ) from exc

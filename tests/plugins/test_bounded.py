@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from motion_helpers import BUILTINS, GOOD, write
 
-from medideform.core.motion import MotionTimeoutError, time_limit_s
+from medideform.core.motion import MotionContractError, MotionTimeoutError, time_limit_s
 from medideform.errors import MotionError
 from medideform.plugins import PLUGIN_PATH_ENV, PLUGIN_TIME_LIMIT_ENV, discover_motions, get_motion
 
@@ -150,3 +150,13 @@ def test_cli_motions_and_animate_survive_hostile_plugins(tmp_path):
     assert len(errors) == 1 and "Traceback" not in out.stderr
     assert out.stderr.splitlines()[-1] == errors[0]  # progress lines before, nothing after
     assert "positions() ran longer than 0.5 s" in errors[0]
+
+
+def test_system_exit_from_positions_is_a_plugin_failure(tmp_path):
+    code = GOOD.format(name="quitter").replace(
+        "    out = rest_controls.copy()",
+        "    if (t % PERIOD) > 2.0:\n        raise SystemExit(4)\n    out = rest_controls.copy()")
+    quitter = discover_motions([write(tmp_path / "mine", {"quitter": code})])[0]["quitter"]
+    rest = np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float)
+    with pytest.raises(MotionContractError, match=r"positions\(\) raised SystemExit: 4"):
+        quitter.positions(rest, np.arange(9) < 8, 2.5)
