@@ -240,6 +240,8 @@ class _PluginRaised(Exception):
 
 
 _verdicts: dict[tuple[str, float], _Verdict] = {}
+_verdicts_lock = threading.Lock()
+_prefetch: threading.Thread | None = None
 
 
 def vet_plugins(candidates: Sequence[_Candidate]) -> list[_Verdict]:
@@ -249,13 +251,52 @@ def vet_plugins(candidates: Sequence[_Candidate]) -> list[_Verdict]:
     costs nothing until a plugin changes. Without a usable child process (no interpreter to
     start) every candidate passes here and is guarded in-process only.
     """
+    pending = _prefetch
+    if pending is not None:
+        pending.join()  # a check started earlier (start_plugin_check) is already under way
     limit = plugin_time_limit_s()
     keys = [(c.fingerprint(), limit) for c in candidates]
-    todo = [i for i, k in enumerate(keys) if k not in _verdicts]
+    with _verdicts_lock:
+        todo = [i for i, k in enumerate(keys) if k not in _verdicts]
     if todo:
-        for i, verdict in _probe([candidates[i] for i in todo], limit).items():
-            _verdicts[keys[todo[i]]] = verdict
-    return [_verdicts.get(k, _Verdict(None)) for k in keys]
+        found = _probe([candidates[i] for i in todo], limit)
+        with _verdicts_lock:
+            for i, verdict in found.items():
+                _verdicts[keys[todo[i]]] = verdict
+    with _verdicts_lock:
+        return [_verdicts.get(k, _Verdict(None)) for k in keys]
+
+
+def start_plugin_check(extra_dirs: Sequence[str | os.PathLike] = ()) -> None:
+    """Start the child-process check of the plugins in the background, so that it overlaps
+    with other start-up work (loading a mesh, importing Qt); :func:`discover_motions` then
+    waits for it. Does nothing when every plugin's verdict is already known."""
+    global _prefetch
+    if _prefetch is not None and _prefetch.is_alive():
+        return
+    try:
+        cands = list(_candidates(extra_dirs, []))
+    except Exception:  # noqa: BLE001 - discovery will report it properly
+        return
+    limit = plugin_time_limit_s()
+    keys = [(c.fingerprint(), limit) for c in cands]
+    with _verdicts_lock:
+        todo = [c for c, k in zip(cands, keys, strict=True) if k not in _verdicts]
+    if not todo:
+        return
+
+    def run() -> None:
+        try:
+            vet = _probe(todo, limit)
+        except Exception as exc:  # noqa: BLE001 - discovery repeats the check in the foreground
+            log.warning("background plugin check failed: %s", exc)
+            return
+        with _verdicts_lock:
+            for i, verdict in vet.items():
+                _verdicts[(todo[i].fingerprint(), limit)] = verdict
+
+    _prefetch = threading.Thread(target=run, name="medideform-plugin-check", daemon=True)
+    _prefetch.start()
 
 
 #: Run by the child: sys.path as the parent's, then the probe loop (medideform._plugin_probe).

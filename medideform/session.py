@@ -212,6 +212,9 @@ class Session:
         self._weights_for = ""
         self._pose: NDArray[np.float64] | None = None
         self._motions: dict | None = None
+        from medideform.plugins import start_plugin_check
+
+        start_plugin_check()  # the plugins' child-process check overlaps with loading the mesh
         self._motion_problems: list = []
         self.camera: dict | None = None
         self.extra: dict = {}

@@ -126,7 +126,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def check_args(args: argparse.Namespace) -> tuple[int, int] | None:
-    """Every check that needs no window; returns the window size. Raises MedideformError."""
+    """The checks of the arguments themselves; returns the window size. Raises MedideformError."""
     from medideform.core.inputs import check_regular_file
 
     size = parse_window_size(args.size)
@@ -136,24 +136,38 @@ def check_args(args: argparse.Namespace) -> tuple[int, int] | None:
     args.time = _seconds(args.time, "--time", allow_zero=True)
     if args.file is not None:
         check_regular_file(args.file, "the file")
-    if args.motion is not None:
-        from medideform.plugins import discover_motions, unavailable_reason
+    return size
 
-        motions, problems = discover_motions()
-        if args.motion not in motions:
-            raise MedideformError(unavailable_reason(args.motion, motions, problems))
+
+def check_display() -> None:
+    """Qt aborts (signal 6) without a display: say how to get one instead."""
     problem = display_problem()
     if problem is not None:
         raise MedideformError(f"cannot open a window: {problem}; run it under a virtual display: "
                               "xvfb-run -a medideform gui ... (needs the xvfb package; "
                               "see scripts/system-deps.sh)")
-    return size
+
+
+def check_motion(name: str | None) -> None:
+    """A motion given by name must be available; else one line saying why (or a close name)."""
+    if name is None:
+        return
+    from medideform.plugins import discover_motions, unavailable_reason
+
+    motions, problems = discover_motions()
+    if name not in motions:
+        raise MedideformError(unavailable_reason(name, motions, problems))
 
 
 def run(args: argparse.Namespace) -> int:
+    from medideform.plugins import start_plugin_check
+
+    start_plugin_check()  # the plugins' child-process check runs while Qt and VTK import
     size = check_args(args)
     from medideform.gui.app import run as run_gui
 
+    check_motion(args.motion)  # still before any window exists
+    check_display()
     return run_gui(args.file, motion=args.motion, screenshot=args.screenshot,
                    quit_after=args.quit_after, size=size,
                    play=True if args.play else None,
