@@ -16,6 +16,7 @@ from typing import Any
 
 def main(spec: dict[str, Any]) -> None:
     """Check ``spec["plugins"]`` (``[index, label, kind, target]`` each), reporting on stdout."""
+    _die_with_parent(int(spec.get("parent", 0)))
     out = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)  # plugin prints must not mix with the protocol
@@ -43,3 +44,18 @@ def main(spec: dict[str, Any]) -> None:
             reason = f"{type(exc).__name__}: {one_line(exc)}"
         send({"done": index, "reason": reason, "motion": name})
     os._exit(0)  # no atexit handlers or threads a plugin left behind
+
+
+def _die_with_parent(parent: int) -> None:
+    """Linux: be killed when the parent dies (a plugin stuck in a loop must not outlive it)."""
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1  # noqa: N806 - the name in <sys/prctl.h>
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if parent and os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)

@@ -32,7 +32,6 @@ from typing import Any
 import medideform
 from medideform.core.errors import MedideformError
 from medideform.core.motion import Motion, one_line
-from medideform.core.timelimit import TimeLimitExceeded, time_limit
 from medideform.errors import MotionError
 
 #: Entry-point group through which installed packages provide motions.
@@ -90,7 +89,7 @@ def discover_motions(
     Each plugin is first imported and checked in a separate process (:func:`vet_plugins`) under
     a time limit of ``plugin_time_limit_s()`` seconds: a plugin that hangs, crashes the
     interpreter or exits is reported and never imported here. Only the plugins that passed are
-    then imported into this process (and checked again, under the motion time limit).
+    then imported into this process (and their trial run repeated, under the motion time limit).
 
     Parameters
     ----------
@@ -116,8 +115,10 @@ def discover_motions(
         try:
             with _own_sigint() as interrupted:
                 try:
-                    with time_limit(plugin_time_limit_s()):
-                        obj = cand.load()
+                    # No time limit around the import itself: the child has timed it, and
+                    # interrupting an import half-way (scipy's, say) breaks that package for
+                    # the rest of the process. The trial run below is under the motion limits.
+                    obj = cand.load()
                     motion = Motion.from_module(obj, source=source)
                     motion.check()
                 except KeyboardInterrupt:
@@ -129,9 +130,6 @@ def discover_motions(
             continue
         except KeyboardInterrupt:
             raise
-        except TimeLimitExceeded:
-            problems.append(PluginProblem(label, _too_slow(), source, verdict.motion))
-            continue
         except BaseException as exc:  # a plugin may raise anything, even SystemExit, on import
             exc = exc.exc if isinstance(exc, _PluginRaised) else exc
             problems.append(PluginProblem(label, f"{type(exc).__name__}: {one_line(exc)}", source,
@@ -309,7 +307,7 @@ def _probe(cands: Sequence[_Candidate], limit: float) -> dict[int, _Verdict]:
     out: dict[int, _Verdict] = {}
     pending = list(range(len(cands)))
     while pending:
-        spec = {"path": list(sys.path),
+        spec = {"path": list(sys.path), "parent": os.getpid(),
                 "plugins": [[i, cands[i].label, cands[i].kind, cands[i].target] for i in pending]}
         try:
             proc = subprocess.Popen([sys.executable, "-c", _BOOT, json.dumps(spec)],
@@ -392,11 +390,15 @@ def _own_sigint() -> Iterator[Callable[[], bool]]:
         yield lambda: False
         return
     previous = signal.getsignal(signal.SIGINT)
+    if previous == signal.SIG_IGN:
+        yield lambda: False  # Ctrl-C is ignored: any KeyboardInterrupt is the plugin's
+        return
 
     def handler(signum: int, frame: Any) -> None:
         hits.append(signum)
-        if callable(previous):
-            previous(signum, frame)
+        if callable(previous) and previous is not signal.default_int_handler:
+            previous(signum, frame)  # the program's own handler decides what Ctrl-C does
+            return
         raise KeyboardInterrupt
 
     try:

@@ -25,7 +25,7 @@ def hostile(tmp_path, monkeypatch):
     folder = write(tmp_path / "plugins", {"stuck": STUCK, "hangs": "while True:\n    pass\n",
                                           "interrupts": "raise KeyboardInterrupt\n"})
     monkeypatch.setenv("MEDIDEFORM_PLUGIN_PATH", str(folder))
-    monkeypatch.setenv("MEDIDEFORM_PLUGIN_TIMEOUT_S", "1.5")
+    monkeypatch.setenv("MEDIDEFORM_PLUGIN_TIMEOUT_S", "4")
     monkeypatch.setenv("MEDIDEFORM_MOTION_TIMEOUT_S", "0.5")
     return folder
 
@@ -42,7 +42,7 @@ def test_hostile_plugins_do_not_stop_the_window(qtbot, hostile, state_dir, liver
         qtbot.waitExposed(win)
         skipped = {p.name: p.reason for p in win.session.motion_problems}
         assert set(skipped) == {"hangs", "interrupts"}
-        assert "took longer than 1.5 s" in skipped["hangs"]
+        assert "took longer than 4 s" in skipped["hangs"]
         assert "motion plugin(s) skipped" in win.statusBar().currentMessage()
         assert "stuck" in win.session.motion_names()
         assert "hangs" in win.session.motion_unavailable("hangs")

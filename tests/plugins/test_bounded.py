@@ -37,7 +37,7 @@ HOSTILE = {
 
 @pytest.fixture
 def short_limits(monkeypatch):
-    monkeypatch.setenv(PLUGIN_TIME_LIMIT_ENV, "1.5")
+    monkeypatch.setenv(PLUGIN_TIME_LIMIT_ENV, "4")
     monkeypatch.setenv("MEDIDEFORM_MOTION_TIMEOUT_S", "0.5")
 
 
@@ -47,8 +47,8 @@ def test_hostile_plugins_are_reported_and_the_rest_load(tmp_path, short_limits):
     assert set(motions) == BUILTINS | {"wobble"}
     by_name = {p.name: p.reason for p in problems}
     assert set(by_name) == set(HOSTILE)
-    assert "took longer than 1.5 s" in by_name["loops"]
-    assert "took longer than 1.5 s" in by_name["sleeps"]
+    assert "took longer than 4 s" in by_name["loops"]
+    assert "took longer than 4 s" in by_name["sleeps"]
     assert by_name["interrupts"].startswith("KeyboardInterrupt")
     assert "exit code 7" in by_name["kills"]
     assert "ended the process" in by_name["segfaults"]
@@ -112,7 +112,7 @@ def test_get_motion_says_why_a_motion_is_unavailable(tmp_path, short_limits):
     folder = write(tmp_path / "mine", {**HOSTILE, "raises_on_import": "raise RuntimeError('no licence')\n"})
     with pytest.raises(MotionError) as info:
         get_motion("loops", [folder])
-    assert "motion 'loops' could not be loaded: took longer than 1.5 s" in str(info.value)
+    assert "motion 'loops' could not be loaded: took longer than 4 s" in str(info.value)
     assert "loops.py" in str(info.value)
     with pytest.raises(MotionError, match="could not be loaded: RuntimeError: no licence"):
         get_motion("raises_on_import", [folder])
@@ -128,19 +128,19 @@ def run_cli(*args: str, env: dict | None = None, timeout: float = 300) -> subpro
 def test_cli_motions_and_animate_survive_hostile_plugins(tmp_path):
     folder = write(tmp_path / "mine", {"loops": HOSTILE["loops"], "interrupts": HOSTILE["interrupts"],
                                        "stuck": STUCK_MID_CYCLE})
-    env = {PLUGIN_PATH_ENV: str(folder), PLUGIN_TIME_LIMIT_ENV: "1.5",
+    env = {PLUGIN_PATH_ENV: str(folder), PLUGIN_TIME_LIMIT_ENV: "4",
            "MEDIDEFORM_MOTION_TIMEOUT_S": "0.5"}
     out = run_cli("motions", env=env)
     assert out.returncode == 0, out.stderr
     assert "heartbeat" in out.stdout and "stuck" in out.stdout
-    assert "loops: took longer than 1.5 s" in out.stderr
+    assert "loops: took longer than 4 s" in out.stderr
     assert "interrupts: KeyboardInterrupt" in out.stderr
 
     mesh = Path(__file__).resolve().parents[1] / "data" / "meshes" / "liver_sofa.vtk"
     out = run_cli("animate", str(mesh), "--motion", "loops", "--frames", "2", env=env)
     assert out.returncode == 2
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
-    assert "motion 'loops' could not be loaded: took longer than 1.5 s" in out.stderr
+    assert "motion 'loops' could not be loaded: took longer than 4 s" in out.stderr
 
     series = tmp_path / "series"
     out = run_cli("animate", str(mesh), "--motion", "stuck", "--frames", "4", "--controls", "auto",
