@@ -14,7 +14,6 @@ import ctypes.util
 import math
 import os
 import re
-import sys
 
 from medideform.errors import MedideformError
 

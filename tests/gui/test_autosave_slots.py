@@ -14,6 +14,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+
 from medideform.gui.autosave import process_start
 
 #: What a window's autosave leaves behind when its process dies, made without Qt (fast): the
