@@ -50,7 +50,14 @@ from medideform.ejection import (
     mesh_ejection_fraction,
     sample_times,
 )
-from medideform.errors import Cancelled, ExportError, MedideformError, MeshLoadError, MotionError
+from medideform.errors import (
+    Cancelled,
+    ExportError,
+    MedideformError,
+    MeshLoadError,
+    MotionError,
+    SessionFileError,
+)
 from medideform.history import History
 from medideform.metrics import VolumeMeter, displacement_stats
 
@@ -66,6 +73,13 @@ BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 DEFAULT_PERIOD_S = 1.0
 #: Calibrations kept in memory (a slider dragged through values makes one each).
 CALIBRATIONS_KEPT = 64
+#: Most control points a session holds (hull included): each adds a column to the weights and a
+#: unit of work per vertex; 300k points once asked for 58 GiB.
+MAX_CONTROLS = 2000
+#: Largest weight matrix (vertices x controls x 8 bytes) computed or held.
+MAX_WEIGHTS_BYTES = 4 * 1024**3
+#: Most frames one animation or export samples (cycles x period x fps, or --frames).
+MAX_FRAMES = 100_000
 #: Weight scheme stored in the cache key.
 WEIGHT_SCHEME = "s"
 #: Columns of the metrics CSV, each named with its unit.
@@ -239,6 +253,10 @@ class Session:
         self.solve_on_demand = True
         self._ef_cache = (None if self._cache is None
                           else CalibrationCache(self._cache.directory))
+        from medideform.plugins import start_plugin_check
+
+        start_plugin_check()  # the plugins' child-process check overlaps with loading the mesh
+        self._motion_problems: list = []
         self.camera: dict | None = None
         self.extra: dict = {}
 
@@ -417,6 +435,9 @@ class Session:
     def _replace(self, *, points=None, labels=None, is_hull=None, motion_name=...,
                  motion_params=None, tag: str = "") -> _State:
         st = self._state
+        if points is not None and len(points) > MAX_CONTROLS:
+            raise MedideformError(f"{len(points)} control points are too many: the limit is "
+                                  f"{MAX_CONTROLS} (hull points included)")
         return _State(
             points=_frozen(st.points if points is None else points),
             labels=tuple(st.labels if labels is None else labels),
@@ -688,6 +709,12 @@ class Session:
     def weights_job(self) -> WeightsJob:
         """A snapshot to compute on a worker thread (``job.run(progress)``), then ``install_weights``."""
         self._need_mesh()
+        need = len(self._rest) * len(self._state.points) * 8
+        if need > MAX_WEIGHTS_BYTES:
+            raise MedideformError(
+                f"the weights would take {need / 2**30:.1f} GiB ({len(self._rest):,} vertices x "
+                f"{len(self._state.points)} control points); the limit is "
+                f"{MAX_WEIGHTS_BYTES / 2**30:.0f} GiB: decimate the mesh or use fewer points")
         return WeightsJob(key=self.weights_key(), points=self._rest,
                           controls=np.array(self._state.points), mesh_key=self._mesh_key,
                           cache=self._cache)
@@ -724,24 +751,35 @@ class Session:
         if self._motions is None:
             from medideform.plugins import discover_motions
 
-            found = discover_motions()
-            # discover_motions may return {name: Motion} or (motions, problems).
-            if isinstance(found, tuple):
-                found = found[0]
-            if not isinstance(found, dict):
-                found = {m.name: m for m in found}
+            found, problems = discover_motions()
             self._motions = dict(found)
+            self._motion_problems = list(problems)
         return self._motions
 
     def motion_names(self) -> list[str]:
         """Names of the motions that loaded."""
         return sorted(self._motion_table())
 
+    @property
+    def motion_problems(self) -> list:
+        """The plugins that were skipped (``PluginProblem``: name, reason, source)."""
+        self._motion_table()
+        return list(self._motion_problems)
+
+    def motion_unavailable(self, name: str) -> str | None:
+        """Why the motion ``name`` cannot be used (one line), or None if it can."""
+        from medideform.plugins import unavailable_reason
+
+        table = self._motion_table()
+        motion = table.get(name)
+        if motion is not None:
+            return getattr(motion, "stopped", None)
+        return unavailable_reason(name, table, self._motion_problems)
+
     def _get_motion(self, name: str):
         table = self._motion_table()
         if name not in table:
-            raise MotionError(
-                f"unknown motion {name!r}; choose one of: {', '.join(sorted(table)) or 'none'}")
+            raise MotionError(self.motion_unavailable(name))
         return table[name]
 
     @property
@@ -841,11 +879,16 @@ class Session:
             raise MedideformError(f"cycles must be a positive number, got {cycles}")
         duration = cycles * self.period
         if frames is None:
-            n = max(1, int(round(duration * fps)))
+            wanted = duration * fps
+            if not wanted <= MAX_FRAMES:
+                raise MedideformError(
+                    f"{cycles:g} cycles x {self.period:g} s x {fps:g} fps would be {wanted:,.0f} "
+                    f"frames; the limit is {MAX_FRAMES:,}: lower the frame rate or the cycles")
+            n = max(1, int(round(wanted)))
         else:
             n = int(frames)
-            if n < 1:
-                raise MedideformError(f"frames must be at least 1, got {frames}")
+            if not 1 <= n <= MAX_FRAMES:
+                raise MedideformError(f"frames must be from 1 to {MAX_FRAMES:,}, got {frames}")
         return np.arange(n, dtype=np.float64) * (duration / n)
 
     # ------------------------------------------------------------------ metrics
@@ -1112,8 +1155,10 @@ class Session:
         if self._export_unit is None and self._export_space is None:
             self._export_unit, self._export_space = state.export_unit, state.export_space
         motion_name, params = state.motion, dict(state.motion_params or {})
-        if motion_name is not None and motion_name not in self._motion_table():
-            warnings.append(f"motion {motion_name!r} is not installed; no motion chosen")
+        if motion_name is not None and self.motion_unavailable(motion_name):
+            # The plugin is broken, stopped or gone: open the work anyway and say why.
+            warnings.append(f"{self.motion_unavailable(motion_name)}; the session opens "
+                            "without a motion")
             motion_name, params = None, {}
         if motion_name is not None:
             try:
@@ -1121,6 +1166,9 @@ class Session:
             except MotionError as exc:
                 warnings.append(f"motion parameters reset to defaults: {exc}")
                 params = self._validate(self._get_motion(motion_name), {})
+        if len(state.controls.points) > MAX_CONTROLS:
+            raise SessionFileError(f"{Path(path).name}: {len(state.controls.points)} control points "
+                                   f"are too many: the limit is {MAX_CONTROLS}")
         self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
                                                "keep": opts.get("keep", "all")})
         self.camera = camera

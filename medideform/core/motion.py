@@ -15,7 +15,9 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import re
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +26,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core.constants import (
+    MOTION_TIME_LIMIT_ENV,
+    MOTION_TIME_LIMIT_S,
+    SUGGEST_TIME_LIMIT_S,
+)
 from medideform.core.errors import MedideformError, MotionParameterError
+from medideform.core.inputs import MAX_JSON_BYTES, read_text_limited
+from medideform.core.timelimit import TimeLimitExceeded, time_limit
 
 #: The kinds of parameter a plugin may declare.
 PARAMETER_KINDS = ("float", "int", "bool", "choice", "json")
@@ -41,6 +50,25 @@ _FALSE = ("0", "false", "no", "off")
 
 class MotionContractError(MedideformError, ValueError):
     """A motion plugin broke the contract (bad declaration, wrong output, or it raised)."""
+
+
+class MotionTimeoutError(MotionContractError):
+    """A motion plugin ran longer than its time limit (``time_limit_s``) and was stopped."""
+
+
+def time_limit_s(what: str = "positions") -> float:
+    """Seconds a plugin function may run: ``MOTION_TIME_LIMIT_S`` (``SUGGEST_TIME_LIMIT_S`` for
+    ``suggest_controls``, which sees the whole mesh); ``MEDIDEFORM_MOTION_TIMEOUT_S`` overrides both.
+    """
+    env = os.environ.get(MOTION_TIME_LIMIT_ENV, "").strip()
+    if env:
+        try:
+            value = float(env)
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value) and value > 0:
+            return value
+    return SUGGEST_TIME_LIMIT_S if what == "suggest_controls" else MOTION_TIME_LIMIT_S
 
 
 @dataclass(frozen=True)
@@ -188,10 +216,10 @@ def _coerce_json(value: Any, bad: Callable[[str], MotionParameterError]) -> Any:
         source = text
     else:
         path = Path(text).expanduser()
-        try:
-            source = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise bad(f"cannot read {path}: {exc.strerror or exc}") from None
+        try:  # a regular file of bounded size only: a FIFO or /dev/zero would hang or fill memory
+            source = read_text_limited(path, "file", MAX_JSON_BYTES)
+        except MedideformError as exc:
+            raise bad(f"cannot read it: {exc}") from None
     try:
         return json.loads(source)
     except json.JSONDecodeError as exc:
@@ -287,6 +315,9 @@ class Motion:
         self._suggest = suggest_controls
         self._check = check_params
         self._own = own_controls
+        #: Why the plugin was stopped (it exceeded its time limit), or None; a stopped motion
+        #: fails at once from then on instead of making every frame wait for the limit.
+        self.stopped: str | None = None
 
     @classmethod
     def from_module(cls, module: Any, source: str = "") -> Motion:
@@ -355,11 +386,13 @@ class Motion:
         }
         if self._check is not None:
             try:
-                self._check(out)
-            except (ValueError, TypeError, ArithmeticError) as exc:
+                self._call("check_params", self._check, out)
+            except MotionContractError as exc:
                 # Parameters come from files (sessions, --set): a number of 400 digits
                 # (OverflowError) or a list where a number belongs is the user's error too.
-                raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
+                if isinstance(exc.__cause__, (TypeError, ArithmeticError)):
+                    raise MotionParameterError(f"motion '{self.name}': {one_line(exc.__cause__)}") from exc
+                raise
         return out
 
     def _unknown(self, key: str) -> str:
@@ -493,14 +526,29 @@ class Motion:
         return pts, hull, [None if s is None else str(s) for s in labels]
 
     def _call(self, what: str, func: Callable[..., Any], *args: Any) -> Any:
+        if self.stopped is not None:
+            raise MotionTimeoutError(self.stopped)
+        limit = time_limit_s(what)
         try:
-            return func(*args)
+            with time_limit(limit):
+                return func(*args)
+        except TimeLimitExceeded:
+            self.stopped = (f"motion '{self.name}': {what}() ran longer than {limit:g} s (the time "
+                            f"limit) and was stopped; fix the plugin ({self.source or self.name})")
+            raise MotionTimeoutError(self.stopped) from None
         except MedideformError:
             raise
         except ValueError as exc:
             # ValueError is the plugin's way to say "these parameters don't fit these controls".
             raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
-        except Exception as exc:  # a broken plugin must not take the program down
+        except BaseException as exc:  # a broken plugin must not take the program down
+            # A KeyboardInterrupt on the main thread may be the user's Ctrl-C: let it cancel.
+            # Anywhere else (SystemExit, or an interrupt on a worker, which never receives
+            # Ctrl-C) it is the plugin's own doing.
+            if isinstance(exc, KeyboardInterrupt) and threading.current_thread() is threading.main_thread():
+                raise
+            if isinstance(exc, GeneratorExit):
+                raise
             raise MotionContractError(
                 f"motion '{self.name}': {what}() raised {type(exc).__name__}: {one_line(exc)}"
             ) from exc
