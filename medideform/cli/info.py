@@ -18,8 +18,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="print what a mesh file holds (counts, holes, orientation, unit guess)",
         description="Load a mesh the way the program does and print its report.",
     )
-    info.add_argument("file", help="mesh file (.stl .ply .obj .off .vtk .vtp .vtu)")
+    info.add_argument("file", help="mesh file (.stl .ply .obj .off .vtk .vtp .vtu) or label map "
+                                   "(.nii .nii.gz .nrrd .seg.nrrd .mha .mhd)")
     _add_load_options(info)
+    info.add_argument("--json", action="store_true",
+                      help="label map: print its labels as JSON (value, name, voxels, volume, bounds)")
     info.set_defaults(func=run_info)
 
     convert = subparsers.add_parser(
@@ -39,6 +42,24 @@ def _add_load_options(parser: argparse.ArgumentParser) -> None:
         "--keep", choices=("all", "largest"), default="all", help="keep all components or the largest"
     )
     parser.add_argument("--timeout", type=float, default=20.0, metavar="S", help="reader time limit in seconds")
+    add_label_options(parser)
+
+
+def add_label_options(parser: argparse.ArgumentParser) -> None:
+    """``--label``, ``--label-names`` and ``--target-vertices``: how a label map becomes organs."""
+    parser.add_argument("--label", dest="labels", action="append", default=None, metavar="NAME|VALUE",
+                        help="label map: the label to make a surface of, by name or value (repeatable: "
+                             "several organs, one motion)")
+    parser.add_argument("--label-names", default=None, metavar="TABLE",
+                        help="label map: names for the label values (CSV 'value,name' or a Slicer colour table)")
+    parser.add_argument("--target-vertices", type=_positive_int, default=None, metavar="N",
+                        help="label map: vertices of all chosen organs together (default 30000)")
+
+
+def label_options(args: argparse.Namespace) -> dict:
+    """The label-map keyword arguments of ``load_mesh`` from parsed arguments."""
+    return {"labels": getattr(args, "labels", None), "target_vertices": getattr(args, "target_vertices", None),
+            "label_table": getattr(args, "label_names", None)}
 
 
 def _positive_int(text: str) -> int:
@@ -52,9 +73,23 @@ def _positive_int(text: str) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
+    from medideform.io import labelmaps
     from medideform.io.meshes import load_mesh
 
-    mesh = load_mesh(args.file, decimate=args.decimate, keep=args.keep, timeout=args.timeout)
+    if labelmaps.is_labelmap(args.file) and not args.labels:
+        lm = labelmaps.read_labelmap(args.file, label_table=args.label_names,
+                                     timeout=max(args.timeout, labelmaps.DEFAULT_TIMEOUT))
+        if args.json:
+            import json
+
+            print(json.dumps(lm.to_json(), indent=2))
+        else:
+            print(f"file: {lm.path}")
+            for line in lm.lines():
+                print(line)
+        return 0
+    mesh = load_mesh(args.file, decimate=args.decimate, keep=args.keep, timeout=args.timeout,
+                     **label_options(args))
     print(f"file: {mesh.path}")
     for line in mesh.report.lines():
         print(line)
@@ -73,7 +108,8 @@ def run_convert(args: argparse.Namespace) -> int:
         raise ExportError(f"cannot write '{out.suffix or out.name}': choose one of {', '.join(WRITE_SUFFIXES)}")
     if same_file(out, args.input) or out.resolve() == Path(args.input).resolve():
         raise ExportError(f"refusing to overwrite the input mesh {out.name}; choose another output file")
-    mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout)
+    mesh = load_mesh(args.input, decimate=args.decimate, keep=args.keep, timeout=args.timeout,
+                     **label_options(args))
     write_mesh(out, mesh.points, mesh.faces, protect=(args.input,))
     r = mesh.report
     print(f"wrote {out} ({r.vertices:,} vertices, {r.faces:,} triangles)")

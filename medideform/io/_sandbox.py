@@ -51,6 +51,7 @@ def run(
     inputs: dict[str, np.ndarray] | None = None,
     outputs: tuple[str, ...] = (),
     input_bytes: int = 0,
+    worker: Path = WORKER,
 ) -> tuple[dict, dict[str, np.ndarray]]:
     """Run one worker job; return its ``result.json`` and the named output arrays.
 
@@ -68,6 +69,8 @@ def run(
         Names of the ``.npy`` arrays the child must produce.
     input_bytes : int
         Size of the input, used to scale the memory cap.
+    worker : Path
+        The worker script (the mesh worker by default; label maps have their own).
 
     Raises
     ------
@@ -84,7 +87,7 @@ def run(
         # One thread each: the machine is shared and these jobs are small.
         env.update(OMP_NUM_THREADS="1", VTK_SMP_MAX_THREADS="1", PYTHONDONTWRITEBYTECODE="1")
         proc = subprocess.Popen(
-            [sys.executable, str(WORKER), str(jobdir)],
+            [sys.executable, str(worker), str(jobdir)],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,

@@ -89,6 +89,8 @@ class MeshReport:
     dropped_components: int = 0
     decimated_from: int | None = None
     notes: list[str] = field(default_factory=list)
+    #: Organs of a mesh made from several labels of a label map (``labelmaps.Organ``), in order.
+    organs: list = field(default_factory=list)
 
     def lines(self) -> list[str]:
         """Human-readable report, one fact per line (what ``medideform info`` prints)."""
@@ -122,5 +124,8 @@ class MeshReport:
         if self.decimated_from is not None:
             cleaned.append(f"decimated from {self.decimated_from:,} vertices")
         out.append("cleaning: " + ("; ".join(cleaned) if cleaned else "nothing to fix"))
+        for o in self.organs:
+            out.append(f"organ: {o.name} (label {o.value}): {o.vertex_stop - o.vertex_start:,} vertices, "
+                       f"{o.face_stop - o.face_start:,} faces")
         out.extend(f"note: {n}" for n in self.notes)
         return out

@@ -98,6 +98,9 @@ def load_mesh(
     decimate: int | None = None,
     keep: str = "all",
     timeout: float = DEFAULT_TIMEOUT,
+    labels: list[str] | None = None,
+    target_vertices: int | None = None,
+    label_table: str | Path | None = None,
 ) -> LoadedMesh:
     """Load a surface mesh (STL, PLY, OBJ, OFF, VTK legacy, VTP, VTU) as clean triangles.
 
@@ -111,6 +114,10 @@ def load_mesh(
         Keep every connected component or only the one with the most faces.
     timeout : float
         Seconds a sandboxed native reader (or the decimation) may take.
+    labels, target_vertices, label_table
+        For a label map (``.nii``, ``.nii.gz``, ``.nrrd``, ``.seg.nrrd``, ``.mha``, ``.mhd``):
+        which labels become organs (names or values), the vertex budget of all organs together,
+        and an optional table of label names (see ``medideform.io.labelmaps``).
 
     Returns
     -------
@@ -127,6 +134,14 @@ def load_mesh(
     if decimate is not None and int(decimate) < MIN_DECIMATE_VERTICES:
         raise MeshLoadError(f"a decimation target needs at least {MIN_DECIMATE_VERTICES} vertices, not {decimate}")
     path = Path(path)
+    from medideform.io import labelmaps
+
+    if labelmaps.is_labelmap(path):
+        with np.errstate(all="ignore"):
+            return labelmaps.load_labelmap_mesh(
+                path, labels=labels, keep=keep, label_table=label_table,
+                target_vertices=labelmaps.DEFAULT_TARGET_VERTICES if target_vertices is None else target_vertices,
+                timeout=max(timeout, labelmaps.DEFAULT_TIMEOUT))
     # Hostile values (NaN, overflowing casts) are diagnosed explicitly; numpy's warnings about
     # them would only add lines to the CLI's one-line error.
     with np.errstate(all="ignore"):
