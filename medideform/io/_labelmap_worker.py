@@ -95,6 +95,66 @@ def _header(path: str, max_bytes: int):
     return reader, size, comps
 
 
+def _read(path: str, max_bytes: int):
+    """(K, J, I, L) integer labels, geometry, metadata and layer count of a label map."""
+    try:
+        reader, _size, comps = _header(path, max_bytes)
+    except Diagnosed:
+        if _nifti_version(path) == 2:
+            # ITK's NIfTI reader in SimpleITK does not take NIfTI-2; nibabel does.
+            return _read_nifti2(path, max_bytes)
+        raise
+    arr, geometry = _labels_array(reader)
+    return arr, geometry, _metadata(reader), comps
+
+
+def _nifti_version(path: str) -> int | None:
+    opener = gzip.open if path.lower().endswith(".gz") else open
+    try:
+        with opener(path, "rb") as fh:
+            head = fh.read(4)
+    except Exception:  # noqa: BLE001 - zlib.error, OSError, EOFError: not a readable NIfTI
+        return None
+    if len(head) < 4:
+        return None
+    for endian in "<>":
+        size = struct.unpack(endian + "i", head)[0]
+        if size == NIFTI2_HEADER:
+            return 2
+        if size == NIFTI1_HEADER:
+            return 1
+    return None
+
+
+def _read_nifti2(path: str, max_bytes: int):
+    import nibabel as nib
+
+    try:
+        img = nib.load(path)
+    except Exception as exc:  # noqa: BLE001 - nibabel raises many types on a corrupt header
+        raise Diagnosed(f"the NIfTI-2 header could not be parsed ({' '.join(str(exc).split())[:120]})") from None
+    shape = tuple(int(n) for n in img.shape)
+    if len(shape) != 3:
+        raise Diagnosed(f"is a {len(shape)}D image; a label map must be 3D")
+    need = int(np.prod(shape, dtype=np.float64)) * 8
+    if need > max_bytes:
+        raise Diagnosed(f"declares {'x'.join(map(str, shape))} voxels, needing about {need / 1e9:.1f} GB, "
+                        f"more than the loader allows ({max_bytes / 1e9:.1f} GB)")
+    data = np.asanyarray(img.dataobj)
+    if not np.issubdtype(data.dtype, np.integer):
+        if not np.all(np.isfinite(data)) or np.any(data != np.round(data)):
+            raise Diagnosed("holds non-integer voxel values: an intensity image, not a label map")
+        data = data.astype(np.int64)
+    lps = np.diag([-1.0, -1.0, 1.0]) @ img.affine[:3, :4]  # NIfTI's world frame is RAS
+    spacing = np.linalg.norm(lps[:, :3], axis=0)
+    if np.any(spacing <= 0) or not np.all(np.isfinite(lps)):
+        raise Diagnosed("has an invalid voxel-to-world transform")
+    geometry = {"origin": lps[:, 3].tolist(), "spacing": spacing.tolist(),
+                "direction": (lps[:, :3] / spacing).ravel().tolist()}
+    arr = np.ascontiguousarray(data.transpose(2, 1, 0))[..., None]
+    return arr, geometry, {"nifti_type": "2"}, 1
+
+
 def _itk_reason(exc: Exception) -> str:
     text = " ".join(str(exc).split())
     match = re.search(r"(?:Description|description):\s*(.+)", text)
@@ -147,7 +207,7 @@ def _nifti_label_table(path: str) -> dict[int, dict]:
     try:
         with opener(path, "rb") as fh:
             head = fh.read(NIFTI_EXTENSION_SCAN)
-    except (OSError, EOFError):
+    except Exception:  # noqa: BLE001 - zlib.error, OSError, EOFError: no readable table
         return {}
     if len(head) < NIFTI1_HEADER + 4:
         return {}
@@ -225,9 +285,8 @@ def _info(jobdir: str, job: dict) -> int:
     import numpy as np
 
     path = job["path"]
-    reader, size, comps = _header(path, int(job["max_bytes"]))
-    meta = _metadata(reader)
-    arr, geometry = _labels_array(reader)
+    arr, geometry, meta, comps = _read(path, int(job["max_bytes"]))
+    size = [int(arr.shape[2]), int(arr.shape[1]), int(arr.shape[0])]
     slicer = _slicer_segments(meta)
     nifti = _nifti_label_table(path) if re.search(r"\.nii(\.gz)?$", path, re.I) else {}
     o = np.asarray(geometry["origin"])
@@ -253,7 +312,7 @@ def _info(jobdir: str, job: dict) -> int:
         sums = np.stack([np.bincount(inv, weights=c, minlength=len(values)) for c in ijk], axis=1)
         los = np.stack([_group_min(inv, c, len(values)) for c in ijk], axis=1)
         his = np.stack([-_group_min(inv, -c, len(values)) for c in ijk], axis=1)
-        for k, (value, count) in enumerate(zip(values.tolist(), counts.tolist())):
+        for k, (value, count) in enumerate(zip(values.tolist(), counts.tolist(), strict=True)):
             centroid = o + d @ (s * (sums[k] / count))
             named = slicer.get((layer, int(value))) or (nifti.get(int(value)) if layer == 0 else None)
             segments.append({
@@ -297,8 +356,7 @@ def _format_name(path: str, meta: dict[str, str], comps: int) -> str:
 def _surfaces(jobdir: str, job: dict) -> int:
 
     path = job["path"]
-    reader, _size, _comps = _header(path, int(job["max_bytes"]))
-    arr, geometry = _labels_array(reader)
+    arr, geometry, _meta, _comps = _read(path, int(job["max_bytes"]))
     o = np.asarray(geometry["origin"])
     s = np.asarray(geometry["spacing"])
     d = np.asarray(geometry["direction"]).reshape(3, 3)
@@ -309,8 +367,9 @@ def _surfaces(jobdir: str, job: dict) -> int:
         hi = np.asarray(seg["voxel_hi"], dtype=np.int64)
         blocks.append((lo, lab[lo[2]:hi[2] + 1, lo[1]:hi[1] + 1, lo[0]:hi[0] + 1] == int(seg["value"])))
     budgets = _budgets([b for _, b in blocks], s, job.get("target_vertices"), int(job["min_vertices"]))
+    vtol, ctol = job["volume_tolerance"], job["centroid_tolerance_voxels"]
     result = []
-    for n, (seg, (lo, sub), budget) in enumerate(zip(job["segments"], blocks, budgets)):
+    for n, (seg, (lo, sub), budget) in enumerate(zip(job["segments"], blocks, budgets, strict=True)):
         # One voxel of background all round: the surface closes where the label meets the
         # image border (Slicer caps it the same way) and flying edges sees both sides.
         mask = np.pad(sub, 1).astype(np.uint8)
@@ -318,9 +377,8 @@ def _surfaces(jobdir: str, job: dict) -> int:
         # The voxels' centroid in the padded block's frame (mm along the index axes).
         kk, jj, ii = np.nonzero(mask)
         want_centroid = np.array([ii.mean(), jj.mean(), kk.mean()]) * s
-        vtol, ctol = job["volume_tolerance"], job["centroid_tolerance_voxels"]
 
-        def score(pts, tris):
+        def score(pts, tris, target_mm3=target_mm3, want_centroid=want_centroid):
             vol, cen = _volume_centroid(pts, tris)
             return max(abs(abs(vol) / target_mm3 - 1.0) / vtol,
                        float(np.max(np.abs(cen - want_centroid) / s)) / ctol)
@@ -435,7 +493,6 @@ def _extract(mask, spacing, iterations: int, pass_band: float):
     tri.SetInputData(poly)
     tri.Update()
     poly = tri.GetOutput()
-    n = poly.GetNumberOfPoints()
     pts = vtk_to_numpy(poly.GetPoints().GetData()).astype(np.float64) if poly.GetNumberOfPoints() else np.zeros((0, 3))
     polys = poly.GetPolys()
     if polys.GetNumberOfCells() == 0:

@@ -6,10 +6,11 @@ image's physical frame, LPS millimetres, so control points and Slicer markups li
 voxels they were placed on.
 
 Reading uses SimpleITK (ITK's readers): one well-kept library that reads all these formats,
-NIfTI-1 and NIfTI-2 included, applies spacing, origin and the full direction matrix, converts
+applies spacing, origin and the full direction matrix, converts
 NIfTI's RAS and NRRD's ``space`` to LPS, reads a layered (4D) ``.seg.nrrd`` as one component per
 layer, and can parse a header without reading the voxels, so declared sizes are checked before
-anything is allocated. Everything native (ITK, VTK's surface filters) runs in the sandboxed
+anything is allocated. SimpleITK does not read NIfTI-2; those files go to nibabel, the reference
+NIfTI library, whose RAS affine is turned into the same LPS frame. Everything native (ITK, VTK's surface filters) runs in the sandboxed
 child process the mesh readers use (``_sandbox``), so a hostile file ends as one line here.
 
 Surfaces: VTK's discrete flying edges on the label's mask padded by one background voxel (so a
@@ -359,8 +360,8 @@ def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
     appended; ``report.organs`` gives each organ's vertex and face ranges, so exports can write
     one file per organ and the window can colour them apart.
     """
-    from medideform.io import meshes
     from medideform.io import _mesh_parsers as parsers
+    from medideform.io import meshes
 
     path = Path(path)
     lm = read_labelmap(path, label_table=label_table, timeout=timeout)
