@@ -11,6 +11,8 @@ Events are ``(name, payload)`` pairs delivered synchronously on the calling thre
 - ``"motion"`` ``{"name": str|None, "params": dict}``
 - ``"pose"`` ``{"indices": [...]}`` (hand-deformed control positions changed; no undo step)
 - ``"history"`` ``{"can_undo": bool, "can_redo": bool}``
+- ``"ejection"`` ``{"key": str, "calibration": Calibration|None}`` (the heartbeat's controls
+  were solved so the mesh ejects the fraction asked; see :mod:`medideform.ejection`)
 """
 
 from __future__ import annotations
@@ -36,9 +38,21 @@ from medideform.core import (
     outside_hull_mask,
     s_celestial_weights,
 )
+from medideform.ejection import (
+    EF_BASIS,
+    EF_PARAM,
+    Calibration,
+    CalibrationCache,
+    CalibrationJob,
+    calibration_key,
+    controls_ejection_fraction,
+    controls_over_cycle,
+    mesh_ejection_fraction,
+    sample_times,
+)
 from medideform.errors import Cancelled, ExportError, MedideformError, MeshLoadError, MotionError
 from medideform.history import History
-from medideform.metrics import VolumeMeter, displacement_stats, ejection_fraction
+from medideform.metrics import VolumeMeter, displacement_stats
 
 log = logging.getLogger(__name__)
 
@@ -50,20 +64,17 @@ BLAS_THREADS = 1
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 #: Period used for timelines when no motion is chosen, in seconds.
 DEFAULT_PERIOD_S = 1.0
-#: Time samples per cycle used to measure the ejection fraction a heartbeat produces.
-EF_SAMPLES_PER_CYCLE = 60
-#: Tolerance (fraction, 0.005 = half a percentage point) and step cap of EF matching.
-EF_MATCH_TOL = 0.005
-EF_MATCH_MAX_STEPS = 12
-#: Motion parameter holding the requested ejection fraction.
-EF_PARAM = "ejection_fraction"
+#: Calibrations kept in memory (a slider dragged through values makes one each).
+CALIBRATIONS_KEPT = 64
 #: Weight scheme stored in the cache key.
 WEIGHT_SCHEME = "s"
 #: Columns of the metrics CSV, each named with its unit.
 METRICS_COLUMNS = ("time_s", "volume_ml", "volume_change_pct", "max_displacement_mm",
                    "mean_displacement_mm")
-#: Extra columns for a heartbeat: the cycle's ejection fraction, produced and requested.
-EF_COLUMNS = ("ejection_fraction_produced_pct", "ejection_fraction_requested_pct")
+#: Extra columns for a heartbeat: the cycle's ejection fraction, produced (by the mesh) and
+#: requested, and the one of the control points' own configuration.
+EF_COLUMNS = ("ejection_fraction_produced_pct", "ejection_fraction_requested_pct",
+              "ejection_fraction_controls_pct")
 
 Callback = Callable[[str, dict], None]
 Progress = Callable[[int, int], bool | None]
@@ -100,7 +111,12 @@ class WeightsJob:
         Raises
         ------
         OutsideHullError, ConvergenceError, Cancelled
+        MedideformError
+            The matrix would not fit in memory (refused before it is allocated).
         """
+        from medideform.io.outputs import check_weights_memory
+
+        check_weights_memory(len(self.points), len(self.controls))
         if self.cache is not None:
             try:
                 cached = self.cache.get(self.mesh_key, self.controls, len(self.points),
@@ -171,10 +187,27 @@ class Session:
     cache_dir : str or Path, optional
         Directory of the weights cache (``None``: the cache's default location; ``False``:
         no cache).
+    unit : {"auto", "mm", "cm", "m"}
+        Length unit of the mesh files this session opens (``--unit``); "auto" reads the file's
+        tag or guesses. Inside, everything is LPS millimetres.
+    export_unit, export_space : str, optional
+        Unit (mm/cm/m) and patient space (LPS/RAS) of exported meshes and frame series;
+        ``None`` keeps the input file's (so exports line up with the user's other files).
     """
 
-    def __init__(self, cache_dir: str | Path | None | bool = None) -> None:
+    def __init__(self, cache_dir: str | Path | None | bool = None, *, unit: str = "auto",
+                 export_unit: str | None = None, export_space: str | None = None) -> None:
+        from medideform.io import units
+
         limit_blas_threads()
+        try:
+            self.unit_option = units.check_unit(unit or "auto", "--unit")
+            self._export_unit = units.check_unit(export_unit, "--export-unit", allow_auto=False)
+            self._export_space = units.check_space(export_space, "--export-space",
+                                                   allow_auto=False)
+        except ValueError as exc:
+            raise MedideformError(str(exc)) from None
+        self.source_frame = units.INTERNAL
         self._subscribers: list[Callback] = []
         if cache_dir is False:
             self._cache = None
@@ -198,6 +231,14 @@ class Session:
         self._weights_for = ""
         self._pose: NDArray[np.float64] | None = None
         self._motions: dict | None = None
+        self._calibrations: dict[str, Calibration | None] = {}
+        self._calibrating: set[str] = set()
+        self._last_calibration: Calibration | None = None
+        #: Solve a missing calibration when a frame needs it (headless use). A window sets
+        #: False and runs ``calibration_job()`` on a worker instead.
+        self.solve_on_demand = True
+        self._ef_cache = (None if self._cache is None
+                          else CalibrationCache(self._cache.directory))
         self.camera: dict | None = None
         self.extra: dict = {}
 
@@ -263,9 +304,35 @@ class Session:
         if self._rest is None:
             raise MedideformError("open a mesh first")
 
+    @property
+    def export_frame(self):
+        """The ``FileFrame`` exports are written in: the input's unit and space unless
+        ``set_export_frame`` (``--export-unit``/``--export-space``) chose others."""
+        from medideform.io.units import resolve_export
+
+        return resolve_export(self.source_frame, self._export_unit, self._export_space)
+
+    def set_export_frame(self, unit: str | None = None, space: str | None = None) -> None:
+        """Write exports in ``unit`` (mm/cm/m) and ``space`` (LPS/RAS); None: the input's."""
+        from medideform.io import units
+
+        try:
+            self._export_unit = units.check_unit(unit, "export unit", allow_auto=False)
+            self._export_space = units.check_space(space, "export space", allow_auto=False)
+        except ValueError as exc:
+            raise MedideformError(str(exc)) from None
+
+    def unit_notice(self) -> str | None:
+        """One line announcing a guessed unit other than mm for the open mesh, else None."""
+        if self.report is None or self.mesh_path is None:
+            return None
+        return self.report.notice(self.mesh_path.name)
+
     def open_mesh(self, path: str | Path, *, decimate: int | float | None = None,
-                  keep: str = "all"):
-        """Load a mesh, wrap it in its 8 hull points and clear the history.
+                  keep: str = "all", unit: str | None = None):
+        """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
+
+        ``unit`` (default: the session's ``unit_option``) is the file's length unit or "auto".
 
         Returns
         -------
@@ -273,7 +340,7 @@ class Session:
         """
         from medideform.io.meshes import load_mesh
 
-        loaded = load_mesh(path, decimate=decimate, keep=keep)
+        loaded = load_mesh(path, decimate=decimate, keep=keep, unit=unit or self.unit_option)
         self._install_mesh(loaded, Path(path), {"decimate": decimate, "keep": keep})
         self.camera = None  # a view of the previous mesh would point at nothing
         hull = hull_points(self._rest)
@@ -293,6 +360,7 @@ class Session:
         self._rest, self._faces = pts, faces
         self.mesh_path = path.resolve()
         self.report = loaded.report
+        self.source_frame = loaded.frame
         self._mesh_sha256 = None
         self._load_options = options
         # The cache key hashes what the weights depend on: the loaded vertices (after any
@@ -470,9 +538,13 @@ class Session:
     def use_suggested_controls(self) -> int:
         """Hull points plus the current motion's suggested free points; returns the free count."""
         self._need_mesh()
+        motion = self.motion
+        if motion is not None:
+            own = motion.own_controls(self._state.motion_params)
+            if own is not None:
+                return self._use_own_controls(*own)
         hull = hull_points(self._rest)
         extra = np.zeros((0, 3))
-        motion = self.motion
         if motion is not None:
             suggested = motion.suggest_controls(np.array(self._rest))
             if suggested is not None:
@@ -486,6 +558,24 @@ class Session:
                             is_hull=[True] * 8 + [False] * len(extra))
         self._commit(new, "set", list(range(len(labels))))
         return len(extra)
+
+    def _use_own_controls(self, points: NDArray, is_hull: NDArray, labels: list) -> int:
+        # A learned motion brings the controls it was fitted with; they must enclose this mesh
+        # (they do on the series' frame 0, not on another organ until it is transferred).
+        try:
+            outside = int(outside_hull_mask(self._rest, points).sum())
+        except ValueError as exc:
+            raise MotionError(f"the motion's own control points are unusable: {exc}") from exc
+        if outside:
+            raise MotionError(
+                f"{outside} of {len(self._rest)} mesh vertices lie outside the control points "
+                f"that motion '{self.motion.name}' brings (it was made for another mesh); map it "
+                "onto this mesh first with `medideform transfer`")
+        from medideform.io.controls import ControlPoints
+
+        self.set_controls(ControlPoints(points=points, labels=[s or "" for s in labels],
+                                        is_hull=is_hull))
+        return int((~np.asarray(is_hull, dtype=bool)).sum())
 
     def check_inside(self) -> None:
         """Raise ``OutsideHullError`` when mesh vertices lie outside the controls' hull."""
@@ -717,7 +807,7 @@ class Session:
         if motion is None:
             return np.array(st.points)
         pos = motion.positions(np.array(st.points), np.array(st.is_hull, dtype=bool), float(t),
-                               st.motion_params)
+                               self._plugin_params(st))
         pos = np.asarray(pos, dtype=np.float64)
         if pos.shape != st.points.shape:
             raise MotionError(
@@ -798,91 +888,133 @@ class Session:
         value = self._state.motion_params.get(EF_PARAM)
         return None if value is None else float(value)
 
+    # ------------------------------------------------------------------ ejection calibration
+    def _calibration_key(self, st: _State) -> str | None:
+        """Key of the calibration ``st`` needs, or None when its parameters are used as given.
+
+        A heartbeat whose ``ejection_basis`` is ``"mesh"`` on a mesh with a measurable volume
+        needs one, once the weights are ready (the mesh's response depends on them).
+        """
+        if (st.motion_params.get(EF_BASIS) != "mesh" or EF_PARAM not in st.motion_params
+                or self.ejection_fraction_basis is None or not self.weights_ready):
+            return None
+        return calibration_key(self._mesh_key, st.points, np.array(st.is_hull, dtype=bool),
+                               str(st.motion_name), st.motion_params)
+
+    def calibration_job(self) -> CalibrationJob | None:
+        """A snapshot to solve on a worker (``job.run()``), then ``install_calibration``.
+
+        ``None`` when nothing needs solving (no mesh-basis heartbeat, no volume, weights not
+        ready, already solved, or being solved). Until the result is installed, the motion plays with a
+        provisional contraction instead of solving on the calling (GUI) thread.
+        """
+        key = self._calibration_key(self._state)
+        if key is None or key in self._calibrations or key in self._calibrating:
+            return None
+        return self._calibration_job(key)
+
+    def _calibration_job(self, key: str) -> CalibrationJob:
+        st = self._state
+        self._calibrating.add(key)
+        return CalibrationJob(key=key, meter=self._volume, weights=self._weights,
+                              motion=self._get_motion(st.motion_name),
+                              rest_controls=np.array(st.points),
+                              is_hull=np.array(st.is_hull, dtype=bool),
+                              params=copy.deepcopy(st.motion_params), cache=self._ef_cache)
+
+    def install_calibration(self, key: str, calibration: Calibration | None) -> None:
+        """Keep a worker's calibration (any key: a later edit may come back to it); emits
+        ``"ejection"``. ``calibration=None`` (failed or cancelled) only clears the pending mark."""
+        self._calibrating.discard(key)
+        if calibration is None:
+            return
+        while len(self._calibrations) >= CALIBRATIONS_KEPT:
+            self._calibrations.pop(next(iter(self._calibrations)))
+        self._calibrations[key] = calibration
+        self._last_calibration = calibration
+        self._emit("ejection", {"key": key, "calibration": calibration})
+
+    def calibrate_ejection(self) -> Calibration | None:
+        """Solve now (on this thread) what the current heartbeat needs; returns it, or None
+        when its parameters are used as given."""
+        st = self._state
+        key = self._calibration_key(st)
+        if key is None:
+            return None
+        if key not in self._calibrations:
+            job = self._calibration_job(key)
+            try:
+                cal = job.run()
+            except BaseException:
+                self._calibrating.discard(key)
+                raise
+            self.install_calibration(key, cal)
+        return self._calibrations.get(key)
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The current heartbeat's calibration, when solved (else None)."""
+        key = self._calibration_key(self._state)
+        return None if key is None else self._calibrations.get(key)
+
+    def _plugin_params(self, st: _State) -> dict:
+        """The parameters handed to the plugin: the solved controls' value for a mesh basis."""
+        key = self._calibration_key(st)
+        if key is None:
+            return st.motion_params
+        cal = self._calibrations.get(key)
+        if (cal is None and self.solve_on_demand and key not in self._calibrating
+                and st is self._state):
+            cal = self.calibrate_ejection()
+        if cal is not None:
+            value = cal.controls
+        else:
+            # Being solved on a worker: play the last solution scaled to the new target.
+            last = self._last_calibration
+            asked = float(st.motion_params[EF_PARAM])
+            value = asked if last is None or last.target <= 0 else asked * last.controls / last.target
+            spec = self._get_motion(st.motion_name).parameter(EF_PARAM)
+            value = min(max(value, float(spec.minimum or 0.0)), float(spec.maximum or 1.0))
+        return {**st.motion_params, EF_PARAM: value, EF_BASIS: "controls"}
+
+    def _cycle_controls(self, st: _State, times: Iterable[float]) -> NDArray[np.float64]:
+        motion = self._get_motion(st.motion_name)
+        return controls_over_cycle(motion, np.array(st.points), np.array(st.is_hull, dtype=bool),
+                                   self._plugin_params(st), np.asarray(list(times), dtype=float))
+
     def ejection_fraction(self, times: Iterable[float] | None = None
                           ) -> tuple[float | None, float | None]:
         """(produced, requested) ejection fraction as fractions (0..1).
 
         ``produced`` is ``(EDV - ESV) / EDV`` of the mesh's enclosed volume over ``times``
-        (default: a dense sampling of one cycle, so a short video does not miss end-systole);
-        An open mesh whose holes are simple loops (an atrium's vein openings) is measured with
-        each hole capped by a fan (see ``ejection_fraction_basis``). ``None`` when no volume
-        can be measured, without weights, or for a motion without an ``ejection_fraction``
-        parameter (then ``requested`` is ``None`` too).
+        (default: ``medideform.ejection.EF_SAMPLES_PER_CYCLE`` samples of one cycle, so a
+        short video does not miss end-systole); an open mesh whose holes are simple loops (an atrium's vein openings) is
+        measured with each hole capped by a fan (see ``ejection_fraction_basis``). ``None``
+        when no volume can be measured, without weights, or for a motion without an
+        ``ejection_fraction`` parameter (then ``requested`` is ``None`` too).
         """
         requested = self.requested_ejection_fraction()
         if requested is not None and requested > 1.0:  # a plugin that counts in percent
             requested /= 100.0
-        if requested is None or self.ejection_fraction_basis is None or not self.weights_ready:
+        st, w = self._state, self.weights
+        if requested is None or self.ejection_fraction_basis is None or w is None:
             return None, requested
         if times is None:
-            times = np.arange(EF_SAMPLES_PER_CYCLE) * (self.period / EF_SAMPLES_PER_CYCLE)
-        vols = [self._volume.capped_volume_mm3(self.deformed_points(t=float(t)))
-                for t in times]
-        ef_pct = ejection_fraction(vols)
-        return (None if ef_pct is None else ef_pct / 100.0), requested
+            times = sample_times(self.period)
+        produced = mesh_ejection_fraction(self._volume, w, self._cycle_controls(st, times))
+        return produced, requested
 
-    def match_ejection_fraction(self, target: float | None = None, *,
-                                tol: float = EF_MATCH_TOL) -> tuple[float, float | None]:
-        """Set the heartbeat's ``ejection_fraction`` parameter so the MESH ejects ``target``.
-
-        The heartbeat's parameter is the ejection fraction of the control points' configuration;
-        the mesh between them ejects less. This solves for the parameter value (within its
-        declared range) whose mesh ejection fraction is ``target`` (default: the current
-        parameter), by bracketed secant steps on a monotone curve. One undo step.
-
-        Returns
-        -------
-        (parameter value set, mesh ejection fraction it produces); when even the parameter's
-        maximum ejects less than ``target`` the maximum is set.
-
-        Raises
-        ------
-        MotionError
-            The motion has no ejection fraction parameter, or the mesh has no volume.
-        """
-        motion = self.motion
-        if motion is None or EF_PARAM not in self._state.motion_params:
-            raise MotionError("matching the ejection fraction needs the heartbeat motion")
-        if self.ejection_fraction_basis is None:
-            raise MotionError("this mesh has no measurable volume, so its ejection fraction "
-                              "cannot be matched")
-        if not self.weights_ready:
-            raise MedideformError("the weights are not computed yet; compute them first")
-        spec = motion.parameter(EF_PARAM)
-        lo_p = float(spec.minimum) if spec.minimum is not None else 0.0
-        hi_p = float(spec.maximum) if spec.maximum is not None else 0.95
-        goal = float(self._state.motion_params[EF_PARAM] if target is None else target)
-        if goal > 1.0:
-            goal /= 100.0
-        base = self._state
-
-        def produced(value: float) -> float:
-            self._state = self._replace(motion_params={**base.motion_params, EF_PARAM: value})
-            try:
-                return self.ejection_fraction()[0] or 0.0
-            finally:
-                self._state = base
-
-        f_lo, f_hi = produced(lo_p) - goal, produced(hi_p) - goal
-        best = hi_p if f_hi < 0 else lo_p if f_lo > 0 else None
-        a, b = lo_p, hi_p
-        for _ in range(EF_MATCH_MAX_STEPS if best is None else 0):
-            # Illinois-style false position: secant steps that keep the root bracketed.
-            x = b - f_hi * (b - a) / (f_hi - f_lo) if f_hi != f_lo else 0.5 * (a + b)
-            fx = produced(x) - goal
-            if abs(fx) <= tol:
-                best = x
-                break
-            if (fx < 0) == (f_lo < 0):
-                a, f_lo = x, fx
-                f_hi *= 0.5
-            else:
-                b, f_hi = x, fx
-                f_lo *= 0.5
-        if best is None:
-            best = 0.5 * (a + b)
-        self.set_motion_param(EF_PARAM, float(best))
-        return float(best), self.ejection_fraction()[0]
+    def controls_ejection_fraction(self, times: Iterable[float] | None = None) -> float | None:
+        """Ejection fraction (0..1) of the control points' own configuration: the convex hull
+        of the free controls over ``times`` (default: one cycle's samples). ``None`` for a
+        motion without an ``ejection_fraction`` or fewer than four free controls."""
+        st = self._state
+        if self.requested_ejection_fraction() is None:
+            return None
+        if times is None:
+            times = sample_times(self.period)
+        return controls_ejection_fraction(self._cycle_controls(st, times),
+                                          np.array(st.is_hull, dtype=bool))
 
     def metrics_rows(self, times: Iterable[float], progress: Progress | None = None
                      ) -> list[dict]:
@@ -900,9 +1032,11 @@ class Session:
                           progress: Progress | None = None) -> Path:
         """Write per-frame metrics at ``times`` as CSV (atomically); returns the path."""
         rows = self.metrics_rows(times, progress)
-        ejection = (self.ejection_fraction() if self.requested_ejection_fraction() is not None
-                    else None)
-        return write_metrics_csv(path, rows, ejection, protect=self._protected())
+        heartbeat = self.requested_ejection_fraction() is not None
+        ejection = self.ejection_fraction() if heartbeat else None
+        controls = self.controls_ejection_fraction() if heartbeat else None
+        return write_metrics_csv(path, rows, ejection, protect=self._protected(),
+                                 controls_ef=controls)
 
     # ------------------------------------------------------------------ keyframes
     def add_keyframe(self, t: float) -> None:
@@ -938,7 +1072,10 @@ class Session:
         extra["load_options"] = dict(self._load_options)
         state = SessionState(mesh_path=str(self.mesh_path), mesh_sha256=self.mesh_sha256,
                              controls=self.controls, motion=self._state.motion_name,
-                             motion_params=self.motion_params, camera=self.camera, extra=extra)
+                             motion_params=self.motion_params, camera=self.camera, extra=extra,
+                             mesh_unit=self.source_frame.unit,
+                             mesh_space=self.source_frame.space,
+                             export_unit=self._export_unit, export_space=self._export_space)
         save_session(path, state)
         return Path(path)
 
@@ -954,7 +1091,26 @@ class Session:
         mesh_path = Path(state.mesh_path)
         if not mesh_path.is_file():
             raise MeshLoadError(warnings[0] if warnings else f"mesh {mesh_path} not found")
-        loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"))
+        # The unit and space decided when the session was saved win over a guess, so the
+        # controls (stored in LPS mm) land where they were placed.
+        unit = state.mesh_unit or self.unit_option
+        if state.mesh_unit and self.unit_option not in ("auto", state.mesh_unit):
+            warnings.append(f"--unit {self.unit_option} ignored: the session's mesh is in "
+                            f"{state.mesh_unit}")
+        loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"),
+                           unit=unit, space=state.mesh_space or "auto")
+        cp = state.controls
+        camera = state.camera
+        if state.mesh_unit is None and not loaded.frame.is_internal:
+            # A session written before units were honoured stored the file's raw coordinates.
+            cp = cp.__class__(points=loaded.frame.to_lps_mm(cp.points), labels=list(cp.labels),
+                              is_hull=np.asarray(cp.is_hull, dtype=bool))
+            state.motion_params = _legacy_keyframes_to_lps_mm(state.motion_params, loaded.frame)
+            camera = None
+            warnings.append(f"an older session: controls converted from {loaded.frame.describe()} "
+                            "to LPS mm, camera reset")
+        if self._export_unit is None and self._export_space is None:
+            self._export_unit, self._export_space = state.export_unit, state.export_space
         motion_name, params = state.motion, dict(state.motion_params or {})
         if motion_name is not None and motion_name not in self._motion_table():
             warnings.append(f"motion {motion_name!r} is not installed; no motion chosen")
@@ -967,8 +1123,7 @@ class Session:
                 params = self._validate(self._get_motion(motion_name), {})
         self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
                                                "keep": opts.get("keep", "all")})
-        cp = state.controls
-        self.camera = state.camera
+        self.camera = camera
         self.extra = extra
         self._state = _State(_frozen(np.asarray(cp.points, dtype=np.float64).reshape(-1, 3)),
                              tuple(cp.labels), tuple(bool(h) for h in np.asarray(cp.is_hull)),
@@ -980,15 +1135,29 @@ class Session:
         self._emit_history()
         return warnings
 
-    def import_controls(self, path: str | Path) -> None:
-        """Replace the controls with those of a .mrk.json file (one undo step)."""
+    def import_controls(self, path: str | Path, *,
+                        markups_index: int | None = None) -> list[str]:
+        """Replace the controls with those of a control-point file (one undo step).
+
+        Parameters
+        ----------
+        path : .mrk.json, .fcsv or .csv
+        markups_index : which markups list of a .mrk.json holding several (0-based).
+
+        Returns
+        -------
+        list of str
+            Notes for the user (e.g. points Slicer marks as missing, skipped).
+        """
         from medideform.io.controls import read_controls
 
-        cp = read_controls(path)
+        notes: list[str] = []
+        cp = read_controls(path, markups_index=markups_index, notes=notes)
         if not np.any(cp.is_hull):
             # A file of free points only (e.g. landmarks from Slicer): wrap it in our hull.
             cp = cp.with_hull(hull_points(self.rest_points))
         self.set_controls(cp)
+        return notes
 
     def export_controls(self, path: str | Path) -> None:
         """Write the controls as .mrk.json (LPS)."""
@@ -1007,7 +1176,7 @@ class Session:
             pts = self._rest
         else:
             raise MedideformError("the weights are not computed yet; compute them first")
-        write_mesh(path, pts, self._faces, protect=self._protected())
+        write_mesh(path, pts, self._faces, protect=self._protected(), frame=self.export_frame)
         return Path(path)
 
     def export_series(self, directory: str | Path, fmt: str = "vtp",
@@ -1025,10 +1194,28 @@ class Session:
         frames = (self.deformed_points(t=t) for t in times)
         try:
             written = write_frame_series(directory, frames, self._faces, times, fmt=fmt,
-                                         progress=progress, protect=self._protected())
+                                         progress=progress, protect=self._protected(),
+                                         file_frame=self.export_frame, rest=self._rest)
         except OSError as exc:
             raise ExportError(f"could not write the frame series to {directory}: {exc}") from exc
         return [Path(p) for p in (written or [])]
+
+
+def _legacy_keyframes_to_lps_mm(params: dict, frame) -> dict:
+    """Keyframe positions of a pre-units session, from the file's raw coordinates to LPS mm."""
+    frames = params.get("keyframes") if isinstance(params, dict) else None
+    if not isinstance(frames, list):
+        return params
+    out = []
+    for k in frames:
+        if isinstance(k, dict) and isinstance(k.get("positions"), list):
+            try:
+                pos = frame.to_lps_mm(np.asarray(k["positions"], dtype=np.float64).reshape(-1, 3))
+                k = {**k, "positions": pos.tolist()}
+            except (TypeError, ValueError):
+                pass
+        out.append(k)
+    return {**params, "keyframes": out}
 
 
 def format_value(v: float | None, digits: int = 6) -> str:
@@ -1039,11 +1226,13 @@ def format_value(v: float | None, digits: int = 6) -> str:
 
 
 def metrics_csv_text(rows: Sequence[dict],
-                     ejection: tuple[float | None, float | None] | None = None) -> str:
+                     ejection: tuple[float | None, float | None] | None = None,
+                     controls_ef: float | None = None) -> str:
     """CSV text of metrics rows.
 
-    ``ejection`` (produced, requested) as fractions adds two constant columns in percent, the
-    ejection fraction of the whole cycle next to the one asked for (heartbeat).
+    ``ejection`` (produced, requested) as fractions adds three constant columns in percent:
+    the mesh's ejection fraction over the whole cycle, the one asked for (heartbeat), and
+    ``controls_ef``, the one of the control points' own configuration (blank when unknown).
     """
     cols = list(METRICS_COLUMNS)
     if ejection is not None:
@@ -1052,14 +1241,15 @@ def metrics_csv_text(rows: Sequence[dict],
     for row in rows:
         cells = [format_value(row.get(c)) for c in METRICS_COLUMNS]
         if ejection is not None:
-            cells += [format_value(None if v is None else 100.0 * v) for v in ejection]
+            cells += [format_value(None if v is None else 100.0 * v)
+                      for v in (*tuple(ejection)[:2], controls_ef)]
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
 
 
 def write_metrics_csv(path: str | Path, rows: Sequence[dict],
                       ejection: tuple[float | None, float | None] | None = None,
-                      protect: Sequence[Path] = ()) -> Path:
+                      protect: Sequence[Path] = (), controls_ef: float | None = None) -> Path:
     """Write metrics rows as CSV atomically, never over a protected (input) file."""
     from medideform.io.atomic import same_file, write_text_atomic
 
@@ -1068,7 +1258,7 @@ def write_metrics_csv(path: str | Path, rows: Sequence[dict],
         if same_file(path, p):
             raise ExportError(f"{path} is the input mesh; choose another file for the metrics")
     try:
-        write_text_atomic(path, metrics_csv_text(rows, ejection))
+        write_text_atomic(path, metrics_csv_text(rows, ejection, controls_ef))
     except OSError as exc:
         raise ExportError(f"could not write {path}: {exc}") from exc
     return path

@@ -33,6 +33,7 @@ import numpy as np
 
 from medideform.errors import MeshLoadError
 from medideform.io import _sandbox
+from medideform.io.units import FileFrame
 
 __all__ = [
     "LABELMAP_SUFFIXES", "DEFAULT_TARGET_VERTICES", "Segment", "LabelMap", "OrganSurface",
@@ -371,7 +372,9 @@ def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
     nv = nf = 0
     for surf in surfaces:
         raw = parsers.triangles_raw(surf.points, surf.faces, lm.format)
-        p, f, _ = meshes._clean(raw, f"{_short(path)} ({surf.segment.label})", keep, "LPS")
+        # Already LPS mm: the image's spacing is in millimetres and ITK turned its frame to LPS.
+        choice = meshes._FrameChoice(unit="mm", space="LPS")
+        p, f, _ = meshes._clean(raw, f"{_short(path)} ({surf.segment.label})", keep, choice)
         color = tuple(surf.segment.color) if surf.segment.color else None
         organs.append(Organ(surf.segment.label, surf.segment.value, nv, nv + len(p), nf, nf + len(f), color))
         all_p.append(p)
@@ -380,10 +383,13 @@ def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
         nf += len(f)
     points = np.concatenate(all_p)
     faces = np.concatenate(all_f)
-    report = meshes._report(points, faces, f"{lm.format}: " + ", ".join(o.name for o in organs), "LPS")
-    report.unit_guess, report.unit_reason = "mm", "label map: spacing is in millimetres"
+    choice = meshes._FrameChoice(unit="mm", space="LPS")
+    choice.frame = FileFrame("mm", "LPS")
+    choice.unit_source = choice.space_source = "label map"
+    choice.unit_reason = "a label map's spacing is in millimetres"
+    report = meshes._report(points, faces, f"{lm.format}: " + ", ".join(o.name for o in organs), choice)
     report.organs = organs
     report.notes.append(
         f"surfaces from {len(organs)} label(s) of a {lm.size[0]}x{lm.size[1]}x{lm.size[2]} label map; "
         "volumes match the voxels' within 1 %")
-    return meshes.LoadedMesh(points, faces, report, path)
+    return meshes.LoadedMesh(points, faces, report, path, FileFrame("mm", "LPS"))

@@ -20,10 +20,13 @@ import numpy as np
 
 from medideform.errors import SessionFileError
 from medideform.io.atomic import same_file, write_text_atomic
-from medideform.io.controls import ControlPoints
+from medideform.io.controls import ControlPoints, is_float
+from medideform.io.units import SPACES, UNITS
 
 #: Version of the session format this program writes; it reads this and older versions.
-SESSION_VERSION = 1
+#: 2: the mesh's unit and space are stored and the mesh is converted to LPS mm on load (in 1
+#: the controls were in the file's raw coordinates, whatever its unit).
+SESSION_VERSION = 2
 #: The ``format`` field that marks a file as ours.
 SESSION_FORMAT = "medideform-session"
 #: Suffix of session files.
@@ -56,6 +59,11 @@ class SessionState:
         Camera state, e.g. ``{"position": [...], "focal_point": [...], "view_up": [...]}``.
     extra : dict
         Anything else a front-end wants kept (JSON values only).
+    mesh_unit, mesh_space : str or None
+        The mesh file's unit ("mm", "cm", "m") and patient space ("LPS", "RAS") as decided
+        when it was opened; None in a version-1 session (then decided again on loading).
+    export_unit, export_space : str or None
+        The unit and space chosen for exports; None: the mesh file's.
     """
 
     mesh_path: str
@@ -65,6 +73,10 @@ class SessionState:
     motion_params: dict = field(default_factory=dict)
     camera: dict | None = None
     extra: dict = field(default_factory=dict)
+    mesh_unit: str | None = None
+    mesh_space: str | None = None
+    export_unit: str | None = None
+    export_space: str | None = None
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -157,7 +169,9 @@ def _session_text(path: Path, state: SessionState) -> str:
     doc = {
         "format": SESSION_FORMAT,
         "version": SESSION_VERSION,
-        "mesh": {**_mesh_ref(path, state.mesh_path), "sha256": str(state.mesh_sha256)},
+        "mesh": {**_mesh_ref(path, state.mesh_path), "sha256": str(state.mesh_sha256),
+                 "unit": state.mesh_unit or "mm", "space": state.mesh_space or "LPS"},
+        "export": {"unit": state.export_unit, "space": state.export_space},
         "controls": {
             "coordinate_system": "LPS",
             "units": "mm",
@@ -214,6 +228,13 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
     sha = _field(mesh, "sha256", str, name, "mesh.sha256")
     if not _is_sha256(sha):
         raise SessionFileError(f"{name}: mesh.sha256 is not a SHA-256 hex digest")
+    mesh_unit = _choice(mesh, "unit", UNITS, name, "mesh.unit", required=version >= 2)
+    mesh_space = _choice(mesh, "space", SPACES, name, "mesh.space", required=version >= 2)
+    export = doc.get("export") or {}
+    if not isinstance(export, dict):
+        raise SessionFileError(f"{name}: export must be an object or null")
+    export_unit = _choice(export, "unit", UNITS, name, "export.unit")
+    export_space = _choice(export, "space", SPACES, name, "export.space")
     controls = _controls(_field(doc, "controls", dict, name), name)
     motion = _field(doc, "motion", dict, name)
     motion_name = motion.get("name")
@@ -226,8 +247,17 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
     extra = doc.get("extra", {})
     if not isinstance(extra, dict):
         raise SessionFileError(f"{name}: extra must be an object")
+    _check_load_options(extra.get("load_options", {}), name)
+    for key, value in (("mesh.path", rel), ("mesh.absolute_path", absolute)):
+        if isinstance(value, str) and ("\0" in value or not value.strip()):
+            raise SessionFileError(f"{name}: {key} is not a usable file path")
 
     warnings: list[str] = []
+    if camera is not None:
+        problem = _camera_problem(camera)
+        if problem:
+            warnings.append(f"the stored camera is ignored: {problem}")
+            camera = None
     mesh_path = _locate_mesh(path, rel, absolute if isinstance(absolute, str) else None)
     shown = Path(rel).name
     if not mesh_path.is_file():
@@ -243,8 +273,20 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
         except OSError as exc:
             warnings.append(f"the mesh {shown} cannot be read ({exc.strerror or exc})")
     state = SessionState(str(mesh_path), sha.lower(), controls, motion_name, params, camera,
-                         extra)
+                         extra, mesh_unit, mesh_space, export_unit, export_space)
     return state, warnings
+
+
+def _choice(doc: dict, key: str, allowed: tuple[str, ...], name: str, shown: str,
+            required: bool = False) -> str | None:
+    value = doc.get(key)
+    if value is None:
+        if required:
+            raise SessionFileError(f"{name}: the field '{shown}' is missing")
+        return None
+    if not isinstance(value, str) or value not in allowed:
+        raise SessionFileError(f"{name}: {shown} must be one of {', '.join(allowed)}")
+    return value
 
 
 def _reject_constant(token: str) -> float:
@@ -294,12 +336,8 @@ def _controls(d: dict, name: str) -> ControlPoints:
     pts = _field(d, "points", list, name, "controls.points")
     labels = _field(d, "labels", list, name, "controls.labels")
     hull = _field(d, "is_hull", list, name, "controls.is_hull")
-    ok_pts = all(
-        isinstance(p, list) and len(p) == 3
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                for v in p)
-        for p in pts
-    )
+    ok_pts = all(isinstance(p, list) and len(p) == 3 and all(is_float(v) for v in p)
+                 for p in pts)
     if not ok_pts:
         raise SessionFileError(f"{name}: controls.points must be finite [x, y, z] triples")
     if not all(isinstance(s, str) for s in labels) or len(labels) != len(pts):
@@ -308,6 +346,50 @@ def _controls(d: dict, name: str) -> ControlPoints:
         raise SessionFileError(f"{name}: controls.is_hull must be one true/false per point")
     return ControlPoints(np.array(pts, dtype=np.float64).reshape(-1, 3), labels,
                          np.array(hull, dtype=bool))
+
+
+#: Mesh loading options a session may keep (``extra.load_options``) and their checks.
+_LOAD_KEEP = ("all", "largest")
+
+
+def _check_load_options(opts: object, name: str) -> None:
+    if opts is None:
+        return
+    if not isinstance(opts, dict):
+        raise SessionFileError(f"{name}: extra.load_options must be an object, "
+                               f"not {type(opts).__name__}")
+    dec = opts.get("decimate")
+    if dec is not None and (isinstance(dec, bool) or not isinstance(dec, int)
+                            or not 0 < dec < 2**31):
+        raise SessionFileError(f"{name}: extra.load_options.decimate must be a vertex count "
+                               "or null")
+    keep = opts.get("keep", "all")
+    if keep not in _LOAD_KEEP:
+        raise SessionFileError(f"{name}: extra.load_options.keep must be one of "
+                               f"{', '.join(_LOAD_KEEP)}")
+
+
+#: Camera fields: 3-vectors, and scalars with their allowed open range.
+_CAMERA_VECTORS = ("position", "focal_point", "view_up", "up")
+_CAMERA_SCALARS = {"view_angle": (0.0, 180.0, "degrees"), "parallel_scale": (0.0, math.inf, "mm")}
+
+
+def _camera_problem(camera: dict) -> str:
+    """Why a stored camera cannot be used ('' when it can)."""
+    for key in _CAMERA_VECTORS:
+        if key in camera:
+            v = camera[key]
+            if not (isinstance(v, list) and len(v) == 3 and all(is_float(x) for x in v)):
+                return f"{key} is not three numbers"
+    if ("position" in camera) != ("focal_point" in camera):
+        return "it needs both position and focal_point"
+    for key, (lo, hi, unit) in _CAMERA_SCALARS.items():
+        if key in camera:
+            v = camera[key]
+            if not is_float(v) or not lo < float(v) < hi:
+                shown = repr(v) if len(repr(v)) <= 20 else repr(v)[:17] + "..."
+                return f"{key} {shown} is not a number of {unit} in ({lo:g}, {hi:g})"
+    return ""
 
 
 def _locate_mesh(session_path: Path, rel: str, absolute: str | None) -> Path:

@@ -1,10 +1,16 @@
-"""Frame-series export: one mesh file per frame (VTP or STL), plus a ParaView ``.pvd``.
+"""Frame-series export: one mesh file per frame (VTP or STL), plus a time index for ParaView.
 
 Every frame has the same faces and the same vertex order, so a CFD/FSI user can follow each
-vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``; for VTP a
-``<prefix>.pvd`` collection lists them with their time values, which ParaView plays as an
-animation. Each file is written atomically. A cancelled or failed export removes the files of
-this series it already wrote, so the folder never holds half a series of ours.
+vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``. A time index lists
+them with their times in seconds, which ParaView plays as an animation: for VTP a
+``<prefix>.pvd`` collection; for STL a ``<prefix>.stl.series`` file (ParaView's JSON file-series
+index), because ParaView's ``.pvd`` reader opens only VTK XML files. VTP frames also carry
+point ``Normals`` and, given the rest pose, a ``displacement`` vector per vertex (frame minus
+rest, in millimetres, along the file's axes). A series is written into a staging folder beside
+the target (a temporary name of :mod:`medideform.io.atomic`) and replaces the old series in one
+step at the end (:func:`commit_series`), so an interrupted or failed export leaves the old series
+intact, and a finished one is complete: a reader never sees a mix of old and new frames under
+one index.
 
 This module talks to VTK directly (no dependency on :mod:`medideform.io.meshes`) because it
 writes one fixed topology many times: the polydata is built once and only its points change.
@@ -12,8 +18,13 @@ writes one fixed topology many times: the polydata is built once and only its po
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import json
 import math
 import os
+import re
+import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -22,13 +33,28 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import Cancelled, ExportError
-from medideform.io.atomic import atomic_path, same_file, write_bytes_atomic
+from medideform.io.atomic import _TMP_RE as _TMP_NAME_RE
+from medideform.io.atomic import (
+    atomic_path,
+    make_temp_dir,
+    same_file,
+    signals_held,
+    sweep_stale,
+    write_bytes_atomic,
+)
+from medideform.io.units import INTERNAL, FileFrame
 
 FORMATS = ("vtp", "stl")
 #: Minimum digits of the frame number (more when there are more frames).
 MIN_DIGITS = 4
 #: Binary STL headers hold 80 bytes.
 _STL_HEADER_BYTES = 80
+#: ParaView's JSON file-series index: suffix and format version.
+SERIES_SUFFIX = ".series"
+SERIES_VERSION = "1.0"
+#: Point-data arrays of a VTP frame.
+NORMALS_ARRAY = "Normals"
+DISPLACEMENT_ARRAY = "displacement"
 
 
 def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
@@ -40,6 +66,36 @@ def frame_name(prefix: str, index: int, total: int, fmt: str) -> str:
 def pvd_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
     """Where :func:`write_frame_series` puts the ``.pvd`` collection of a VTP series."""
     return Path(directory) / f"{prefix}.pvd"
+
+
+def series_index_path(directory: str | os.PathLike, prefix: str = "frame",
+                      fmt: str = "vtp") -> Path:
+    """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
+    if str(fmt).lower().lstrip(".") == "vtp":
+        return pvd_path(directory, prefix)
+    return Path(directory) / f"{prefix}.{str(fmt).lower().lstrip('.')}{SERIES_SUFFIX}"
+
+
+def write_series_index(path: str | os.PathLike, files: Sequence[str | os.PathLike],
+                       times: Sequence[float]) -> None:
+    """Write ParaView's JSON file-series index (``*.stl.series``) listing ``files`` at ``times``.
+
+    ParaView opens ``NAME.stl.series`` with the reader of ``.stl`` and plays the files at the
+    given times (seconds); entries are relative to the index's folder.
+    """
+    path = Path(path)
+    t = _check_times(times)
+    if len(files) != len(t):
+        raise ExportError(f"{len(files)} files but {len(t)} time values")
+    base = os.path.abspath(path.parent)
+    entries = [{"name": Path(os.path.relpath(os.path.abspath(f), base)).as_posix(),
+                "time": float(ti)} for f, ti in zip(files, t, strict=True)]
+    doc = {"file-series-version": SERIES_VERSION, "files": entries}
+    data = (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
+    try:
+        write_bytes_atomic(path, data)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot be written ({exc.strerror or exc})") from None
 
 
 def _check_times(times: Sequence[float]) -> NDArray[np.float64]:
@@ -123,7 +179,20 @@ def _set_points(poly, points: NDArray) -> None:
     poly.Modified()
 
 
-def _write_one(poly, target: Path, fmt: str, header: str) -> None:
+def _set_point_arrays(poly, points: NDArray, normals, displacement: NDArray | None) -> None:
+    """Point normals of this frame and, when given, its displacement from rest (mm)."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+
+    n = numpy_to_vtk(np.ascontiguousarray(normals(points)), deep=True)
+    n.SetName(NORMALS_ARRAY)
+    poly.GetPointData().SetNormals(n)
+    if displacement is not None:
+        d = numpy_to_vtk(np.ascontiguousarray(displacement), deep=True)
+        d.SetName(DISPLACEMENT_ARRAY)
+        poly.GetPointData().AddArray(d)
+
+
+def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True) -> None:
     if fmt == "vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
@@ -139,7 +208,8 @@ def _write_one(poly, target: Path, fmt: str, header: str) -> None:
         writer = vtkSTLWriter()
         writer.SetFileTypeToBinary()
         writer.SetHeader(header[:_STL_HEADER_BYTES])
-    with atomic_path(target) as tmp:
+    # A frame inside a private staging folder needs no temporary of its own.
+    with (atomic_path(target) if atomic else contextlib.nullcontext(target)) as tmp:
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         ok = writer.Write()
@@ -158,8 +228,14 @@ def write_frame_series(
     prefix: str = "frame",
     progress: Callable[[int, int], bool | None] | None = None,
     protect: Sequence[str | os.PathLike] = (),
+    file_frame: FileFrame | None = None,
+    rest: ArrayLike | None = None,
 ) -> list[Path]:
-    """Write one mesh file per frame (and, for VTP, a ``<prefix>.pvd`` collection).
+    """Write one mesh file per frame and a time index (:func:`series_index_path`).
+
+    Frames come in LPS millimetres and are written in ``file_frame``'s unit and space, each file
+    tagged as 3D Slicer reads it (``SPACE=...`` in the STL header, a ``SPACE`` field array in
+    VTP) plus our ``UNITS=...``.
 
     Parameters
     ----------
@@ -178,18 +254,28 @@ def write_frame_series(
         Called after each file; returning False cancels.
     protect : sequence of path-like
         Files that must never be overwritten (e.g. the input mesh).
+    file_frame : FileFrame, optional
+        Unit and patient space of the files (default LPS millimetres).
+    rest : (N, 3) float, optional
+        The rest pose: VTP frames then carry a ``displacement`` vector array (frame - rest).
+        VTP frames always carry point ``Normals``.
 
     Returns
     -------
     list of Path
-        The frame files, in time order (the ``.pvd`` is at :func:`pvd_path`).
+        The frame files, in time order (the time index is at :func:`series_index_path`).
 
     Raises
     ------
     Cancelled
-        ``progress`` returned False; this series' files written so far are removed.
+        ``progress`` returned False; the staging folder is removed, the old series untouched.
     ExportError
         Bad arguments or a file that cannot be written; likewise nothing of this series stays.
+
+    Notes
+    -----
+    ``directory`` keeps everything that is not a file of a series with ``prefix``; the old
+    series' files (``prefix_NNNN.vtp``/``.stl``, ``prefix.pvd``) are replaced as a whole.
     """
     fmt = str(fmt).lower().lstrip(".")
     if fmt not in FORMATS:
@@ -201,29 +287,46 @@ def write_frame_series(
     if total == 0:
         raise ExportError("no frames to export")
     tri = _check_faces(faces)
-    directory = Path(directory)
+    out_frame = INTERNAL if file_frame is None else file_frame
+    # The real folder: a symlink to it must not be swapped for a folder of its own.
+    directory = Path(os.path.realpath(os.path.abspath(directory)))
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
-    targets = [directory / frame_name(prefix, i, total, fmt) for i in range(total)]
-    pvd = pvd_path(directory, prefix) if fmt == "vtp" else None
-    for target in [*targets, *([pvd] if pvd else [])]:
-        if any(same_file(target, p) for p in protect):
-            raise ExportError(f"{target.name}: refusing to overwrite an input file")
+    check_series_folder(directory)
+    names = [frame_name(prefix, i, total, fmt) for i in range(total)]
+    for p in protect:
+        # The old series is replaced as a whole: an input among its files would be lost.
+        if (Path(p).parent.is_dir() and directory.is_dir()
+                and same_file(Path(p).parent, directory) and is_series_name(Path(p).name, prefix)):
+            raise ExportError(f"{Path(p).name}: is an input file and part of the series in "
+                              f"{directory} that this export replaces; export elsewhere")
+    created = _make_dirs(directory.parent)
+    sweep_stale(directory.parent)
+    if directory.is_dir():
+        sweep_stale(directory)
+    index_name = series_index_path(directory, prefix, fmt).name
+    rest_pts = None
+    if rest is not None:
+        rest_pts = np.asarray(rest, dtype=np.float64)
+        if rest_pts.ndim != 2 or rest_pts.shape[1] != 3:
+            raise ExportError(f"the rest pose must be an (N, 3) array, got shape {rest_pts.shape}")
     try:
-        directory.mkdir(parents=True, exist_ok=True)
+        stage = make_temp_dir(directory.parent, directory.name + STAGE_SUFFIX)
     except OSError as exc:
-        raise ExportError(f"{directory}: cannot be created ({exc.strerror or exc})") from None
+        _remove_empty(created)
+        raise ExportError(f"{directory}: cannot be written ({exc.strerror or exc})") from None
 
     written: list[Path] = []
     poly = None
+    normals = None
     try:
         it = iter(frames)
-        for i, target in enumerate(targets):
+        for i, name in enumerate(names):
             try:
                 frame = next(it)
             except StopIteration:
                 raise ExportError(f"only {i} frames were given for {total} time values") from None
-            p = np.asarray(frame, dtype=np.float64)
+            p = out_frame.from_lps_mm(np.asarray(frame, dtype=np.float64))
             if poly is None:
                 if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
                     raise ExportError(f"frame 0 must be an (N, 3) array, got shape {p.shape}")
@@ -234,7 +337,17 @@ def write_frame_series(
                         f"faces reference vertex {int(tri.max())} but frames have "
                         f"{len(p)} vertices"
                     )
+                if rest_pts is not None and rest_pts.shape != p.shape:
+                    raise ExportError(f"the rest pose has {len(rest_pts)} points but frames "
+                                      f"have {len(p)}")
                 poly = _polydata(np.ascontiguousarray(p), tri)
+                from medideform.io.meshes import add_frame_field_data
+
+                add_frame_field_data(poly, out_frame)
+                if fmt == "vtp":
+                    from medideform.core.normals import NormalsMaker
+
+                    normals = NormalsMaker(tri, len(p))
             elif p.shape != (poly.GetNumberOfPoints(), 3):
                 raise ExportError(
                     f"frame {i} has shape {p.shape} but frame 0 has "
@@ -244,23 +357,185 @@ def write_frame_series(
                 _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
-            _write_one(poly, target, fmt, f"medideform {prefix} {i} t={t[i]:.6g}s SPACE=LPS")
-            written.append(target)
+            if normals is not None:
+                # Displacement in millimetres along the file's axes (rotated, never scaled).
+                disp = (None if rest_pts is None else
+                        out_frame.directions_from_lps(np.asarray(frame, dtype=np.float64) - rest_pts))
+                _set_point_arrays(poly, p, normals, disp)
+            # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
+            _write_one(poly, stage / name, fmt,
+                       f"medideform {prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}", atomic=False)
+            written.append(directory / name)
             if progress is not None and progress(i + 1, total) is False:
-                raise Cancelled(f"frame export cancelled; the {len(written)} files written "
-                                "were removed")
-        if pvd is not None:
-            write_pvd(pvd, targets, t)
+                raise Cancelled("frame export cancelled; the old series (if any) is untouched")
+        staged = [stage / n for n in names]
+        if fmt == "vtp":
+            write_pvd(stage / index_name, staged, t)
+        else:
+            write_series_index(stage / index_name, staged, t)
+        commit_series(stage, directory, prefix)
     except BaseException as exc:
-        for f in written:
-            try:
-                f.unlink()
-            except OSError:
-                pass
+        with contextlib.suppress(OSError):
+            shutil.rmtree(stage)
+        _remove_empty(created)
         if isinstance(exc, OSError) and not isinstance(exc, ExportError):
             raise ExportError(f"{directory}: frame export failed ({exc.strerror or exc})") from None
         raise
     return written
+
+
+# ------------------------------------------------------------------------ staging and commit
+#: Suffix of a staging folder's name (after our temporary prefix and the target's name).
+STAGE_SUFFIX = ".stage"
+#: Suffix of the folder an old series is moved to where folders cannot be exchanged.
+OLD_SUFFIX = ".old"
+
+
+def is_series_name(name: str, prefix: str = "frame") -> bool:
+    """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl`` and its index
+    (``prefix.pvd``, ``prefix.stl.series``)."""
+    return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd|\.stl{re.escape(SERIES_SUFFIX)})",
+                        name) is not None
+
+
+def check_series_folder(directory: Path) -> None:
+    """Refuse a series folder that is a mount point: the staging folder beside it would be on
+    another file system, so the two could not be swapped."""
+    try:
+        mount = directory.is_dir() and os.stat(directory).st_dev != os.stat(directory.parent).st_dev
+    except OSError:
+        return
+    if mount:
+        raise ExportError(f"{directory}: is a mount point, so the series cannot replace "
+                          "its old one in one step; export into a folder inside it")
+
+
+def _make_dirs(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; returns those created, deepest first."""
+    missing = []
+    p = folder
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"{folder}: cannot be created ({exc.strerror or exc})") from None
+    return missing
+
+
+def _remove_empty(folders: Sequence[Path]) -> None:
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            return
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap folders ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``);
+    False where the platform or file system cannot."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    rc = fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def commit_series(stage: Path, directory: Path, prefix: str = "frame") -> None:
+    """Replace the series in ``directory`` by the complete one in ``stage``, in one step.
+
+    Everything in ``directory`` that is not a file of a series with ``prefix`` (the user's
+    other files, other outputs of this run, temporaries still being written) stays. Regular
+    files are hard-linked into ``stage`` first, so the swap itself carries them and no moment
+    lacks them; folders (and files that cannot be linked) are moved back right after the
+    swap. Where folders cannot be swapped atomically, the old folder is renamed aside and the
+    new one renamed in; a run killed between the two leaves both, and :func:`recover_staging`
+    puts the old one back on the next run. Interrupting signals are held back throughout.
+    """
+    with signals_held():
+        if not directory.exists():
+            os.rename(stage, directory)
+            return
+        for entry in directory.iterdir():
+            if is_series_name(entry.name, prefix) or (stage / entry.name).exists():
+                continue
+            with contextlib.suppress(OSError):
+                if entry.is_symlink():
+                    os.symlink(os.readlink(entry), stage / entry.name)
+                elif entry.is_file():
+                    os.link(entry, stage / entry.name)
+        if _exchange(stage, directory):
+            old = stage
+        else:
+            old = directory.parent / (stage.name[: -len(STAGE_SUFFIX)] + OLD_SUFFIX)
+            os.rename(directory, old)
+            os.rename(stage, directory)
+        _move_back(old, directory, prefix)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _move_back(old: Path, directory: Path, prefix: str) -> None:
+    """Move what is not part of the old series from ``old`` into ``directory`` (unless there)."""
+    for entry in list(old.iterdir()):
+        if is_series_name(entry.name, prefix):
+            continue
+        target = directory / entry.name
+        if not (target.exists() or target.is_symlink()):
+            os.rename(entry, target)
+
+
+def _target_of(folder: Path) -> tuple[Path, str] | None:
+    """(target folder, suffix) of a staging or old-series folder of ours, else None."""
+    m = _TMP_NAME_RE.match(folder.name)
+    if m is None:
+        return None
+    tail = folder.name[m.end():]
+    for suffix in (STAGE_SUFFIX, OLD_SUFFIX):
+        if tail.endswith(suffix) and len(tail) > len(suffix):
+            return folder.parent / tail[: -len(suffix)], suffix
+    return None
+
+
+def recover_staging(folder: Path) -> None:
+    """Undo what a killed commit left half done, before the leftover ``folder`` is removed.
+
+    An old-series folder whose target is missing (killed between the two renames) is put
+    back whole; otherwise whatever of the user's a killed commit had not yet moved back is
+    moved into the target. Files of the series are never moved: the leftover's copy of the
+    series is discarded, the target's is kept.
+    """
+    found = _target_of(folder)
+    if found is None:
+        return
+    target, suffix = found
+    if not target.exists():
+        if suffix == OLD_SUFFIX:
+            os.rename(folder, target)
+            folder.mkdir()  # the caller removes this now empty leftover
+        return
+    if target.is_dir():
+        for entry in list(folder.iterdir()):
+            if re.fullmatch(r".+(_\d+\.(?:vtp|stl)|\.pvd)", entry.name):
+                continue
+            dest = target / entry.name
+            if not (dest.exists() or dest.is_symlink()):
+                with contextlib.suppress(OSError):
+                    os.rename(entry, dest)
 
 
 def frame_times(n_frames: int, fps: float, start: float = 0.0) -> list[float]:

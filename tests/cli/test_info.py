@@ -48,7 +48,8 @@ def test_info_prints_the_report_and_exits_0() -> None:
     out = done.stdout.splitlines()
     assert "vertices: 5,008" in out and "components: 4" in out and "holes (boundary loops): 0" in out
     assert "normals: were inward, flipped outward" in out
-    assert any(line.startswith("unit guess: mm") for line in out)
+    assert any(line.startswith("file unit: mm") for line in out)
+    assert any(line.startswith("volume: ") and " mL " in line for line in out)
     assert done.stderr == ""
 
 
@@ -76,7 +77,10 @@ def test_info_on_every_corpus_file(corpus_dir: dict[str, Path], case, capsys: py
         assert all(part in lines[0] for part in case.error)
         assert "Traceback" not in err
     else:
-        assert code == 0 and err == ""
+        # Nothing on stderr but, for a guessed unit other than mm, its one-line announcement.
+        notes = [ln for ln in err.splitlines() if ln]
+        assert code == 0 and all(ln.startswith("medideform: note: ") and "unit guessed as" in ln for ln in notes)
+        assert len(notes) <= 1
         assert any(line.startswith("vertices: ") for line in out.splitlines())
 
 

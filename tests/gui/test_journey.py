@@ -5,9 +5,11 @@ play, deform, export, record, save and reopen. Outcomes are checked with indepen
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
+import pytest
 import vtk
 from gui_helpers import open_and_wait, wait_weights
 from PyQt5 import QtCore
@@ -249,6 +251,7 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     dlg.path_edit.setText(str(out))
     dlg.fps.setValue(10)
     dlg.cycles.setValue(1.0)
+    dlg.speed.setValue(0.5)  # slow motion: the video lasts period / 0.5
     dlg.width_box.setValue(320)
     dlg.height_box.setValue(240)
     with qtbot.waitSignal(dlg.recorded, timeout=180_000) as sig:
@@ -260,9 +263,13 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     win.play(False)
     assert Path(sig.args[0]) == out
     frames = list(iio.imiter(out))
-    assert len(frames) == len(s.frame_times(fps=10, cycles=1.0))
+    assert len(frames) == round(s.period / 0.5 * 10)
     assert frames[0].shape[:2] == (240, 320)
     assert dlg.job.total_frames == len(frames)
+    probe = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
+                            "csv=p=0", str(out)], capture_output=True, text=True, check=True)
+    assert float(probe.stdout) == pytest.approx(s.period / 0.5, abs=1e-3)  # real time / 0.5
+    dlg.speed.setValue(1.0)
 
     # Cancel a long recording after its first frames: no file is left behind.
     long_out = tmp_path / "long.gif"
@@ -277,18 +284,19 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     assert not list(tmp_path.glob("long*"))
 
 
-def test_match_ejection_fraction(qtbot, window):
-    """The heartbeat's button tunes the parameter until the mesh ejects what was asked."""
+def test_window_shows_the_mesh_ejecting_what_was_asked(qtbot, window):
+    """The default window's heartbeat: the mesh ejects the fraction asked, solved off the GUI
+    thread on every change, and the plot says so beside the controls' own."""
     from medideform.gui.app import default_mesh
 
     win, s = window, window.session
+    assert s.solve_on_demand is False  # frames drawn on the GUI thread never solve
     open_and_wait(qtbot, win, default_mesh(), motion="heartbeat", suggested=True)
-    asked = s.requested_ejection_fraction()
-    before, _ = s.ejection_fraction()
-    assert win.motion_dock.match_button.isVisibleTo(win.motion_dock)
-    assert win.match_ejection_fraction() is not None
-    qtbot.waitUntil(lambda: win._task is None, timeout=180_000)
+    qtbot.waitUntil(lambda: "ejection fraction" in win.plot.note, timeout=180_000)
+    assert win.plot.note.startswith("ejection fraction 60 % (asked 60 %, controls ")
     produced, requested = s.ejection_fraction()
-    assert abs(requested - asked) > 1e-6  # the parameter moved
-    assert abs(produced - asked) < abs(before - asked)  # and the mesh ejects closer to the ask
-    assert "ejects" in win.statusBar().currentMessage()
+    assert produced == pytest.approx(requested, abs=0.01)
+    s.set_motion_param("ejection_fraction", 0.5)
+    qtbot.waitUntil(lambda: win.plot.note.startswith("ejection fraction 50 % (asked 50 %"),
+                    timeout=180_000)
+    assert s.ejection_fraction()[0] == pytest.approx(0.5, abs=0.01)
