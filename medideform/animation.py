@@ -170,12 +170,16 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
                                             fmt=series.fmt, prefix=series.prefix,
                                             protect=tuple(series.protect),
                                             file_frame=getattr(session, "export_frame", None),
-                                            rest=session.rest_points))
+                                            rest=session.rest_points,
+                                            parts=session.series_parts()))
         finally:
             tm.seconds["export"] += time.perf_counter() - t0 - inner[0]
-        index = series_index_path(series.directory, series.prefix, series.fmt)
-        if index.is_file():
-            files.append(index)
+        parts = session.series_parts() or [(None,)]
+        for part in parts:
+            prefix = series.prefix if part[0] is None else f"{series.prefix}_{part[0]}"
+            index = series_index_path(series.directory, prefix, series.fmt)
+            if index.is_file():
+                files.append(index)
     ejection = None
     if metrics and session.requested_ejection_fraction() is not None:
         with tm.measure("metrics"):

@@ -162,6 +162,13 @@ def limit_blas_threads() -> None:
         _blas_limiter = False
 
 
+def _label_options(labels, target_vertices, label_table) -> dict:
+    """Label-map loading options in the form ``load_mesh`` and the session file take."""
+    return {"labels": None if labels is None else [str(x) for x in labels],
+            "target_vertices": None if target_vertices is None else int(target_vertices),
+            "label_table": None if label_table is None else str(label_table)}
+
+
 def _hull_labels() -> list[str]:
     return [f"H{k + 1}" for k in range(8)]
 
@@ -329,10 +336,14 @@ class Session:
         return self.report.notice(self.mesh_path.name)
 
     def open_mesh(self, path: str | Path, *, decimate: int | float | None = None,
-                  keep: str = "all", unit: str | None = None):
+                  keep: str = "all", unit: str | None = None, labels: Sequence[str] | None = None,
+                  target_vertices: int | None = None, label_table: str | Path | None = None):
         """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
 
         ``unit`` (default: the session's ``unit_option``) is the file's length unit or "auto".
+        For a label map, ``labels`` chooses the organs (names or values; several organs share
+        one set of controls and one motion), ``target_vertices`` their vertex budget and
+        ``label_table`` a file of label names; all are kept in the session file.
 
         Returns
         -------
@@ -340,8 +351,11 @@ class Session:
         """
         from medideform.io.meshes import load_mesh
 
-        loaded = load_mesh(path, decimate=decimate, keep=keep, unit=unit or self.unit_option)
-        self._install_mesh(loaded, Path(path), {"decimate": decimate, "keep": keep})
+        label_opts = _label_options(labels, target_vertices, label_table)
+        loaded = load_mesh(path, decimate=decimate, keep=keep, unit=unit or self.unit_option,
+                           **label_opts)
+        self._install_mesh(loaded, Path(path), {"decimate": decimate, "keep": keep,
+                                                **{k: v for k, v in label_opts.items() if v is not None}})
         self.camera = None  # a view of the previous mesh would point at nothing
         hull = hull_points(self._rest)
         self._state = _State(_frozen(hull), tuple(_hull_labels()), (True,) * 8,
@@ -1097,8 +1111,10 @@ class Session:
         if state.mesh_unit and self.unit_option not in ("auto", state.mesh_unit):
             warnings.append(f"--unit {self.unit_option} ignored: the session's mesh is in "
                             f"{state.mesh_unit}")
+        label_opts = _label_options(opts.get("labels"), opts.get("target_vertices"),
+                                    opts.get("label_table"))
         loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"),
-                           unit=unit, space=state.mesh_space or "auto")
+                           unit=unit, space=state.mesh_space or "auto", **label_opts)
         cp = state.controls
         camera = state.camera
         if state.mesh_unit is None and not loaded.frame.is_internal:
@@ -1122,7 +1138,8 @@ class Session:
                 warnings.append(f"motion parameters reset to defaults: {exc}")
                 params = self._validate(self._get_motion(motion_name), {})
         self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
-                                               "keep": opts.get("keep", "all")})
+                                               "keep": opts.get("keep", "all"),
+                                               **{k: v for k, v in label_opts.items() if v is not None}})
         self.camera = camera
         self.extra = extra
         self._state = _State(_frozen(np.asarray(cp.points, dtype=np.float64).reshape(-1, 3)),
@@ -1176,8 +1193,30 @@ class Session:
             pts = self._rest
         else:
             raise MedideformError("the weights are not computed yet; compute them first")
-        write_mesh(path, pts, self._faces, protect=self._protected(), frame=self.export_frame)
-        return Path(path)
+        path = Path(path)
+        organs = self.organs
+        if len(organs) < 2:
+            write_mesh(path, pts, self._faces, protect=self._protected(), frame=self.export_frame)
+            return path
+        # Several organs from one label map: one file each, named by the label.
+        for o in organs:
+            write_mesh(organ_path(path, o.slug), pts[o.vertex_start:o.vertex_stop],
+                       self._faces[o.face_start:o.face_stop] - o.vertex_start,
+                       protect=self._protected(), frame=self.export_frame)
+        return organ_path(path, organs[0].slug)
+
+    @property
+    def organs(self) -> list:
+        """The organs of a mesh made from several labels of a label map (``labelmaps.Organ``,
+        with vertex and face ranges), else ``[]``."""
+        return list(getattr(self.report, "organs", None) or [])
+
+    def series_parts(self) -> list[tuple[str, int, int, int, int]] | None:
+        """Per-organ ``parts`` for ``write_frame_series`` (None for a one-organ mesh)."""
+        organs = self.organs
+        if len(organs) < 2:
+            return None
+        return [(o.slug, o.vertex_start, o.vertex_stop, o.face_start, o.face_stop) for o in organs]
 
     def export_series(self, directory: str | Path, fmt: str = "vtp",
                       times: Iterable[float] | None = None,
@@ -1195,7 +1234,8 @@ class Session:
         try:
             written = write_frame_series(directory, frames, self._faces, times, fmt=fmt,
                                          progress=progress, protect=self._protected(),
-                                         file_frame=self.export_frame, rest=self._rest)
+                                         file_frame=self.export_frame, rest=self._rest,
+                                         parts=self.series_parts())
         except OSError as exc:
             raise ExportError(f"could not write the frame series to {directory}: {exc}") from exc
         return [Path(p) for p in (written or [])]
@@ -1216,6 +1256,15 @@ def _legacy_keyframes_to_lps_mm(params: dict, frame) -> dict:
                 pass
         out.append(k)
     return {**params, "keyframes": out}
+
+
+def organ_path(path: Path, slug: str) -> Path:
+    """``liver.stl`` + ``kidney`` -> ``liver_kidney.stl`` (two-part suffixes kept whole)."""
+    name = path.name
+    for suffix in (".mrk.json", ".nii.gz"):
+        if name.lower().endswith(suffix):
+            return path.with_name(f"{name[: -len(suffix)]}_{slug}{name[-len(suffix):]}")
+    return path.with_name(f"{path.stem}_{slug}{path.suffix}")
 
 
 def format_value(v: float | None, digits: int = 6) -> str:

@@ -177,9 +177,11 @@ class _Row:
 
 
 def _is_mesh(path: Path) -> bool:
+    from medideform.io.labelmaps import is_labelmap
     from medideform.io.meshes import READ_SUFFIXES
 
-    return path.suffix.lower() in READ_SUFFIXES or path.name.lower().endswith(SESSION_SUFFIX)
+    return (path.suffix.lower() in READ_SUFFIXES or path.name.lower().endswith(SESSION_SUFFIX)
+            or is_labelmap(path))
 
 
 def _inside(path: Path, folder: Path) -> bool:
@@ -261,9 +263,12 @@ def _safe_name(stem: str) -> str:
 
 
 def _stem(path: Path) -> str:
+    from medideform.io.labelmaps import LABELMAP_SUFFIXES
+
     name = path.name
-    if name.lower().endswith(SESSION_SUFFIX):
-        return name[: -len(SESSION_SUFFIX)]
+    for suffix in (SESSION_SUFFIX, *LABELMAP_SUFFIXES):  # two-part suffixes: .nii.gz, .seg.nrrd
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
     return path.stem
 
 

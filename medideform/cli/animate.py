@@ -18,7 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-from medideform.cli.info import add_export_options, add_unit_option, print_unit_notice
+from medideform.cli.info import (
+    add_export_options,
+    add_label_options,
+    add_unit_option,
+    print_unit_notice,
+)
 from medideform.errors import MedideformError
 
 #: Default frame size of a video.
@@ -117,6 +122,7 @@ def register(subparsers) -> None:
     p.add_argument("--cache-dir", default=None, help="weights cache folder")
     add_unit_option(p)
     add_export_options(p)
+    add_label_options(p)
     p.add_argument("--progress-lines", action="store_true",
                    help="print 'progress DONE TOTAL' lines on stdout (for the GUI)")
     p.set_defaults(func=run)
@@ -263,6 +269,8 @@ def input_files(session, args, inputs: list[Path]) -> list[tuple[str, Path]]:
         files.append(("the session's mesh", inputs[1]))
     if args.controls not in (None, "auto", "keep", "hull"):
         files.append(("the --controls file", Path(args.controls)))
+    if getattr(args, "label_names", None):
+        files.append(("the --label-names table", Path(args.label_names)))
     for key, value in (session.motion_params or {}).items():
         if isinstance(value, str) and value and Path(value).is_file():
             files.append((f"the {key} file", Path(value)))
@@ -349,7 +357,8 @@ def _open(session, args) -> list[Path]:
         for w in session.open_session(path):
             print(f"medideform: warning: {w}", file=sys.stderr)
         return [path, session.mesh_path]
-    session.open_mesh(path, decimate=args.decimate)
+    session.open_mesh(path, decimate=args.decimate, labels=args.labels,
+                      target_vertices=args.target_vertices, label_table=args.label_names)
     return [path]
 
 

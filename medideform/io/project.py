@@ -350,6 +350,8 @@ def _controls(d: dict, name: str) -> ControlPoints:
 
 #: Mesh loading options a session may keep (``extra.load_options``) and their checks.
 _LOAD_KEEP = ("all", "largest")
+#: Most organs a session may choose from one label map.
+_MAX_LABELS = 100
 
 
 def _check_load_options(opts: object, name: str) -> None:
@@ -367,6 +369,19 @@ def _check_load_options(opts: object, name: str) -> None:
     if keep not in _LOAD_KEEP:
         raise SessionFileError(f"{name}: extra.load_options.keep must be one of "
                                f"{', '.join(_LOAD_KEEP)}")
+    labels = opts.get("labels")
+    if labels is not None and (not isinstance(labels, list) or not 0 < len(labels) <= _MAX_LABELS
+                               or not all(isinstance(x, str) and 0 < len(x) <= 200 for x in labels)):
+        raise SessionFileError(f"{name}: extra.load_options.labels must be a list of label names "
+                               f"or values (1 to {_MAX_LABELS})")
+    target = opts.get("target_vertices")
+    if target is not None and (isinstance(target, bool) or not isinstance(target, int)
+                               or not 0 < target < 2**31):
+        raise SessionFileError(f"{name}: extra.load_options.target_vertices must be a vertex count "
+                               "or null")
+    table = opts.get("label_table")
+    if table is not None and (not isinstance(table, str) or "\0" in table or not table.strip()):
+        raise SessionFileError(f"{name}: extra.load_options.label_table must be a file path")
 
 
 #: Camera fields: 3-vectors, and scalars with their allowed open range.

@@ -27,6 +27,7 @@ import re
 import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -230,6 +231,7 @@ def write_frame_series(
     protect: Sequence[str | os.PathLike] = (),
     file_frame: FileFrame | None = None,
     rest: ArrayLike | None = None,
+    parts: Sequence[tuple[str, int, int, int, int]] | None = None,
 ) -> list[Path]:
     """Write one mesh file per frame and a time index (:func:`series_index_path`).
 
@@ -259,6 +261,10 @@ def write_frame_series(
     rest : (N, 3) float, optional
         The rest pose: VTP frames then carry a ``displacement`` vector array (frame - rest).
         VTP frames always carry point ``Normals``.
+    parts : sequence of (name, v_start, v_stop, f_start, f_stop), optional
+        Organs of a multi-organ mesh (vertex and face ranges, faces within their organ's
+        vertices): each is written as its own series ``<prefix>_<name>_NNNN`` with its own
+        index, all replaced together.
 
     Returns
     -------
@@ -293,7 +299,6 @@ def write_frame_series(
     if directory.exists() and not directory.is_dir():
         raise ExportError(f"{directory}: exists and is not a folder")
     check_series_folder(directory)
-    names = [frame_name(prefix, i, total, fmt) for i in range(total)]
     for p in protect:
         # The old series is replaced as a whole: an input among its files would be lost.
         if (Path(p).parent.is_dir() and directory.is_dir()
@@ -304,7 +309,6 @@ def write_frame_series(
     sweep_stale(directory.parent)
     if directory.is_dir():
         sweep_stale(directory)
-    index_name = series_index_path(directory, prefix, fmt).name
     rest_pts = None
     if rest is not None:
         rest_pts = np.asarray(rest, dtype=np.float64)
@@ -317,17 +321,17 @@ def write_frame_series(
         raise ExportError(f"{directory}: cannot be written ({exc.strerror or exc})") from None
 
     written: list[Path] = []
-    poly = None
-    normals = None
+    writers = _part_writers(prefix, parts, tri, total, fmt)
     try:
         it = iter(frames)
-        for i, name in enumerate(names):
+        for i in range(total):
             try:
                 frame = next(it)
             except StopIteration:
                 raise ExportError(f"only {i} frames were given for {total} time values") from None
-            p = out_frame.from_lps_mm(np.asarray(frame, dtype=np.float64))
-            if poly is None:
+            frame = np.asarray(frame, dtype=np.float64)
+            p = out_frame.from_lps_mm(frame)
+            if i == 0:
                 if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
                     raise ExportError(f"frame 0 must be an (N, 3) array, got shape {p.shape}")
                 if tri.min() < 0:
@@ -340,39 +344,46 @@ def write_frame_series(
                 if rest_pts is not None and rest_pts.shape != p.shape:
                     raise ExportError(f"the rest pose has {len(rest_pts)} points but frames "
                                       f"have {len(p)}")
-                poly = _polydata(np.ascontiguousarray(p), tri)
-                from medideform.io.meshes import add_frame_field_data
-
-                add_frame_field_data(poly, out_frame)
-                if fmt == "vtp":
-                    from medideform.core.normals import NormalsMaker
-
-                    normals = NormalsMaker(tri, len(p))
-            elif p.shape != (poly.GetNumberOfPoints(), 3):
+                n_points = len(p)
+            elif p.shape != (n_points, 3):
                 raise ExportError(
                     f"frame {i} has shape {p.shape} but frame 0 has "
-                    f"{poly.GetNumberOfPoints()} points; the topology must not change"
+                    f"{n_points} points; the topology must not change"
                 )
-            else:
-                _set_points(poly, np.ascontiguousarray(p))
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
-            if normals is not None:
-                # Displacement in millimetres along the file's axes (rotated, never scaled).
-                disp = (None if rest_pts is None else
-                        out_frame.directions_from_lps(np.asarray(frame, dtype=np.float64) - rest_pts))
-                _set_point_arrays(poly, p, normals, disp)
-            # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
-            _write_one(poly, stage / name, fmt,
-                       f"medideform {prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}", atomic=False)
-            written.append(directory / name)
+            for w in writers:
+                pw = p[w.v0:w.v1]
+                if w.poly is None:
+                    w.poly = _polydata(np.ascontiguousarray(pw), w.tri)
+                    from medideform.io.meshes import add_frame_field_data
+
+                    add_frame_field_data(w.poly, out_frame)
+                    if fmt == "vtp":
+                        from medideform.core.normals import NormalsMaker
+
+                        w.normals = NormalsMaker(w.tri, len(pw))
+                else:
+                    _set_points(w.poly, np.ascontiguousarray(pw))
+                if w.normals is not None:
+                    # Displacement in millimetres along the file's axes (rotated, never scaled).
+                    disp = (None if rest_pts is None else
+                            out_frame.directions_from_lps(frame[w.v0:w.v1] - rest_pts[w.v0:w.v1]))
+                    _set_point_arrays(w.poly, pw, w.normals, disp)
+                # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
+                _write_one(w.poly, stage / w.names[i], fmt,
+                           f"medideform {w.prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}",
+                           atomic=False)
+                written.append(directory / w.names[i])
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled("frame export cancelled; the old series (if any) is untouched")
-        staged = [stage / n for n in names]
-        if fmt == "vtp":
-            write_pvd(stage / index_name, staged, t)
-        else:
-            write_series_index(stage / index_name, staged, t)
+        for w in writers:
+            staged = [stage / n for n in w.names]
+            index = series_index_path(stage, w.prefix, fmt)
+            if fmt == "vtp":
+                write_pvd(index, staged, t)
+            else:
+                write_series_index(index, staged, t)
         commit_series(stage, directory, prefix)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -393,9 +404,44 @@ OLD_SUFFIX = ".old"
 
 def is_series_name(name: str, prefix: str = "frame") -> bool:
     """True for the files of a series with ``prefix``: ``prefix_0001.vtp``/``.stl`` and its index
-    (``prefix.pvd``, ``prefix.stl.series``)."""
-    return re.fullmatch(rf"{re.escape(prefix)}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd|\.stl{re.escape(SERIES_SUFFIX)})",
-                        name) is not None
+    (``prefix.pvd``, ``prefix.stl.series``), and those of its organs (``prefix_liver_0001.vtp``,
+    ``prefix_liver.pvd``) when a multi-organ mesh was exported."""
+    organ = rf"(?:_{PART_NAME_RE})?"
+    return re.fullmatch(rf"{re.escape(prefix)}{organ}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd"
+                        rf"|\.stl{re.escape(SERIES_SUFFIX)})", name) is not None
+
+
+#: An organ's part of a file name (``labelmaps.Organ.slug``: lower-case letters, digits, _).
+PART_NAME_RE = r"[a-z0-9_]+?"
+
+
+@dataclass
+class _PartWriter:
+    """One series of a (multi-organ) export: its vertex range, faces, names and VTK state."""
+
+    prefix: str
+    v0: int
+    v1: int | None
+    tri: NDArray[np.int64]
+    names: list[str]
+    poly: object = None
+    normals: object = None
+
+
+def _part_writers(prefix: str, parts, tri: NDArray[np.int64], total: int, fmt: str) -> list[_PartWriter]:
+    if not parts or len(parts) < 2:
+        # One organ: the whole mesh (a stop of None slices every vertex).
+        return [_PartWriter(prefix, 0, None, tri, [frame_name(prefix, i, total, fmt) for i in range(total)])]
+    writers = []
+    for name, v0, v1, f0, f1 in parts:
+        if not re.fullmatch(PART_NAME_RE.replace("+?", "+"), name):
+            raise ExportError(f"organ name {name!r} must be lower-case letters, digits and _")
+        sub = tri[f0:f1] - v0
+        if sub.size and (sub.min() < 0 or sub.max() >= v1 - v0):
+            raise ExportError(f"the faces of organ {name} reach outside its vertices")
+        p = f"{prefix}_{name}"
+        writers.append(_PartWriter(p, v0, v1, sub, [frame_name(p, i, total, fmt) for i in range(total)]))
+    return writers
 
 
 def check_series_folder(directory: Path) -> None:
