@@ -116,6 +116,9 @@ def load_mesh(
     timeout: float = DEFAULT_TIMEOUT,
     unit: str = "auto",
     space: str = "auto",
+    labels: list[str] | None = None,
+    target_vertices: int | None = None,
+    label_table: str | Path | None = None,
 ) -> LoadedMesh:
     """Load a surface mesh (STL, PLY, OBJ incl. MNI, OFF, VTK legacy, VTP, VTU) as clean
     triangles in LPS millimetres.
@@ -135,6 +138,10 @@ def load_mesh(
         tagged by 3D Slicer (which writes only mm), else a guess from the size.
     space : {"auto", "LPS", "RAS"}
         The file's patient space; "auto" takes the ``SPACE=`` tag, else LPS.
+    labels, target_vertices, label_table
+        For a label map (``.nii``, ``.nii.gz``, ``.nrrd``, ``.seg.nrrd``, ``.mha``, ``.mhd``):
+        which labels become organs (names or values), the vertex budget of all organs together,
+        and an optional table of label names (see ``medideform.io.labelmaps``).
 
     Returns
     -------
@@ -156,6 +163,14 @@ def load_mesh(
     except ValueError as exc:
         raise MeshLoadError(str(exc)) from None
     path = Path(path)
+    from medideform.io import labelmaps
+
+    if labelmaps.is_labelmap(path):
+        with np.errstate(all="ignore"):
+            return labelmaps.load_labelmap_mesh(
+                path, labels=labels, keep=keep, label_table=label_table,
+                target_vertices=labelmaps.DEFAULT_TARGET_VERTICES if target_vertices is None else target_vertices,
+                timeout=max(timeout, labelmaps.DEFAULT_TIMEOUT))
     # Hostile values (NaN, overflowing casts) are diagnosed explicitly; numpy's warnings about
     # them would only add lines to the CLI's one-line error.
     with np.errstate(all="ignore"):
