@@ -450,8 +450,14 @@ class Session:
                  motion_params=None, tag: str = "") -> _State:
         st = self._state
         if points is not None and len(points) > MAX_CONTROLS:
+            need = ""
+            if self._rest is not None:
+                from medideform.io.outputs import format_bytes, matrix_bytes
+
+                need = (f"; their weights for {len(self._rest)} vertices would need about "
+                        f"{format_bytes(matrix_bytes(len(self._rest), len(points)))} of memory")
             raise MedideformError(f"{len(points)} control points are too many: the limit is "
-                                  f"{MAX_CONTROLS} (hull points included)")
+                                  f"{MAX_CONTROLS} (hull points included){need}")
         return _State(
             points=_frozen(st.points if points is None else points),
             labels=tuple(st.labels if labels is None else labels),

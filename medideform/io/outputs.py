@@ -53,8 +53,11 @@ def _human(n: float) -> str:
     return f"{n:.1f} TB"
 
 
-def _gib(n: float) -> str:
+def format_bytes(n: float) -> str:
+    """``58.3 GiB`` / ``120 MiB``: a memory size as a user reads it."""
     return f"{n / 1024**3:.1f} GiB" if n >= 1024**3 else f"{n / 1024**2:.0f} MiB"
+
+
 
 
 # ------------------------------------------------------------------------------- estimates
@@ -135,7 +138,7 @@ def check_weights_memory(n_points: int, n_controls: int) -> int:
     if avail is not None and need > MEMORY_FRACTION * avail:
         raise MedideformError(
             f"the weights of {n_points} vertices x {n_controls} control points need about "
-            f"{_gib(need)} of memory, {_gib(avail)} available; use fewer control points "
+            f"{format_bytes(need)} of memory, {format_bytes(avail)} available; use fewer control points "
             "(or --decimate the mesh)")
     return need
 

@@ -559,5 +559,5 @@ def test_controls_out_never_over_the_controls_read(work, tmp_path):
     before = path.read_bytes()
     r = animate(work, str(work / "ball.vtp"), "--motion", "breathing", "--controls", str(path),
                 "--controls-out", str(path), "--frames", "2", timeout=120)
-    assert r.returncode == 2 and "input file" in r.stderr
+    assert r.returncode == 2 and "input" in r.stderr and "--controls file" in r.stderr
     assert path.read_bytes() == before

@@ -59,7 +59,7 @@ def test_a_bad_file_is_refused_before_the_window(inputs, case):
 def test_a_misspelt_motion_is_refused_with_a_suggestion():
     line = one_error_line(gui(str(LIVER), "--motion", "heartbeet"))
     assert "unknown motion 'heartbeet' (did you mean 'heartbeat'?)" in line
-    assert "available: breathing, heartbeat, keyframes, stomach" in line
+    assert "available: breathing, heartbeat, keyframes, learned, stomach" in line
 
 
 def test_a_broken_plugin_motion_says_why(tmp_path):

@@ -181,8 +181,9 @@ def test_300k_control_points_refused_with_a_memory_estimate(work, tmp_path):
                    fmt=["P%d", "%.3f", "%.3f", "%.3f", "%d"])
     n = big.n_points
     need_gib = n * (300_000 + 8) * 8 / 1024**3
+    # The control-point cap (2000) refuses first, and says what the matrix would have needed.
     line = one_line_error(run(work, "weights", str(tmp_path / "big.vtp"), "--controls",
-                              str(tmp_path / "many.csv")), "GiB of memory", "available")
+                              str(tmp_path / "many.csv")), "too many", "GiB of memory")
     print(f"\n{line}  (expected about {need_gib:.0f} GiB)")
     assert f"{need_gib:.1f} GiB" in line
 
