@@ -15,7 +15,7 @@ import math
 import os
 import re
 
-from medideform.cli.info import add_export_options, add_unit_option
+from medideform.cli.info import add_export_options, add_label_options, add_unit_option
 from medideform.errors import MedideformError
 
 #: The viewport's camera presets (LPS), repeated here so ``--help`` needs no Qt import.
@@ -124,6 +124,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="show this moment of the motion's cycle, paused (e.g. end-systole)")
     add_unit_option(p)
     add_export_options(p)
+    add_label_options(p)
     p.set_defaults(func=run)
 
 
@@ -175,5 +176,8 @@ def run(args: argparse.Namespace) -> int:
                    play=True if args.play else None,
                    session_options={"unit": args.unit, "export_unit": args.export_unit,
                                     "export_space": args.export_space},
+                   load_options={k: v for k, v in (("labels", args.labels),
+                                                   ("target_vertices", args.target_vertices),
+                                                   ("label_table", args.label_names)) if v},
                    look={"camera": args.camera, "heatmap": args.heatmap, "ghost": args.ghost,
                          "hull": not args.hide_hull, "time": args.time})

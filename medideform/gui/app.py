@@ -792,7 +792,7 @@ def default_mesh() -> Path:
 def run(path: str | None = None, *, motion: str | None = None, screenshot: str | None = None,
         quit_after: float | None = None, size: tuple[int, int] | None = None,
         play: bool | None = None, look: dict | None = None,
-        session_options: dict | None = None) -> int:
+        session_options: dict | None = None, load_options: dict | None = None) -> int:
     """Open the window (the ``medideform gui`` command); returns the exit code.
 
     Without ``path`` the synthetic heart opens with its suggested controls and the heartbeat
@@ -831,7 +831,8 @@ def run(path: str | None = None, *, motion: str | None = None, screenshot: str |
         win.openFailed.connect(failed)
 
     def first_open() -> None:
-        if not win.open_path(path, motion=motion, suggested=suggested, play=bool(play)):
+        if not win.open_path(path, motion=motion, suggested=suggested, play=bool(play),
+                             load_options=load_options):
             if not interactive and win.open_error is None:
                 win.openFailed.emit(win.errors.messages[-1] if win.errors.messages else "cannot open")
 

@@ -23,7 +23,8 @@ from medideform.gui.workers import TaskWorker
 log = logging.getLogger("medideform.gui")
 
 MAX_RECENT = 8
-MESH_FILTER = ("Meshes (*.stl *.STL *.vtp *.vtk *.obj *.ply *.off);;Sessions (*.mdf.json);;"
+MESH_FILTER = ("Meshes (*.stl *.STL *.vtp *.vtk *.obj *.ply *.off);;"
+               "Label maps (*.nii *.nii.gz *.nrrd *.seg.nrrd *.mha *.mhd);;Sessions (*.mdf.json);;"
                "All files (*)")
 SESSION_SUFFIX = ".mdf.json"
 CONTROLS_SUFFIX = ".mrk.json"
@@ -35,13 +36,16 @@ class FileActions:
     def open_path(self, path: str | os.PathLike, *, motion: str | None = None,
                   suggested: bool = False, play: bool = False,
                   motion_params: dict | None = None,
-                  restored: tuple[Any, Path | None] | None = None) -> bool:
+                  restored: tuple[Any, Path | None] | None = None,
+                  load_options: dict | None = None) -> bool:
         """Open a mesh, a session (.mdf.json) or control points (.mrk.json) in the background.
 
         Returns False if another load is still running or the path is not a readable regular
         file (said in a dialog). ``motion`` (with ``motion_params``), ``suggested`` and ``play``
         are applied once the mesh is in (the command line's defaults). ``restored`` is
-        (slot, origin) for an autosave.
+        (slot, origin) for an autosave. ``load_options`` go to ``Session.open_mesh`` (a label
+        map's ``labels``, ``target_vertices``, ``label_table``); a label map of several labels
+        opened without them asks which organs to make first.
         """
         path = Path(path)
         if self._loading is not None:
@@ -58,6 +62,12 @@ class FileActions:
                 self.statusBar().showMessage(f"Imported control points from {path.name}.", 5000)
             return True
         is_session = name.endswith(SESSION_SUFFIX)
+        from medideform.io.labelmaps import is_labelmap
+
+        if is_labelmap(path) and not (load_options or {}).get("labels") and self.interactive:
+            return self._choose_labels(path, dict(motion=motion, suggested=suggested, play=play,
+                                                  motion_params=motion_params,
+                                                  load_options=load_options))
         self.timeline.set_playing(False)
         self.weights.cancel()
         self.viewport.set_mode("select")
@@ -71,7 +81,7 @@ class FileActions:
             if is_session:
                 warnings = s.open_session(path)
             else:
-                s.open_mesh(path)
+                s.open_mesh(path, **(load_options or {}))
             if motion is not None:
                 s.set_motion(motion, motion_params)
             if suggested:
@@ -89,6 +99,36 @@ class FileActions:
         self.weights_label.setText(f"Loading {path.name}…")
         self._update_enabled()
         worker.start()
+        return True
+
+    def _choose_labels(self, path: Path, open_kwargs: dict) -> bool:
+        """Read the label map's labels on a worker, then ask which to open (one label: no
+        question)."""
+        from medideform.io.labelmaps import read_labelmap
+
+        table = (open_kwargs.get("load_options") or {}).get("label_table")
+        worker = TaskWorker(lambda _progress: read_labelmap(path, label_table=table), self)
+
+        def read(labelmap) -> None:
+            if len(labelmap.segments) == 1:
+                names = [labelmap.segments[0].label]
+            else:
+                from medideform.gui.label_dialog import LabelDialog
+
+                dialog = LabelDialog(labelmap, self)
+                self.label_dialog = dialog  # tests drive it
+                if dialog.exec_() != QtWidgets.QDialog.Accepted or not dialog.chosen():
+                    self.statusBar().showMessage(f"Did not open {path.name}.", 4000)
+                    return
+                names = dialog.chosen()
+            options = dict(open_kwargs.pop("load_options") or {}, labels=names)
+            self.open_path(path, load_options=options, **open_kwargs)
+
+        worker.succeeded.connect(read)
+        worker.failed.connect(lambda msg: self.errors.report(msg, "Cannot open"))
+        self.statusBar().showMessage(f"Reading the labels of {path.name}…")
+        worker.start()
+        self._label_reader = worker  # kept alive until it finishes
         return True
 
     def _opened(self, path: Path, is_session: bool, warnings: list[str], play: bool,

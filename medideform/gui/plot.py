@@ -101,8 +101,8 @@ class VolumePlot(QtWidgets.QWidget):
         font = p.font()
         font.setPointSizeF(max(7.0, font.pointSizeF() * 0.85))
         p.setFont(font)
-        p.drawText(QtCore.QPointF(4, y0 + 8), f"{hi:+.0f}")
-        p.drawText(QtCore.QPointF(4, y1), f"{lo:+.0f}")
+        p.drawText(QtCore.QPointF(4, y0 + 8), axis_label(hi, hi - lo))
+        p.drawText(QtCore.QPointF(4, y1), axis_label(lo, hi - lo))
         p.drawText(QtCore.QPointF(x0, h - 4), "0 s")
         p.drawText(QtCore.QPointF(x1 - 40, h - 4), f"{self.period:.2f} s")
         cur = "" if self.current is None else f"   now {self.current:+.1f} %"
@@ -127,3 +127,13 @@ class VolumePlot(QtWidgets.QWidget):
         xc = X(self.cursor % self.period)
         p.drawLine(QtCore.QPointF(xc, y0), QtCore.QPointF(xc, y1))
         p.end()
+
+
+def axis_label(value: float, span: float) -> str:
+    """An axis end with as many decimals as the plotted range needs (a breathing organ's volume
+    changes by tenths of a percent: "+0.4", not "+0"; a heartbeat's by tens: "-66")."""
+    import math
+
+    decimals = 0 if span >= 10 or span <= 0 else min(3, 1 - math.floor(math.log10(span)))
+    text = f"{value:+.{decimals}f}"
+    return "0" if float(text) == 0 else text

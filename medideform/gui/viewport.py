@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from PyQt5 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
-from medideform.render.scene import HEAT_CMAP, HEAT_TITLE, NormalsMaker
+from medideform.render.scene import HEAT_CMAP, HEAT_TITLE, NormalsMaker, organ_point_colors
 
 log = logging.getLogger("medideform.gui")
 
@@ -278,6 +278,10 @@ class Viewport(QtWidgets.QWidget):
         fresh.point_data["Normals"] = self._normals(pts)
         fresh.point_data.active_normals_name = "Normals"
         fresh.point_data["displacement"] = np.zeros(len(pts), dtype=np.float32)
+        rgb = organ_point_colors(s.organs, len(pts))
+        self._organ_colors = rgb is not None
+        if rgb is not None:  # several organs from one label map, each in its colour
+            fresh.point_data["organ_rgb"] = rgb
         self.mesh.ShallowCopy(fresh)
         self.mesh.point_data.active_normals_name = "Normals"
         ghost = pv.PolyData(pts.copy(), _faces_vtk(faces))
@@ -291,6 +295,7 @@ class Viewport(QtWidgets.QWidget):
         self._cube_src.SetYLength(h)
         self._cube_src.SetZLength(h)
         self.handle.SetRadius(HANDLE_RADIUS_FRAC * self._diag)
+        self._color_by()
         self.organ_actor.VisibilityOn()
         self.ghost_actor.SetVisibility(self.ghost)
         self._locator_dirty = True
@@ -373,9 +378,22 @@ class Viewport(QtWidgets.QWidget):
             self.select(-1)
         self.render()
 
+    def _color_by(self) -> None:
+        """The heat map's displacement, else each organ's colour, else the one organ colour."""
+        if self.heatmap:
+            self._mapper.SetColorModeToMapScalars()
+            self._mapper.SelectColorArray("displacement")
+            self._mapper.ScalarVisibilityOn()
+        elif getattr(self, "_organ_colors", False):
+            self._mapper.SetColorModeToDirectScalars()
+            self._mapper.SelectColorArray("organ_rgb")
+            self._mapper.ScalarVisibilityOn()
+        else:
+            self._mapper.ScalarVisibilityOff()
+
     def set_heatmap(self, on: bool) -> None:
         self.heatmap = bool(on)
-        self._mapper.SetScalarVisibility(self.heatmap)
+        self._color_by()
         self.scalar_bar.SetVisibility(self.heatmap)
         if self.heatmap and self.mesh.n_points:
             self.show_points(np.array(self.mesh.points))

@@ -24,6 +24,22 @@ from medideform.core.normals import NormalsMaker, vertex_normals  # noqa: F401
 
 #: Soft-tissue red of the organ surface (RGB 0..1).
 ORGAN_COLOR = (0.83, 0.40, 0.38)
+#: Colours of the organs of a multi-organ mesh without colours of their own (a label map's
+#: segments usually carry theirs): tissue-like and far apart, the first one the organ colour.
+ORGAN_PALETTE = ((0.83, 0.40, 0.38), (0.93, 0.78, 0.45), (0.45, 0.62, 0.85), (0.56, 0.78, 0.52),
+                 (0.80, 0.55, 0.80), (0.95, 0.60, 0.35), (0.55, 0.80, 0.80), (0.75, 0.70, 0.60))
+
+
+def organ_point_colors(organs, n_points: int) -> NDArray[np.uint8] | None:
+    """(N, 3) uint8 colour of every vertex of a multi-organ mesh (each organ its own colour:
+    the segment's from its file, else the palette's), or None for a one-organ mesh."""
+    if len(organs) < 2:
+        return None
+    rgb = np.zeros((n_points, 3), dtype=np.uint8)
+    for k, organ in enumerate(organs):
+        color = getattr(organ, "color", None) or ORGAN_PALETTE[k % len(ORGAN_PALETTE)]
+        rgb[organ.vertex_start:organ.vertex_stop] = np.round(np.clip(color, 0, 1) * 255)
+    return rgb
 #: Free control points.
 CONTROL_COLOR = (1.0, 0.85, 0.25)
 #: Hull control points (when shown).
@@ -136,7 +152,7 @@ class OffscreenScene:
 
     def __init__(self, rest_points: ArrayLike, faces: ArrayLike,
                  options: SceneOptions | None = None, controls: ArrayLike | None = None,
-                 is_hull: ArrayLike | None = None) -> None:
+                 is_hull: ArrayLike | None = None, point_colors: ArrayLike | None = None) -> None:
         if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
             # Headless: go straight to EGL instead of letting VTK try X first and print a
             # "bad X server connection" warning on every run.
@@ -178,6 +194,9 @@ class OffscreenScene:
                                      color="white", n_labels=3, title_font_size=14,
                                      label_font_size=12),
                 **kwargs)
+        elif point_colors is not None:  # several organs, each in its colour
+            self.mesh.point_data["organ_rgb"] = np.asarray(point_colors, dtype=np.uint8)
+            self.actor = pl.add_mesh(self.mesh, scalars="organ_rgb", rgb=True, **kwargs)
         else:
             self.actor = pl.add_mesh(self.mesh, color=opts.color, **kwargs)
         # Gouraud over our own normals: the per-frame normals give smooth shading without
@@ -374,4 +393,5 @@ class OffscreenScene:
     def from_session(cls, session, options: SceneOptions | None = None) -> OffscreenScene:
         """A scene of ``session``'s mesh and controls at rest."""
         return cls(session.rest_points, session.faces, options,
-                   controls=session.control_points, is_hull=session.is_hull)
+                   controls=session.control_points, is_hull=session.is_hull,
+                   point_colors=organ_point_colors(session.organs, len(session.rest_points)))
