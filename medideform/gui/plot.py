@@ -75,7 +75,9 @@ class VolumePlot(QtWidgets.QWidget):
             return -1.0, 1.0
         allv = np.concatenate(vals)
         lo, hi = float(min(allv.min(), 0.0)), float(max(allv.max(), 0.0))
-        pad = 0.1 * (hi - lo) or 1.0
+        if hi - lo < FLAT_RANGE:  # no motion: rounding noise, not a curve to magnify
+            return -1.0, 1.0
+        pad = 0.1 * (hi - lo)
         return lo - pad, hi + pad
 
     def paintEvent(self, _event: QtGui.QPaintEvent) -> None:  # noqa: N802 - Qt API
@@ -127,6 +129,10 @@ class VolumePlot(QtWidgets.QWidget):
         xc = X(self.cursor % self.period)
         p.drawLine(QtCore.QPointF(xc, y0), QtCore.QPointF(xc, y1))
         p.end()
+
+
+#: A plotted range smaller than this (percent) is rounding noise: the axis shows -1..+1.
+FLAT_RANGE = 1e-6
 
 
 def axis_label(value: float, span: float) -> str:
