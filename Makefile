@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint sysdeps webdeps
+.PHONY: run test bench lint sysdeps sysdeps-test webdeps
 
 $(STAMP): setup.cfg pyproject.toml
 	python3 -m venv $(VENV)
@@ -13,15 +13,19 @@ $(STAMP): setup.cfg pyproject.toml
 sysdeps:
 	bash scripts/system-deps.sh
 
+# What only the tests need: Blender, Chromium and npm (the glTF and page readers).
+sysdeps-test:
+	bash scripts/system-deps.sh test
+
 # npm packages of web/ (three.js, esbuild, the Khronos glTF validator) for the tests.
-webdeps: sysdeps
+webdeps: sysdeps-test
 	bash scripts/web-deps.sh
 
 # Opens the window on the bundled synthetic heart with its heartbeat (a virtual screen if there is no display).
 run: sysdeps $(STAMP)
 	bash scripts/with-display.sh $(VENV)/bin/medideform gui $(ARGS)
 
-test: sysdeps webdeps $(STAMP)
+test: sysdeps sysdeps-test webdeps $(STAMP)
 	bash scripts/with-display.sh $(PY) -m pytest -q -p no:cacheprovider $(PYTEST_ARGS)
 
 bench: $(STAMP)

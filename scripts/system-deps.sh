@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
-# Installs the Debian packages the program and its tests need (a virtual X screen, the GL and xcb
-# libraries PyQt5 and VTK load, ffmpeg; for the glTF/page tests: Blender (+ the numpy its glTF
-# importer needs), Chromium, Node.js and npm), only when something is missing.
+# Installs the Debian packages the program needs (a virtual X screen, the GL and xcb libraries
+# PyQt5 and VTK load, ffmpeg), only when something is missing. `system-deps.sh test` adds what
+# only the tests use: Blender (+ the numpy its glTF importer needs) and Chromium, the independent
+# readers of the glTF and the page, and Node.js/npm for the Khronos validator.
 # When another apt or dpkg process (unattended-upgrades, a second terminal) holds the dpkg lock,
 # apt waits for it up to DPKG_LOCK_WAIT_S seconds (default 600) instead of failing at once.
 set -euo pipefail
 pkgs=(xvfb xauth libxcb-icccm4 libxcb-keysyms1 libxcb-xinerama0 libxcb-image0 libxcb-render-util0
-      libxkbcommon-x11-0 libgl1 libegl1 libglu1-mesa ffmpeg blender python3-numpy chromium)
-# Node.js may come from elsewhere (its own npm included): ask Debian only when npm is missing.
-command -v npm >/dev/null || pkgs+=(nodejs npm)
+      libxkbcommon-x11-0 libgl1 libegl1 libglu1-mesa ffmpeg)
+if [[ ${1:-} == test ]]; then
+  pkgs+=(blender python3-numpy chromium)
+  # Node.js may come from elsewhere (its own npm included): ask Debian only when npm is missing.
+  command -v npm >/dev/null || pkgs+=(nodejs npm)
+fi
 wait_s="${DPKG_LOCK_WAIT_S:-600}"
 missing=()
 for p in "${pkgs[@]}"; do

@@ -29,6 +29,14 @@ def test_every_apt_call_waits_for_the_dpkg_lock(tmp_path):
     out = subprocess.run(["bash", str(SCRIPT)], capture_output=True, text=True, env=env, timeout=60)
     assert out.returncode == 0, out.stderr
     lines = calls.read_text().splitlines()
+    # The program's own packages only: Blender and Chromium are for `make test` (`... test`).
+    assert "blender" not in lines[-1] and "ffmpeg" in lines[-1]
+    calls.unlink()
+    out = subprocess.run(["bash", str(SCRIPT), "test"], capture_output=True, text=True, env=env,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "blender" in calls.read_text() and "chromium" in calls.read_text()
+    lines = calls.read_text().splitlines()
     assert [ln.split()[2] for ln in lines] == ["update", "install"]
     assert all(ln.startswith("-o DPkg::Lock::Timeout=42 ") for ln in lines)
     assert "waiting up to 42 s for the dpkg lock" in out.stdout
