@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core import normals
+
 #: Coefficients above -this x their largest magnitude count as non-negative (rounding).
 SIGN_EPS = 1e-9
 
@@ -182,15 +184,6 @@ def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     points : (N, 3) float
     faces : (M, 3) int
     """
-    p = np.asarray(points, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    flat = f.reshape(-1)
-    # Each triangle's (area-scaled) normal goes to its three corners.
-    acc = np.stack([np.bincount(flat, weights=np.repeat(fn[:, c], 3), minlength=len(p))
-                    for c in range(3)], axis=1)
-    norm = np.linalg.norm(acc, axis=1)
-    bad = ~(norm > 0)
-    acc[bad] = (0.0, 0.0, 1.0)
-    norm[bad] = 1.0
-    return acc / norm[:, None]
+    n = normals.vertex_normals(points, faces, dtype=np.float64)
+    n[~np.any(n != 0, axis=1)] = (0.0, 0.0, 1.0)
+    return n

@@ -33,8 +33,9 @@ class NormalsMaker:
         cols = np.tile(np.arange(m), 3)
         self._incidence = csr_matrix((np.ones(3 * m), (rows, cols)), shape=(n_points, m))
 
-    def __call__(self, points: ArrayLike) -> NDArray[np.float32]:
-        """(N, 3) float32 unit normals for vertex positions ``points`` (N, 3)."""
+    def __call__(self, points: ArrayLike, dtype: type = np.float32) -> NDArray:
+        """(N, 3) unit normals (float32 unless ``dtype`` says otherwise) for vertex positions
+        ``points`` (N, 3); a vertex on no or only degenerate triangles gets (0, 0, 0)."""
         p = np.asarray(points, dtype=np.float64)
         x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
         a, b, c = self._cols
@@ -47,20 +48,21 @@ class NormalsMaker:
         n = self._incidence @ fn
         length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
         length[length == 0] = 1.0
-        return (n / length).astype(np.float32)
+        return (n / length).astype(dtype, copy=False)
 
 
-def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float32]:
+def vertex_normals(points: ArrayLike, faces: ArrayLike, dtype: type = np.float32) -> NDArray:
     """Area-weighted unit vertex normals (for one frame; use ``NormalsMaker`` for many).
 
     Parameters
     ----------
     points : (N, 3) float
     faces : (M, 3) int
+    dtype : float32 (what renderers and files take) or float64
 
     Returns
     -------
-    (N, 3) float32
+    (N, 3) ``dtype``; (0, 0, 0) for a vertex on no or only degenerate triangles
     """
     p = np.asarray(points, dtype=np.float64)
-    return NormalsMaker(faces, len(p))(p)
+    return NormalsMaker(faces, len(p))(p, dtype)

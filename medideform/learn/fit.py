@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core import normals
 from medideform.core.celestial import s_celestial_weights
 from medideform.core.errors import CancelledError
 from medideform.core.hull import hull_points, outside_hull_mask
@@ -77,13 +78,7 @@ def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:
     (N, 3) float64
     """
     p = np.asarray(points, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-    n = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    n = normals.vertex_normals(p, faces, dtype=np.float64)
     # An open surface's winding says nothing about "out": inflate means away from the centroid.
     if float(np.einsum("ij,ij->", n, p - p.mean(axis=0))) < 0:
         n = -n
