@@ -307,16 +307,21 @@ class FileActions:
         except Exception as exc:
             self.errors.report(exc)
             return None
-        worker = TaskWorker(lambda progress: s.export_series(Path(directory), fmt, times, progress),
-                            self)
+        return self._start_export(
+            lambda progress: s.export_series(Path(directory), fmt, times, progress), len(times),
+            lambda files: f"Wrote {len(files)} files to {directory}", 8000)
+
+    def _start_export(self, fn, total: int, done_text, shown_ms: int) -> TaskWorker:
+        """Run an export ``fn(progress)`` on a worker with the status bar's progress and Cancel;
+        ``done_text(result)`` is the message shown for ``shown_ms`` when it finishes."""
+        worker = TaskWorker(fn, self)
         worker.progress.connect(self._task_progress)
-        worker.succeeded.connect(lambda files: self.statusBar().showMessage(
-            f"Wrote {len(files)} files to {directory}", 8000))
+        worker.succeeded.connect(lambda res: self.statusBar().showMessage(done_text(res), shown_ms))
         worker.failed.connect(self.errors.report)
         worker.cancelled.connect(lambda: self.statusBar().showMessage("Export cancelled.", 5000))
         worker.finished.connect(self._task_finished)
         self._task = worker
-        self.progress.setRange(0, len(times))
+        self.progress.setRange(0, total)
         self.progress.setValue(0)
         self.progress.setFormat("export %v/%m")
         self._busy(True)
@@ -366,22 +371,10 @@ class FileActions:
             self.errors.report(exc)
             return None
         as_glb = path.suffix.lower() in GLB_SUFFIXES
-        worker = TaskWorker(lambda progress: export_animation(
-            s, times, glb=path if as_glb else None, html=None if as_glb else path,
-            progress=progress), self)
-        worker.progress.connect(self._task_progress)
-        worker.succeeded.connect(lambda res: self.statusBar().showMessage(
-            f"Wrote {path} ({res[1].summary()})", 15000))
-        worker.failed.connect(self.errors.report)
-        worker.cancelled.connect(lambda: self.statusBar().showMessage("Export cancelled.", 5000))
-        worker.finished.connect(self._task_finished)
-        self._task = worker
-        self.progress.setRange(0, len(times))
-        self.progress.setValue(0)
-        self.progress.setFormat("export %v/%m")
-        self._busy(True)
-        worker.start()
-        return worker
+        return self._start_export(
+            lambda progress: export_animation(s, times, glb=path if as_glb else None,
+                                              html=None if as_glb else path, progress=progress),
+            len(times), lambda res: f"Wrote {path} ({res[1].summary()})", 15000)
 
     def export_animation_dialog(self) -> None:
         path, chosen = QtWidgets.QFileDialog.getSaveFileName(
