@@ -1,6 +1,12 @@
 """Window benchmark: event-loop stalls while 100k x 30 weights compute, playback frames per
 second at 100k vertices, time from "open" to the first animated frame, and memory.
 
+Playback is measured three ways in the same run: the window with its level-of-detail proxy
+(what a user sees while playing), the window at full detail, and a bare tuned pyvistaqt loop
+(no MSAA, no auto-update, points assigned and rendered, nothing else) at the full mesh's and
+at the proxy's size, the same view size. The window's CPU time per frame is split into its
+stages (motion, deform, normals, metrics, glyphs, render, and Qt: the rest of the frame).
+
 Runs a real MainWindow (needs a display: `make bench` uses Xvfb when there is none) and prints
 a table; it asserts nothing about time.
 
@@ -31,6 +37,42 @@ def rss_mb() -> float:
         if line.startswith("VmRSS"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+STAGES = ("motion", "deform", "normals", "metrics", "glyphs", "render")
+
+
+def bare_loop(points_per_frame: list, faces: np.ndarray, size: tuple[int, int],
+              seconds: float) -> float:
+    """Frames per second of a bare pyvistaqt loop: assign the points, render, repeat."""
+    import pyvista as pv
+    from PyQt5 import QtCore
+    from pyvistaqt import QtInteractor
+
+    from medideform.core.normals import vertex_normals
+
+    plotter = QtInteractor(None, multi_samples=0, auto_update=False)
+    plotter.resize(*size)
+    plotter.show()
+    mesh = pv.PolyData(points_per_frame[0].copy(),
+                       np.hstack([np.full((len(faces), 1), 3), faces]).ravel())
+    mesh.point_data["Normals"] = vertex_normals(points_per_frame[0], faces)
+    mesh.point_data.active_normals_name = "Normals"
+    plotter.add_mesh(mesh, color=(0.8, 0.3, 0.27), smooth_shading=True)
+    plotter.set_background((0.05, 0.06, 0.08), top=(0.16, 0.18, 0.22))
+    plotter.reset_camera()
+    QtCore.QCoreApplication.processEvents()
+    plotter.ren_win.Render()
+    frames, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        mesh.points[:] = points_per_frame[frames % len(points_per_frame)]
+        mesh.GetPoints().Modified()
+        plotter.ren_win.Render()
+        QtCore.QCoreApplication.processEvents()
+        frames += 1
+    fps = frames / (time.perf_counter() - t0)
+    plotter.close()
+    return fps
 
 
 def main() -> None:
@@ -116,13 +158,48 @@ def main() -> None:
         results["99th percentile stall (ms)"] = float(np.percentile(g, 99)) if len(g) else 0.0
         results["stall when the new weights are drawn (ms)"] = 1000 * max(after, default=0.0)
         wait(lambda: win._curve is None, 300)
-        f0 = win.timeline.frames_shown
-        win.play(True)
-        t2 = time.perf_counter()
-        wait(lambda: time.perf_counter() - t2 > args.play_seconds)
-        win.play(False)
-        results[f"playback at {n:,} vertices (frames/s)"] = (
-            (win.timeline.frames_shown - f0) / (time.perf_counter() - t2))
+        vp = win.viewport
+        k = 0 if vp.proxy_rows is None else len(vp.proxy_rows)
+        results["proxy vertices (of the mesh's)"] = k
+        results["proxy triangles"] = vp.proxy.n_cells if k else 0
+        split: dict[str, dict[str, float]] = {}
+
+        def play(label: str, lod: bool) -> float:
+            vp.lod_enabled = lod
+            f0 = win.timeline.frames_shown
+            c0 = dict(vp.cpu)
+            win.play(True)
+            t2 = time.perf_counter()
+            wait(lambda: time.perf_counter() - t2 > args.play_seconds)
+            frames = win.timeline.frames_shown - f0
+            wall = time.perf_counter() - t2
+            win.play(False)
+            per = {st: 1000 * (vp.cpu[st] - c0.get(st, 0.0)) / max(frames, 1) for st in STAGES}
+            per["Qt and the rest"] = 1000 * wall / max(frames, 1) - sum(per.values())
+            split[label] = per
+            vp.lod_enabled = True
+            return frames / wall
+
+        fps_full = play("full", False)
+        fps_proxy = play("proxy", True)
+        times = np.linspace(0, s.period, 12, endpoint=False)
+        frames = [s.deformed_points(t=float(t)) for t in times]
+        size = (vp.plotter.width(), vp.plotter.height())
+        win.hide()
+        bare_full = bare_loop(frames, np.asarray(s.faces), size, args.play_seconds)
+        bare_proxy = (bare_loop([f[vp.proxy_rows] for f in frames], vp.proxy.faces.reshape(-1, 4)[:, 1:],
+                                size, args.play_seconds) if k else float("nan"))
+        results[f"window playback, proxy while playing (frames/s)"] = fps_proxy
+        results[f"window playback at full detail, {n:,} vertices (frames/s)"] = fps_full
+        results[f"bare pyvistaqt loop, {n:,} vertices (frames/s)"] = bare_full
+        results[f"bare pyvistaqt loop, proxy's {k:,} vertices (frames/s)"] = bare_proxy
+        results["window proxy / bare loop at full size"] = fps_proxy / bare_full
+        results["window proxy / bare loop at proxy size"] = fps_proxy / bare_proxy
+        results["window full / bare loop at full size"] = fps_full / bare_full
+        for label, per in split.items():
+            for st, ms in per.items():
+                results[f"{label}: {st} per frame (ms)"] = ms
+        results[f"view size (pixels)"] = size[0] * size[1]
         results["memory, resident (MB)"] = rss_mb()
         win.close()
         app.quit()

@@ -868,16 +868,21 @@ class Session:
         return pos
 
     def deformed_points(self, controls: ArrayLike | None = None,
-                        t: float | None = None) -> NDArray[np.float64]:
+                        t: float | None = None,
+                        rows: ArrayLike | None = None) -> NDArray[np.float64]:
         """(N, 3) deformed vertices ``W @ controls``.
 
         ``controls`` wins; else ``t`` gives the motion's controls at that time; else the pose.
+        ``rows`` (K,) indices: only those vertices, ``W[rows] @ controls`` (K, 3) - a level-of-
+        detail proxy on a vertex subset moves exactly like the mesh at its vertices.
         """
         w = self.weights
         if w is None:
             raise MedideformError("the weights are not computed yet; compute them first")
         if controls is None:
             controls = self.controls_at(t) if t is not None else self.pose
+        if rows is not None:
+            w = w[np.asarray(rows, dtype=np.intp)]
         return deform(w, controls)
 
     def frame_times(self, fps: float = 30, cycles: float = 1.0,

@@ -386,7 +386,7 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         elif name == "pose":
             if self.viewport.mode == "deform":
                 self.viewport.show_pose()
-                if self.session.weights_ready:
+                if self.session.weights_ready and self.viewport.full_current:
                     self._plot_points(np.array(self.viewport.mesh.points), None)
 
     def _mesh_loaded(self, report: Any) -> None:
@@ -425,16 +425,26 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         if self.viewport.mode == "deform" and not self.timeline.playing:
             self.plot.set_cursor(t)
             return
+        cpu = self.viewport.cpu
         try:
+            t0 = time.perf_counter()
             controls = s.controls_at(t)
+            cpu["motion"] += time.perf_counter() - t0
             if s.weights_ready:
-                pts = s.deformed_points(controls)
-                self.viewport.show_points(pts)
+                # Playing: the viewport deforms and draws its level-of-detail proxy only.
+                live = self._live()
+                self.viewport.live = live  # a recording may have started: full detail then
+                pts = self.viewport.show_deformed(controls, live=live)
+                t0 = time.perf_counter()
                 if self.plot.has_curve:
                     self.plot.set_cursor(t)  # the whole cycle is measured: no per-frame metrics
-                else:
+                elif pts is not None:
                     self._plot_points(pts, t)
+                cpu["metrics"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            rendered = cpu["render"]
             self.viewport.update_controls(controls)
+            cpu["glyphs"] += time.perf_counter() - t0 - (cpu["render"] - rendered)
         except Exception as exc:  # a broken motion must not spin an error per frame
             self.timeline.set_playing(False)
             self.errors.report(exc)
@@ -457,9 +467,16 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         else:
             self.plot.add_sample(t, v)
 
+    def _live(self) -> bool:
+        """Frames are drawn with the level-of-detail proxy: playing, and no video recording
+        (the video is drawn by another process at full detail; the window matches it then)."""
+        recording = self.record_dialog is not None and self.record_dialog.running
+        return self.timeline.playing and not recording
+
     def _playing_changed(self, on: bool) -> None:
         if on and self.viewport.mode == "deform":
             self.set_mode("select")
+        self.viewport.set_live(self._live())  # paused: full detail at once
         if not on:
             self.timeline._show_time()
 
@@ -662,8 +679,17 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             "Choose a motion, press Space to play, Ctrl+R to record a video."))
 
     def grab_window(self) -> QtGui.QPixmap:
-        """The whole window as a pixmap, with the 3D view composited in (GL can grab black)."""
-        self.viewport.render()
+        """The whole window as a pixmap, with the 3D view composited in (GL can grab black).
+
+        The 3D view is captured at full detail, even while the motion plays."""
+        live, self.viewport.live = self.viewport.live, False
+        try:
+            self.viewport.full_detail()
+            return self._grab_window()
+        finally:
+            self.viewport.live = live
+
+    def _grab_window(self) -> QtGui.QPixmap:
         pix = self.grab()
         img = self.viewport.plotter.screenshot(return_img=True)
         if img is not None:

@@ -25,6 +25,8 @@ Display coordinates are VTK's: pixels from the bottom-left corner of the view.
 from __future__ import annotations
 
 import logging
+import time
+from collections import defaultdict
 from typing import Any
 
 import numpy as np
@@ -34,6 +36,7 @@ from numpy.typing import NDArray
 from PyQt5 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
+from medideform.render.lod import vertex_subset_proxy
 from medideform.render.scene import HEAT_CMAP, HEAT_TITLE, NormalsMaker
 
 log = logging.getLogger("medideform.gui")
@@ -70,6 +73,14 @@ CAMERA_PRESETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, 
     "superior": ((0, 0, 1), (0, -1, 0)),
     "inferior": ((0, 0, -1), (0, -1, 0)),
 }
+#: Meshes with more vertices than this get a level-of-detail proxy while playing or dragging:
+#: under software GL a 100k-vertex frame costs ~100 ms to draw, a proxy of a few thousand ~15.
+LOD_MIN_VERTICES = 20_000
+#: Vertices of the proxy (a subset of the mesh's: its rows of W deform it exactly).
+LOD_TARGET_VERTICES = 6_000
+#: The render window asks for more than this many frames per second while the user drags the
+#: camera or a handle (VTK's interactor "desired update rate"; at rest it asks for ~0.0001).
+INTERACTIVE_RATE = 1.0
 #: Hull points are in binary corner order (bit 0 = x, 1 = y, 2 = z): edges join corners one bit apart.
 HULL_EDGES = [(a, a | (1 << b)) for a in range(8) for b in range(3) if not a & (1 << b)]
 
@@ -143,6 +154,18 @@ class Viewport(QtWidgets.QWidget):
         self._line: tuple[NDArray, NDArray] | None = None  # view line: origin, unit direction
         self._locator_dirty = True
         self.software_gl = False
+        # Level of detail: ``live`` is set by the window while the motion plays; the proxy is
+        # drawn then and while VTK interacts (camera or handle drags), the full mesh otherwise.
+        self.lod_enabled = True  # False: always full detail (the benchmark compares both)
+        self.lod_min_vertices = LOD_MIN_VERTICES
+        self.lod_target_vertices = LOD_TARGET_VERTICES
+        self.proxy_rows: NDArray[np.int64] | None = None
+        self.live = False
+        self._stale_controls: NDArray[np.float64] | None = None  # full mesh behind the proxy
+        self._full_pending = False
+        #: CPU seconds spent per stage (deform, normals, glyphs, render) and frames drawn:
+        #: the benchmark reads them to split a frame's time.
+        self.cpu: defaultdict[str, float] = defaultdict(float)
 
         self._build_scene()
         # Clicks are watched at the Qt level: VTK's interactor style grabs the focus on a press,
@@ -152,13 +175,10 @@ class Viewport(QtWidgets.QWidget):
     # ------------------------------------------------------------------ scene
     def _build_scene(self) -> None:
         self.mesh = pv.PolyData()
-        self._mapper = vtk.vtkPolyDataMapper()
-        self._mapper.SetInputData(self.mesh)
+        self.proxy = pv.PolyData()
         self._lut = pv.LookupTable(cmap=HEAT_CMAP)
-        self._mapper.SetLookupTable(self._lut)
-        self._mapper.SetScalarModeToUsePointFieldData()
-        self._mapper.SelectColorArray("displacement")
-        self._mapper.ScalarVisibilityOff()
+        self._mapper = self._organ_mapper(self.mesh)
+        self._proxy_mapper = self._organ_mapper(self.proxy)
         self.organ_actor = vtk.vtkActor()
         self.organ_actor.SetMapper(self._mapper)
         prop = self.organ_actor.GetProperty()
@@ -249,6 +269,17 @@ class Viewport(QtWidgets.QWidget):
         self.handle.AddObserver("StartInteractionEvent", self._drag_begin)
         self.handle.AddObserver("InteractionEvent", self._drag_move)
         self.handle.AddObserver("EndInteractionEvent", self._drag_end)
+        # Every render (ours, the interactor's, a Qt expose) first picks the level of detail.
+        self.plotter.ren_win.AddObserver("StartEvent", self._choose_detail)
+
+    def _organ_mapper(self, data: pv.PolyData) -> vtk.vtkPolyDataMapper:
+        mapper = vtk.vtkPolyDataMapper()
+        mapper.SetInputData(data)
+        mapper.SetLookupTable(self._lut)
+        mapper.SetScalarModeToUsePointFieldData()
+        mapper.SelectColorArray("displacement")
+        mapper.ScalarVisibilityOff()
+        return mapper
 
     def _glyph_actor(self, pd: pv.PolyData, src: vtk.vtkAlgorithm,
                      color: tuple[float, float, float]) -> vtk.vtkActor:
@@ -280,6 +311,7 @@ class Viewport(QtWidgets.QWidget):
         fresh.point_data["displacement"] = np.zeros(len(pts), dtype=np.float32)
         self.mesh.ShallowCopy(fresh)
         self.mesh.point_data.active_normals_name = "Normals"
+        self._build_proxy(pts, faces)
         ghost = pv.PolyData(pts.copy(), _faces_vtk(faces))
         self.ghost_mesh.ShallowCopy(ghost)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -337,22 +369,134 @@ class Viewport(QtWidgets.QWidget):
             self.handle.SetCenter(*pts[self.selected])
         self.render()
 
+    # ------------------------------------------------------------------ level of detail
+    def _build_proxy(self, pts: NDArray[np.float64], faces: NDArray[np.int64]) -> None:
+        """The proxy topology, once per mesh: vertex-subset clustering of the rest shape."""
+        self.proxy_rows = None
+        self._stale_controls = None
+        self.proxy.ShallowCopy(pv.PolyData())
+        self.organ_actor.SetMapper(self._mapper)
+        if len(pts) <= self.lod_min_vertices:
+            return
+        rows, tri = vertex_subset_proxy(pts, faces, self.lod_target_vertices)
+        if len(rows) == 0 or len(rows) >= len(pts) or not len(tri):
+            return
+        self.proxy_rows = rows
+        self._proxy_normals = NormalsMaker(tri, len(rows))
+        p = pv.PolyData(pts[rows].copy(), _faces_vtk(tri))
+        p.point_data["Normals"] = self._proxy_normals(pts[rows])
+        p.point_data["displacement"] = np.zeros(len(rows), dtype=np.float32)
+        self.proxy.ShallowCopy(p)
+        self.proxy.point_data.active_normals_name = "Normals"
+        self._proxy_rest = pts[rows].copy()
+        log.info("level-of-detail proxy: %d of %d vertices, %d triangles",
+                 len(rows), len(pts), len(tri))
+
+    @property
+    def detail(self) -> str:
+        """``"proxy"`` or ``"full"``: what the organ actor draws now."""
+        return "proxy" if self.organ_actor.GetMapper() is self._proxy_mapper else "full"
+
+    @property
+    def full_current(self) -> bool:
+        """The full mesh shows the latest frame (False while only the proxy followed it)."""
+        return self._stale_controls is None
+
+    def set_live(self, on: bool) -> None:
+        """The motion plays (proxy) or stops (full detail at once)."""
+        self.live = bool(on)
+        if not self.live:
+            self.full_detail()
+
+    def full_detail(self) -> None:
+        """Draw the full mesh now, deforming it first if only the proxy followed the motion."""
+        self._full_pending = False
+        if self._stale_controls is not None and self.session.weights_ready:
+            controls, self._stale_controls = self._stale_controls, None
+            try:
+                self.show_points(self.session.deformed_points(controls))
+            except ValueError:  # the controls changed count meanwhile: the next frame redraws
+                pass
+        self._stale_controls = None
+        self.render()
+
+    def show_deformed(self, controls: NDArray[np.float64], live: bool | None = None
+                      ) -> NDArray[np.float64] | None:
+        """Deform the organ by ``controls`` through the session.
+
+        Live (default: :attr:`live`) with a proxy, only the proxy's rows are deformed and drawn
+        and None is returned; otherwise the full mesh is, and its (N, 3) points are returned.
+        """
+        live = self.live if live is None else live
+        s = self.session
+        t0 = time.perf_counter()
+        if live and self.lod_enabled and self.proxy_rows is not None:
+            pts = s.deformed_points(controls, rows=self.proxy_rows)
+            self.cpu["deform"] += time.perf_counter() - t0
+            self._show_proxy_points(pts)
+            self._stale_controls = np.array(controls, dtype=np.float64)
+            return None
+        pts = s.deformed_points(controls)
+        self.cpu["deform"] += time.perf_counter() - t0
+        self.show_points(pts)
+        return pts
+
+    def _show_proxy_points(self, points: NDArray[np.float64]) -> None:
+        t0 = time.perf_counter()
+        p = self.proxy
+        p.points[:] = points
+        p.point_data["Normals"][:] = self._proxy_normals(points)
+        if self.heatmap:
+            p.point_data["displacement"][:] = self._heat(points, self._proxy_rest)
+        p.GetPoints().Modified()
+        p.Modified()
+        self.cpu["normals"] += time.perf_counter() - t0
+
+    def _heat(self, points: NDArray[np.float64], rest: NDArray[np.float64]) -> NDArray[np.float64]:
+        d = np.linalg.norm(points - rest, axis=1)
+        if not self._fixed_heat:  # until the cycle is measured: the largest seen so far
+            self._heat_max = max(self._heat_max, float(d.max()) if len(d) else 0.0)
+        rng = (0.0, self._heat_max or 1.0)
+        self._mapper.SetScalarRange(*rng)
+        self._proxy_mapper.SetScalarRange(*rng)
+        return d
+
+    def _choose_detail(self, *_args: Any) -> None:
+        """Before each render: the proxy while live, dragging, or while the full mesh lags."""
+        if self.proxy_rows is None:
+            return
+        if not self.lod_enabled:
+            self.organ_actor.SetMapper(self._mapper)
+            return
+        interacting = self.plotter.ren_win.GetDesiredUpdateRate() > INTERACTIVE_RATE
+        proxy = self.live or interacting or self._stale_controls is not None
+        mapper = self._proxy_mapper if proxy else self._mapper
+        if self.organ_actor.GetMapper() is not mapper:
+            self.organ_actor.SetMapper(mapper)
+        if not (self.live or interacting) and self._stale_controls is not None \
+                and not self._full_pending:
+            # A drag just ended: catch the full mesh up after this render (not inside it).
+            self._full_pending = True
+            QtCore.QTimer.singleShot(0, self.full_detail)
+
     def show_points(self, points: NDArray[np.float64]) -> None:
-        """Move the organ's vertices to ``points`` (N, 3) in place: normals and heat map follow."""
+        """Move the organ's vertices to ``points`` (N, 3) in place: normals and heat map follow
+        (and the proxy's, which stays current for camera drags)."""
         m = self.mesh
         if m.n_points != len(points):
             return
+        t0 = time.perf_counter()
         m.points[:] = points
         m.point_data["Normals"][:] = self._normals(points)
         if self.heatmap:
-            d = np.linalg.norm(points - self.ghost_mesh.points, axis=1)
-            m.point_data["displacement"][:] = d
-            if not self._fixed_heat:  # until the cycle is measured: the largest seen so far
-                self._heat_max = max(self._heat_max, float(d.max()) if len(d) else 0.0)
-            self._mapper.SetScalarRange(0.0, self._heat_max or 1.0)
+            m.point_data["displacement"][:] = self._heat(points, self.ghost_mesh.points)
         m.GetPoints().Modified()
         m.Modified()
         self._locator_dirty = True
+        self._stale_controls = None
+        self.cpu["normals"] += time.perf_counter() - t0
+        if self.proxy_rows is not None:
+            self._show_proxy_points(points[self.proxy_rows])
 
     def render(self) -> None:
         """Render now (on the GUI thread)."""
@@ -362,7 +506,10 @@ class Viewport(QtWidgets.QWidget):
             self.software_gl = any(k in caps for k in SOFTWARE_GL)
             if caps and not self.software_gl:
                 self.renderer.UseFXAAOn()
+        t0 = time.perf_counter()
         self.plotter.ren_win.Render()
+        self.cpu["render"] += time.perf_counter() - t0
+        self.cpu["renders"] += 1
 
     # ------------------------------------------------------------------ look
     def set_show_hull(self, on: bool) -> None:
@@ -376,9 +523,13 @@ class Viewport(QtWidgets.QWidget):
     def set_heatmap(self, on: bool) -> None:
         self.heatmap = bool(on)
         self._mapper.SetScalarVisibility(self.heatmap)
+        self._proxy_mapper.SetScalarVisibility(self.heatmap)
         self.scalar_bar.SetVisibility(self.heatmap)
         if self.heatmap and self.mesh.n_points:
-            self.show_points(np.array(self.mesh.points))
+            if self._stale_controls is not None:
+                self._show_proxy_points(np.array(self.proxy.points))
+            else:
+                self.show_points(np.array(self.mesh.points))
         self.render()
 
     def set_heat_max(self, mm: float) -> None:
@@ -387,6 +538,7 @@ class Viewport(QtWidgets.QWidget):
         self._heat_max = float(mm) if mm and np.isfinite(mm) else 0.0
         self._fixed_heat = self._heat_max > 0
         self._mapper.SetScalarRange(0.0, self._heat_max or 1.0)
+        self._proxy_mapper.SetScalarRange(0.0, self._heat_max or 1.0)
 
     def set_ghost(self, on: bool) -> None:
         self.ghost = bool(on)
@@ -485,6 +637,11 @@ class Viewport(QtWidgets.QWidget):
         """VTK cell pick on the organ at display (x, y): the hit point and outward unit normal."""
         if not self.mesh.n_points:
             return None
+        if self.detail == "proxy" or self._stale_controls is not None:
+            # Cells are picked on the full mesh (its faces give the normal): catch it up.
+            live, self.live = self.live, False
+            self.full_detail()
+            self.live = live
         if self._locator_dirty:
             self._locator.SetDataSet(self.mesh)
             self._locator.BuildLocator()
@@ -662,7 +819,8 @@ class Viewport(QtWidgets.QWidget):
         """Deform the organ by the session's pose (deform mode: live while dragging)."""
         s = self.session
         if s.weights_ready:
-            self.show_points(s.deformed_points(s.pose))
+            # While the handle moves, the proxy follows; the drag's end restores full detail.
+            self.show_deformed(s.pose, live=self.live or self._dragging)
         else:
             self.message.emit("Weights are still computing: the organ follows once they are ready.")
         self.update_controls(s.pose)
