@@ -10,7 +10,11 @@ stages (motion, deform, normals, metrics, glyphs, render, and Qt: the rest of th
 Runs a real MainWindow (needs a display: `make bench` uses Xvfb when there is none) and prints
 a table; it asserts nothing about time.
 
-    .venv/bin/python bench/bench_gui.py [--vertices 100000] [--free 22] [--play-seconds 10]
+    .venv/bin/python bench/bench_gui.py [--vertices 100000] [--free 22] [--play-seconds 4]
+                                        [--rounds 3]
+
+The four playbacks alternate, ``--rounds`` times (``--play-seconds`` each), and the median of
+each is printed: on a shared machine the load drifts between minutes.
 """
 
 from __future__ import annotations
@@ -79,7 +83,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=100_000)
     ap.add_argument("--free", type=int, default=22)
-    ap.add_argument("--play-seconds", type=float, default=10.0)
+    ap.add_argument("--play-seconds", type=float, default=4.0)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
 
     from PyQt5 import QtCore
@@ -162,7 +167,9 @@ def main() -> None:
         k = 0 if vp.proxy_rows is None else len(vp.proxy_rows)
         results["proxy vertices (of the mesh's)"] = k
         results["proxy triangles"] = vp.proxy.n_cells if k else 0
-        split: dict[str, dict[str, float]] = {}
+        # CPU seconds per stage, frames and wall seconds summed over the rounds
+        split = {label: {"frames": 0.0, "wall": 0.0, **{st: 0.0 for st in STAGES}}
+                 for label in ("full", "proxy")}
 
         def play(label: str, lod: bool) -> float:
             vp.lod_enabled = lod
@@ -174,21 +181,29 @@ def main() -> None:
             frames = win.timeline.frames_shown - f0
             wall = time.perf_counter() - t2
             win.play(False)
-            per = {st: 1000 * (vp.cpu[st] - c0.get(st, 0.0)) / max(frames, 1) for st in STAGES}
-            per["Qt and the rest"] = 1000 * wall / max(frames, 1) - sum(per.values())
-            split[label] = per
+            acc = split[label]
+            acc["frames"] += frames
+            acc["wall"] += wall
+            for st in STAGES:
+                acc[st] += vp.cpu[st] - c0.get(st, 0.0)
             vp.lod_enabled = True
             return frames / wall
 
-        fps_full = play("full", False)
-        fps_proxy = play("proxy", True)
         times = np.linspace(0, s.period, 12, endpoint=False)
         frames = [s.deformed_points(t=float(t)) for t in times]
         size = (vp.plotter.width(), vp.plotter.height())
-        win.hide()
-        bare_full = bare_loop(frames, np.asarray(s.faces), size, args.play_seconds)
-        bare_proxy = (bare_loop([f[vp.proxy_rows] for f in frames], vp.proxy.faces.reshape(-1, 4)[:, 1:],
-                                size, args.play_seconds) if k else float("nan"))
+        proxy_faces = vp.proxy.faces.reshape(-1, 4)[:, 1:] if k else None
+        fps: dict[str, list[float]] = {"full": [], "proxy": [], "bare": [], "bare proxy": []}
+        for _ in range(args.rounds):
+            fps["full"].append(play("full", False))
+            fps["proxy"].append(play("proxy", True))
+            fps["bare"].append(bare_loop(frames, np.asarray(s.faces), size, args.play_seconds))
+            if k:
+                fps["bare proxy"].append(bare_loop([f[vp.proxy_rows] for f in frames],
+                                                   proxy_faces, size, args.play_seconds))
+        med = {key: float(np.median(v)) if v else float("nan") for key, v in fps.items()}
+        fps_full, fps_proxy, bare_full, bare_proxy = (
+            med["full"], med["proxy"], med["bare"], med["bare proxy"])
         results[f"window playback, proxy while playing (frames/s)"] = fps_proxy
         results[f"window playback at full detail, {n:,} vertices (frames/s)"] = fps_full
         results[f"bare pyvistaqt loop, {n:,} vertices (frames/s)"] = bare_full
@@ -196,7 +211,10 @@ def main() -> None:
         results["window proxy / bare loop at full size"] = fps_proxy / bare_full
         results["window proxy / bare loop at proxy size"] = fps_proxy / bare_proxy
         results["window full / bare loop at full size"] = fps_full / bare_full
-        for label, per in split.items():
+        for label, acc in split.items():
+            n_frames = max(acc["frames"], 1.0)
+            per = {st: 1000 * acc[st] / n_frames for st in STAGES}
+            per["Qt and the rest"] = 1000 * acc["wall"] / n_frames - sum(per.values())
             for st, ms in per.items():
                 results[f"{label}: {st} per frame (ms)"] = ms
         results[f"view size (pixels)"] = size[0] * size[1]

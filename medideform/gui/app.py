@@ -25,7 +25,7 @@ from medideform.gui.motion_dock import MotionDock
 from medideform.gui.plot import VolumePlot
 from medideform.gui.points_dock import PointsDock
 from medideform.gui.record_dialog import RecordDialog
-from medideform.gui.timeline import Timeline
+from medideform.gui.timeline import PANEL_INTERVAL_S, Timeline
 from medideform.gui.viewport import CAMERA_PRESETS, Viewport
 from medideform.gui.workers import TaskWorker, WeightsController, start_warmup
 
@@ -102,6 +102,7 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.last_loaded: str | None = None
         self.warnings: list[str] = []
         self._closing = False
+        self._cursor_last = 0.0
 
         self.bridge = SessionBridge(self.session, self)
         self.bridge.event.connect(self._on_event)
@@ -437,7 +438,12 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
                 pts = self.viewport.show_deformed(controls, live=live)
                 t0 = time.perf_counter()
                 if self.plot.has_curve:
-                    self.plot.set_cursor(t)  # the whole cycle is measured: no per-frame metrics
+                    # The whole cycle is measured: no per-frame metrics; while playing the
+                    # cursor moves at the timeline's panel rate (a repaint costs composition).
+                    now = time.perf_counter()
+                    if not live or now - self._cursor_last >= PANEL_INTERVAL_S:
+                        self._cursor_last = now
+                        self.plot.set_cursor(t)
                 elif pts is not None:
                     self._plot_points(pts, t)
                 cpu["metrics"] += time.perf_counter() - t0

@@ -17,6 +17,9 @@ SLIDER_STEPS = 1000
 SPEEDS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
 #: Frames per second are averaged over this many seconds.
 FPS_WINDOW_S = 1.0
+#: While playing, the slider and the time label follow at most this often (seconds): every
+#: repaint of a widget beside the 3D view costs the window's composition under software GL.
+PANEL_INTERVAL_S = 0.1
 
 
 class Timeline(QtWidgets.QWidget):
@@ -40,6 +43,7 @@ class Timeline(QtWidgets.QWidget):
         self._frames: list[float] = []
         self.fps = 0.0
         self.frames_shown = 0
+        self._panel_last = 0.0
         self._timer = QtCore.QTimer(self)
         self._timer.setInterval(FRAME_INTERVAL_MS)
         self._timer.setTimerType(QtCore.Qt.PreciseTimer)
@@ -94,6 +98,7 @@ class Timeline(QtWidgets.QWidget):
             self._timer.start()
         else:
             self._timer.stop()
+            self._sync_slider()  # it lagged by up to PANEL_INTERVAL_S while playing
         self.play_button.blockSignals(True)
         self.play_button.setChecked(on)
         self.play_button.blockSignals(False)
@@ -118,7 +123,10 @@ class Timeline(QtWidgets.QWidget):
             self.set_playing(False)
         else:
             self.t = t % self.period
-        self._sync_slider()
+        now = time.perf_counter()
+        if not self.playing or now - self._panel_last >= PANEL_INTERVAL_S:
+            self._panel_last = now
+            self._sync_slider()
         self.timeChanged.emit(self.t)
 
     def _tick(self) -> None:

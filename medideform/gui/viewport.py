@@ -198,6 +198,7 @@ class Viewport(QtWidgets.QWidget):
         self.ghost_actor.GetProperty().SetOpacity(0.18)
         self.ghost_actor.VisibilityOff()
         self.renderer.AddActor(self.ghost_actor)
+        self._order_independent_translucency()
 
         self._free_pd = pv.PolyData()
         self._hull_pd = pv.PolyData()
@@ -543,7 +544,14 @@ class Viewport(QtWidgets.QWidget):
     def set_ghost(self, on: bool) -> None:
         self.ghost = bool(on)
         self.ghost_actor.SetVisibility(self.ghost and self.mesh.n_points > 0)
+        self._order_independent_translucency()
         self.render()
+
+    def _order_independent_translucency(self) -> None:
+        # VTK's order-independent translucency adds full-view passes that cost ~40 ms a frame
+        # in software GL. Only the ghost (a surface seen through itself) needs it; the one other
+        # translucent prop, the hull box's lines, blends the same without it.
+        self.renderer.SetUseOIT(bool(self.ghost))
 
     def camera_preset(self, name: str) -> None:
         """Look at the organ from ``name`` (anterior, posterior, left, right, superior, inferior)."""
