@@ -204,7 +204,7 @@ def main() -> None:
         med = {key: float(np.median(v)) if v else float("nan") for key, v in fps.items()}
         fps_full, fps_proxy, bare_full, bare_proxy = (
             med["full"], med["proxy"], med["bare"], med["bare proxy"])
-        results[f"window playback, proxy while playing (frames/s)"] = fps_proxy
+        results["window playback, proxy while playing (frames/s)"] = fps_proxy
         results[f"window playback at full detail, {n:,} vertices (frames/s)"] = fps_full
         results[f"bare pyvistaqt loop, {n:,} vertices (frames/s)"] = bare_full
         results[f"bare pyvistaqt loop, proxy's {k:,} vertices (frames/s)"] = bare_proxy
@@ -217,7 +217,7 @@ def main() -> None:
             per["Qt and the rest"] = 1000 * acc["wall"] / n_frames - sum(per.values())
             for st, ms in per.items():
                 results[f"{label}: {st} per frame (ms)"] = ms
-        results[f"view size (pixels)"] = size[0] * size[1]
+        results["view size (pixels)"] = size[0] * size[1]
         results["memory, resident (MB)"] = rss_mb()
         win.close()
         app.quit()

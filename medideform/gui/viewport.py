@@ -474,11 +474,8 @@ class Viewport(QtWidgets.QWidget):
         mapper = self._proxy_mapper if proxy else self._mapper
         if self.organ_actor.GetMapper() is not mapper:
             self.organ_actor.SetMapper(mapper)
-        if not (self.live or interacting) and self._stale_controls is not None \
-                and not self._full_pending:
-            # A drag just ended: catch the full mesh up after this render (not inside it).
-            self._full_pending = True
-            QtCore.QTimer.singleShot(0, self.full_detail)
+        if not (self.live or interacting or self._dragging):
+            self._catch_up()  # a drag just ended: after this render, not inside it
 
     def show_points(self, points: NDArray[np.float64]) -> None:
         """Move the organ's vertices to ``points`` (N, 3) in place: normals and heat map follow
@@ -837,11 +834,18 @@ class Viewport(QtWidgets.QWidget):
         if not self._dragging:
             return
         self._dragging = False
+        self._catch_up()
         if self._drag_cancelled:
             self._drag_cancelled = False
             return
         if self.mode != "deform":
             self.session.end_drag(commit=True)
+
+    def _catch_up(self) -> None:
+        """After a drag drawn with the proxy: full detail once the events in hand are done."""
+        if self._stale_controls is not None and not self.live and not self._full_pending:
+            self._full_pending = True
+            QtCore.QTimer.singleShot(0, self.full_detail)
 
     def begin_drag(self) -> None:
         """Start a drag of the selected point as the widget's press does (for scripted use)."""

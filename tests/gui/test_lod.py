@@ -97,3 +97,35 @@ def test_screenshots_show_full_detail(qtbot, window, liver) -> None:
     # detail, same frame (the timeline's play button and fps label differ).
     view = QtCore.QRect(vp.mapTo(window, QtCore.QPoint(0, 0)), vp.size())
     assert playing.copy(view) == paused.copy(view)
+
+
+def test_dragging_draws_the_proxy_then_full_detail(qtbot, window, liver) -> None:
+    vp, s = _open_with_proxy(qtbot, window, liver)
+    n = len(s.rest_points)
+    rows = vp.proxy_rows
+    # A camera drag: VTK's interactor asks for its interactive update rate while it lasts.
+    rw = vp.plotter.ren_win
+    still = rw.GetDesiredUpdateRate()
+    rw.SetDesiredUpdateRate(vp.plotter.iren.interactor.GetDesiredUpdateRate())
+    vp.render()
+    assert _drawn_points(vp) == len(rows)
+    rw.SetDesiredUpdateRate(still)
+    vp.render()
+    assert _drawn_points(vp) == n
+
+    # Deform mode: the organ follows the dragged handle with the proxy, exactly at its rows.
+    window.set_mode("deform")
+    free = int(np.flatnonzero(~np.asarray(s.controls.is_hull))[0])
+    vp.select(free)
+    vp.begin_drag()
+    target = s.controls.points[free] + np.array([0.0, 0.0, 15.0])
+    vp.drag_to(target)
+    assert vp.detail == "proxy" and not vp.full_current
+    np.testing.assert_allclose(np.asarray(vp.proxy.points), s.deformed_points(s.pose)[rows],
+                               rtol=1e-10, atol=0)
+    vp.end_drag()
+    qtbot.waitUntil(lambda: vp.full_current and vp.detail == "full", timeout=5_000)
+    assert _drawn_points(vp) == n
+    np.testing.assert_allclose(np.asarray(vp.mesh.points), s.deformed_points(s.pose),
+                               rtol=1e-10, atol=0)
+    assert np.abs(np.asarray(vp.mesh.points) - s.rest_points).max() > 1.0
