@@ -37,7 +37,8 @@ def _cluster(points: NDArray[np.float64], faces: NDArray[np.int64],
     out = pv.wrap(q.GetOutput())
     if out.n_points == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
-    # The output points are copies of input points: find which (exactly, with a locator).
+    # The output points are copies of input points (rounded to float32 at worst): the nearest
+    # input point is the one copied.
     loc = vtk.vtkStaticPointLocator()
     loc.SetDataSet(mesh)
     loc.BuildLocator()
@@ -78,14 +79,9 @@ def vertex_subset_proxy(points: ArrayLike, faces: ArrayLike, target_vertices: in
         scaled = int(np.clip(scaled, MIN_DIVISIONS, MAX_DIVISIONS))
         if scaled != divisions:
             rows, tri = _cluster(p, f, scaled)
-    # Sorted rows: gathering W's rows then reads memory in order.
-    order = np.argsort(rows, kind="stable")
-    rows_sorted = rows[order]
-    if len(rows_sorted) != len(np.unique(rows_sorted)):  # two bins kept one vertex: merge them
-        uniq, inverse = np.unique(rows, return_inverse=True)
-        tri = inverse[tri]
-        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
-        return uniq.astype(np.int64), tri
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return rows_sorted, rank[tri]
+    # Sorted and distinct rows (two bins may keep one vertex), each used by a triangle (a bin
+    # whose triangles all collapsed keeps a lone vertex): gathering W's rows reads in order.
+    tri = rows[tri]
+    tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+    used, inverse = np.unique(tri, return_inverse=True)
+    return used.astype(np.int64), inverse.reshape(-1, 3).astype(np.int64)
