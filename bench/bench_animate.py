@@ -7,13 +7,20 @@ the figures are those a user gets. Cases: weights included (an empty weights cac
 excluded (the cache filled by the first case), and smaller frames. Prints a table; never
 asserts a time (the machine may be shared, so compare figures within one run only).
 
-    python bench/bench_animate.py [--vertices 100000] [--cycles 1] [--mesh PATH]
+Then issue 15's figures, each a ratio to a baseline measured in the same run (medians of
+``--reps`` alternating runs): the frame-series export per frame against numpy writing the
+same bytes to the same disk (target <= 2x), and the per-frame metrics (volume, displacement)
+against the 5 ms target and against the numpy version they replaced.
+
+    python bench/bench_animate.py [--vertices 100000] [--cycles 1] [--mesh PATH] [--reps 5]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -22,6 +29,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 STAGE_RE = re.compile(r"([a-z]+) ([0-9.]+) s")
+#: Frames of each timed series (the heartbeat's 25 frames per cycle).
+SERIES_FRAMES = 25
+#: Issue 15's targets: export <= 2x numpy's write of the same bytes, metrics <= 5 ms/frame.
+EXPORT_RATIO_TARGET = 2.0
+METRICS_MS_TARGET = 5.0
 
 
 def make_mesh(target: int, out: Path) -> Path:
@@ -60,17 +72,158 @@ def run_case(mesh: Path, cache: Path, out: Path, *, size: str, cycles: float,
     return {"frames": frames, "vertices": vertices, "wall": wall, **stages}
 
 
+def _mesh_arrays(mesh: Path):
+    import numpy as np
+    import pyvista as pv
+
+    m = pv.read(str(mesh)).triangulate()
+    return (np.asarray(m.points, dtype=np.float64),
+            m.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
+
+
+def _median_ms(samples: list[float], frames: int) -> float:
+    import numpy as np
+
+    return 1000.0 * float(np.median(samples)) / frames
+
+
+def series_figures(mesh: Path, work: Path, reps: int) -> dict:
+    """Export ms/frame of ``write_frame_series`` (frames made beforehand, so only the writer
+    is timed: normals, displacement, files, index, the one-step replace) against numpy
+    writing the same bytes (``ndarray.tofile``, one file per frame) in the same folder, and
+    VTK's own XML writer with zlib level 1 (what the export did before) on the same frame."""
+    import numpy as np
+
+    from medideform.core.normals import NormalsMaker
+    from medideform.io import series as S
+
+    rest, faces = _mesh_arrays(mesh)
+    wobble = np.sin(rest / max(float(np.ptp(rest)), 1e-9) * 6.0)
+    frames = [rest + 0.02 * k * wobble for k in range(SERIES_FRAMES)]
+    times = [k / 25.0 for k in range(SERIES_FRAMES)]
+    ours, raw, zlib = [], [], []
+    target = work / "series"
+    files = S.write_frame_series(target, frames[:2], faces, times[:2], rest=rest)  # compiled
+    sizes = [files[0].stat().st_size] * SERIES_FRAMES
+    blob = np.frombuffer(os.urandom(max(sizes)), dtype=np.uint8)
+    plain = work / "numpy"
+
+    def ours_run() -> None:
+        nonlocal sizes
+        shutil.rmtree(target, ignore_errors=True)
+        t0 = time.perf_counter()
+        files = S.write_frame_series(target, frames, faces, times, rest=rest)
+        ours.append(time.perf_counter() - t0)
+        sizes = [f.stat().st_size for f in files]
+
+    def numpy_run() -> None:
+        shutil.rmtree(plain, ignore_errors=True)
+        plain.mkdir()
+        t0 = time.perf_counter()
+        for k, n in enumerate(sizes):
+            blob[:n].tofile(plain / f"frame_{k:04d}.bin")
+        raw.append(time.perf_counter() - t0)
+
+    for rep in range(reps):
+        # Alternating which goes first: the page cache's write-back of one run's dirty pages
+        # slows whichever writes next.
+        for run in ((ours_run, numpy_run) if rep % 2 == 0 else (numpy_run, ours_run)):
+            run()
+    # The previous export: VTK's XML writer, appended, zlib level 1 (a few frames suffice).
+    from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
+
+    normals = NormalsMaker(faces, len(rest))
+    poly = S._polydata(rest, faces)
+    few = 5
+    for _ in range(max(1, reps // 2)):
+        t0 = time.perf_counter()
+        for k in range(few):
+            S._set_points(poly, frames[k])
+            S._set_point_arrays(poly, normals(frames[k]), frames[k] - rest)
+            w = vtkXMLPolyDataWriter()
+            w.SetDataModeToAppended()
+            w.SetCompressorTypeToZLib()
+            w.SetCompressionLevel(1)
+            w.SetInputData(poly)
+            w.SetFileName(str(work / f"zlib_{k}.vtp"))
+            w.Write()
+        zlib.append((time.perf_counter() - t0) / few * SERIES_FRAMES)
+    shutil.rmtree(target, ignore_errors=True)
+    return {"vertices": len(rest), "mb": float(np.mean(sizes)) / 1e6,
+            "export": _median_ms(ours, SERIES_FRAMES), "numpy": _median_ms(raw, SERIES_FRAMES),
+            "zlib": _median_ms(zlib, SERIES_FRAMES)}
+
+
+def metrics_figures(mesh: Path, reps: int) -> dict:
+    """ms/frame of one frame's metrics (what ``Session.metrics`` computes: enclosed volume and
+    displacement statistics) against the numpy version they replaced, on the same frames."""
+    import numpy as np
+
+    from medideform.metrics import VolumeMeter, displacement_stats
+
+    rest, faces = _mesh_arrays(mesh)
+    meter = VolumeMeter(faces, len(rest))
+    frames = [rest * (1.0 + 0.001 * k) for k in range(SERIES_FRAMES)]
+    cols = tuple(np.ascontiguousarray(faces[:, k]) for k in range(3))
+
+    def old(p):  # the numpy version (gathers per coordinate), for the ratio
+        c = p.mean(axis=0)
+        x, y, z = (np.ascontiguousarray(p[:, k]) - c[k] for k in range(3))
+        f0, f1, f2 = cols
+        vol = (x[f0] * (y[f1] * z[f2] - z[f1] * y[f2]) + y[f0] * (z[f1] * x[f2] - x[f1] * z[f2])
+               + z[f0] * (x[f1] * y[f2] - y[f1] * x[f2])).sum() / 6.0
+        d = p - rest
+        d = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return abs(vol), d.max(), d.mean()
+
+    ours, base = [], []
+    meter.volume_mm3(rest)  # compiled (or loaded from numba's cache) before timing
+    displacement_stats(rest, rest)
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for p in frames:
+            meter.volume_mm3(p)
+            displacement_stats(p, rest)
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for p in frames:
+            old(p)
+        base.append(time.perf_counter() - t0)
+    return {"metrics": _median_ms(ours, SERIES_FRAMES), "numpy": _median_ms(base, SERIES_FRAMES)}
+
+
+def print_issue15(series: dict, metrics: dict) -> None:
+    print(f"\nissue 15, frames at disk speed ({series['vertices']} vertices, {SERIES_FRAMES} "
+          f"frames, {series['mb']:.1f} MB per VTP frame, medians):")
+    ratio = series["export"] / series["numpy"]
+    print(f"  export {series['export']:.1f} ms/frame vs numpy writing the same bytes "
+          f"{series['numpy']:.1f} ms/frame: {ratio:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
+          f"VTK XML zlib-1 (before) {series['zlib']:.1f} ms/frame: "
+          f"{series['export'] / series['zlib']:.2f}x of it")
+    print(f"  metrics {metrics['metrics']:.2f} ms/frame (target <= {METRICS_MS_TARGET:g} ms: "
+          f"{metrics['metrics'] / METRICS_MS_TARGET:.2f}x of it) vs the numpy version "
+          f"{metrics['numpy']:.2f} ms/frame: {metrics['metrics'] / metrics['numpy']:.2f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vertices", type=int, default=100_000)
     ap.add_argument("--cycles", type=float, default=1.0, help="heartbeat cycles (25 frames each)")
     ap.add_argument("--mesh", type=Path, default=None, help="use this mesh instead")
+    ap.add_argument("--reps", type=int, default=5, help="runs per issue-15 figure (median)")
+    ap.add_argument("--only-issue15", action="store_true",
+                    help="skip the animate cases, print only the issue-15 ratios")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="bench_animate_") as tmp:
         tmp = Path(tmp)
         mesh = args.mesh or make_mesh(args.vertices, tmp)
         cache = tmp / "cache"
+        series = series_figures(mesh, tmp, args.reps)
+        metrics = metrics_figures(mesh, args.reps)
+        if args.only_issue15:
+            print_issue15(series, metrics)
+            return
         cases = [
             ("1280x720 mp4+vtp+csv, weights included", "1280x720", True),
             ("1280x720 mp4+vtp+csv, weights cached", "1280x720", True),
@@ -105,6 +258,7 @@ def main() -> None:
           "e2e fps = frames / wall time of the whole command (start-up, loading, weights, "
           "scene set-up included). Metrics include the heartbeat's ejection fraction sampled "
           "densely once per run.")
+    print_issue15(series, metrics)
 
 
 if __name__ == "__main__":

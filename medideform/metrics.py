@@ -13,9 +13,6 @@ from numpy.typing import ArrayLike, NDArray
 
 #: mm^3 per millilitre.
 MM3_PER_ML = 1000.0
-#: Frames x faces gathered at once by the vectorised volumes: bounds the ~20 temporaries to
-#: ~3 MB each, which stay in cache (a block of 2e6 was slower, not faster).
-FRAME_BLOCK_ELEMENTS = 400_000
 
 
 def edge_counts(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -137,8 +134,8 @@ class _CappedMesh:
 class VolumeMeter:
     """Enclosed volume of a fixed-topology mesh, evaluated quickly for many vertex positions.
 
-    The topology analysis (closedness, components) runs once; each call is a few vectorized
-    products over the faces.
+    The topology analysis (closedness, components) runs once; each call is one compiled pass
+    over the faces (:mod:`medideform.core._mesh_kernels`).
 
     Parameters
     ----------
@@ -154,7 +151,6 @@ class VolumeMeter:
 
     def __init__(self, faces: ArrayLike, n_points: int, cap_holes: bool = True) -> None:
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
-        self._cols = tuple(np.ascontiguousarray(self.faces[:, k]) for k in range(3))
         self.closed = is_closed_oriented(self.faces)
         self._capped: _CappedMesh | None = None
         if not self.closed and cap_holes and len(self.faces) >= 4:
@@ -176,31 +172,16 @@ class VolumeMeter:
         """
         if not self.closed:
             return None
-        p = np.asarray(points, dtype=np.float64)
-        # Centring on the centroid keeps the tetrahedra small, so the sum loses no precision.
-        # One-dimensional gathers per coordinate are several times faster than (M, 3) fancy
-        # indexing followed by np.cross on 100k-vertex meshes.
-        c = p.mean(axis=0)
-        x, y, z = (np.ascontiguousarray(p[:, k]) - c[k] for k in range(3))
-        f0, f1, f2 = self._cols
-        x0, y0, z0 = x[f0], y[f0], z[f0]
-        x1, y1, z1 = x[f1], y[f1], z[f1]
-        x2, y2, z2 = x[f2], y[f2], z[f2]
-        signed = (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
-                  + z0 * (x1 * y2 - y1 * x2)) / 6.0
+        from medideform.core._mesh_kernels import signed_volumes_kernel
+
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        # One compiled pass over the faces (1 ms at 100k vertices; the gathers and
+        # temporaries of the numpy version took 10): a per-frame metric must cost little
+        # next to the deformation itself. The kernel centres the points (precision).
+        per_part = signed_volumes_kernel(p, self.faces, self._components,
+                                         max(self._n_components, 1)) / 6.0
         # Each component's orientation may differ (a file with inward normals): |sum| per part.
-        per_part = np.bincount(self._components, weights=signed, minlength=self._n_components)
         return float(np.abs(per_part).sum())
-
-    def _part_matrix(self):
-        """(M, components) sparse 0/1: which component each face belongs to."""
-        if getattr(self, "_parts", None) is None:
-            from scipy.sparse import csr_matrix
-
-            m = len(self.faces)
-            self._parts = csr_matrix((np.ones(m), (np.arange(m), self._components)),
-                                     shape=(m, max(self._n_components, 1)))
-        return self._parts
 
     def volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
         """Enclosed volume of each frame, vectorised over the frames; ``None`` for an open mesh.
@@ -216,22 +197,9 @@ class VolumeMeter:
         if not self.closed:
             return None
         p = np.asarray(frames, dtype=np.float64)
-        out = np.empty(len(p))
-        step = max(1, FRAME_BLOCK_ELEMENTS // max(len(self.faces), 1))
-        f0, f1, f2 = self._cols
-        for a in range(0, len(p), step):
-            block = p[a:a + step]
-            q = block - block.mean(axis=1, keepdims=True)
-            # Vertex-major (N, frames) columns: each face gathers contiguous rows of frames.
-            x, y, z = (np.ascontiguousarray(q[..., k].T) for k in range(3))
-            x0, y0, z0 = x[f0], y[f0], z[f0]
-            x1, y1, z1 = x[f1], y[f1], z[f1]
-            x2, y2, z2 = x[f2], y[f2], z[f2]
-            signed = (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
-                      + z0 * (x1 * y2 - y1 * x2)) / 6.0
-            per_part = self._part_matrix().T @ signed
-            out[a:a + step] = np.abs(np.asarray(per_part)).sum(axis=0)
-        return out
+        # The compiled one-frame pass, frame by frame: 1 ms per 100k-vertex frame, against
+        # ~10 ms for the block-vectorised numpy version (gathers of frames x faces) it replaced.
+        return np.array([self.volume_mm3(frame) for frame in p], dtype=np.float64)
 
     def capped_volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
         """``capped_volume_mm3`` of each frame, vectorised: (F, N, 3) -> (F,) or ``None``."""
@@ -267,9 +235,17 @@ def displacement_stats(points: ArrayLike, rest: ArrayLike) -> tuple[float, float
     ----------
     points, rest : (N, 3) float
     """
-    diff = np.asarray(points, dtype=np.float64) - np.asarray(rest, dtype=np.float64)
-    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    return (float(d.max()), float(d.mean())) if d.size else (0.0, 0.0)
+    from medideform.core._mesh_kernels import displacement_stats_kernel
+
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    r = np.ascontiguousarray(rest, dtype=np.float64)
+    if p.shape != r.shape or p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points {p.shape} and rest {r.shape} must both be (N, 3)")
+    if not len(p):
+        return 0.0, 0.0
+    # One pass, no (N, 3) temporary: a third of the numpy version's time at 100k vertices.
+    top, mean = displacement_stats_kernel(p, r)
+    return float(top), float(mean)
 
 
 def ejection_fraction(volumes: ArrayLike) -> float | None:

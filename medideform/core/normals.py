@@ -1,4 +1,4 @@
-"""Area-weighted unit vertex normals of triangle meshes (numpy and scipy only).
+"""Area-weighted unit vertex normals of triangle meshes (numpy and a numba kernel).
 
 Shared by the renderers (shading every frame) and the frame-series writer (a ``Normals`` array
 in every VTP frame), so both show and store the same normals.
@@ -13,9 +13,9 @@ from numpy.typing import ArrayLike, NDArray
 class NormalsMaker:
     """Area-weighted unit vertex normals of a fixed-topology mesh, fast for many frames.
 
-    The vertex-face incidence is built once as a sparse matrix; each call is three 1-D
-    gathers, a few products and one sparse product (about 10x faster than scattering with
-    ``np.bincount`` on a 100k-vertex mesh).
+    Each call is one compiled pass over the faces (:mod:`medideform.core._mesh_kernels`):
+    about 1 ms on a 100k-vertex mesh, against 12 ms for the sparse-product numpy version
+    it replaced (frame export and playback shade every frame with these).
 
     Parameters
     ----------
@@ -24,30 +24,28 @@ class NormalsMaker:
     """
 
     def __init__(self, faces: ArrayLike, n_points: int) -> None:
-        from scipy.sparse import csr_matrix
+        self._faces = np.ascontiguousarray(faces, dtype=np.int64)
+        self._n_points = int(n_points)
+        self._scratch = np.zeros((self._n_points, 3))
 
-        f = np.asarray(faces, dtype=np.int64)
-        self._cols = tuple(np.ascontiguousarray(f[:, k]) for k in range(3))
-        m = len(f)
-        rows = f.T.reshape(-1)
-        cols = np.tile(np.arange(m), 3)
-        self._incidence = csr_matrix((np.ones(3 * m), (rows, cols)), shape=(n_points, m))
+    def __call__(self, points: ArrayLike, out: NDArray[np.float32] | None = None
+                 ) -> NDArray[np.float32]:
+        """(N, 3) float32 unit normals for vertex positions ``points`` (N, 3).
 
-    def __call__(self, points: ArrayLike) -> NDArray[np.float32]:
-        """(N, 3) float32 unit normals for vertex positions ``points`` (N, 3)."""
-        p = np.asarray(points, dtype=np.float64)
-        x, y, z = (np.ascontiguousarray(p[:, k]) for k in range(3))
-        a, b, c = self._cols
-        ux, uy, uz = x[b] - x[a], y[b] - y[a], z[b] - z[a]
-        vx, vy, vz = x[c] - x[a], y[c] - y[a], z[c] - z[a]
-        fn = np.empty((len(a), 3))
-        fn[:, 0] = uy * vz - uz * vy
-        fn[:, 1] = uz * vx - ux * vz
-        fn[:, 2] = ux * vy - uy * vx
-        n = self._incidence @ fn
-        length = np.sqrt(np.einsum("ij,ij->i", n, n))[:, None]
-        length[length == 0] = 1.0
-        return (n / length).astype(np.float32)
+        ``out``, an (N, 3) float32 C-contiguous array, receives them instead of a new array
+        (a caller that writes them at once, like the series writer, saves fresh pages).
+        """
+        from medideform.core._mesh_kernels import vertex_normals_kernel
+
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        if p.shape != (self._n_points, 3):
+            raise ValueError(f"points must be ({self._n_points}, 3), got {p.shape}")
+        if out is None:
+            out = np.empty((len(p), 3), dtype=np.float32)
+        elif out.shape != p.shape or out.dtype != np.float32 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous ({self._n_points}, 3) float32 array")
+        vertex_normals_kernel(p, self._faces, self._scratch, out)
+        return out
 
 
 def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float32]:

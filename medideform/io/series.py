@@ -6,8 +6,11 @@ them with their times in seconds, which ParaView plays as an animation: for VTP 
 ``<prefix>.pvd`` collection; for STL a ``<prefix>.stl.series`` file (ParaView's JSON file-series
 index), because ParaView's ``.pvd`` reader opens only VTK XML files. VTP frames also carry
 point ``Normals`` and, given the rest pose, a ``displacement`` vector per vertex (frame minus
-rest, in millimetres, along the file's axes). A series is written into a staging folder beside
-the target (a temporary name of :mod:`medideform.io.atomic`) and replaces the old series in one
+rest, in millimetres, along the file's axes). VTP frames hold raw, uncompressed binary data
+(32-bit topology): about 92 bytes per vertex, 2.4x the zlib-compressed size, but written at
+about the disk's speed (the first frame by VTK's own XML writer, the others as its bytes with
+the changing arrays replaced, :class:`_VtpTemplate`). A series is written into a staging
+folder beside the target (a temporary name of :mod:`medideform.io.atomic`) and replaces the old series in one
 step at the end (:func:`commit_series`), so an interrupted or failed export leaves the old series
 intact, and a finished one is complete: a reader never sees a mix of old and new frames under
 one index.
@@ -153,7 +156,10 @@ def _check_faces(faces: ArrayLike) -> NDArray[np.int64]:
     return f.astype(np.int64)
 
 
-_ZLIB_LEVEL = 1
+#: Cell arrays below this many entries are stored as 32-bit integers.
+_INT32_LIMIT = 2**31 - 1
+#: VTK's type names of the per-frame arrays, as a template frame must hold them.
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32"}
 
 
 def _polydata(points: NDArray, faces: NDArray):
@@ -164,9 +170,16 @@ def _polydata(points: NDArray, faces: NDArray):
     pts = vtkPoints()
     pts.SetData(numpy_to_vtk(points, deep=True))
     cells = vtkCellArray()
-    offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
-    cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
-                  numpy_to_vtkIdTypeArray(faces.reshape(-1).copy(), deep=True))
+    if 3 * len(faces) < _INT32_LIMIT:
+        # 32-bit cell storage: a VTP frame then holds half the topology bytes (VTK's readers
+        # take either width); the topology is the largest part of an uncompressed frame.
+        offsets32 = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int32)
+        cells.SetData(numpy_to_vtk(offsets32, deep=True),
+                      numpy_to_vtk(faces.reshape(-1).astype(np.int32), deep=True))
+    else:
+        offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
+        cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
+                      numpy_to_vtkIdTypeArray(faces.reshape(-1).copy(), deep=True))
     poly = vtkPolyData()
     poly.SetPoints(pts)
     poly.SetPolys(cells)
@@ -180,11 +193,11 @@ def _set_points(poly, points: NDArray) -> None:
     poly.Modified()
 
 
-def _set_point_arrays(poly, points: NDArray, normals, displacement: NDArray | None) -> None:
+def _set_point_arrays(poly, normals: NDArray, displacement: NDArray | None) -> None:
     """Point normals of this frame and, when given, its displacement from rest (mm)."""
     from vtkmodules.util.numpy_support import numpy_to_vtk
 
-    n = numpy_to_vtk(np.ascontiguousarray(normals(points)), deep=True)
+    n = numpy_to_vtk(np.ascontiguousarray(normals), deep=True)
     n.SetName(NORMALS_ARRAY)
     poly.GetPointData().SetNormals(n)
     if displacement is not None:
@@ -199,10 +212,11 @@ def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True
 
         writer = vtkXMLPolyDataWriter()
         writer.SetDataModeToAppended()
-        writer.SetCompressorTypeToZLib()
-        # Level 1: half the time of the default level 5 on a 100k-vertex frame (61 vs 125 ms
-        # here) for 4% more bytes; export was the largest per-frame cost of a recording.
-        writer.SetCompressionLevel(_ZLIB_LEVEL)
+        # Raw, uncompressed appended data: the layout :class:`_VtpTemplate` patches. zlib,
+        # even at level 1, cost 60-140 ms per 100k-vertex frame against ~3 ms for the bytes.
+        writer.SetCompressorTypeToNone()
+        writer.EncodeAppendedDataOff()
+        writer.SetHeaderTypeToUInt64()
     else:
         from vtkmodules.vtkIOGeometry import vtkSTLWriter
 
@@ -217,6 +231,82 @@ def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True
         # VTK reports write failures (disk full, permissions) only through its log.
         if ok != 1 or writer.GetErrorCode() != 0 or tmp.stat().st_size == 0:
             raise ExportError(f"{target}: cannot be written (VTK error {writer.GetErrorCode()})")
+
+
+class _VtpTemplate:
+    """A VTP frame as VTK wrote it (raw appended data), with the byte ranges of the arrays
+    that change between frames: later frames are the same bytes with those ranges replaced.
+
+    Every frame of a series has the same topology, field data and array sizes, so VTK's XML
+    header and the topology block are identical in every file; writing a frame is then a few
+    ``write`` calls of buffers already in memory (the cost of writing its bytes with numpy),
+    instead of VTK serialising the whole polydata again. VTK still defines the layout: the
+    template is the first frame written by ``vtkXMLPolyDataWriter``.
+    """
+
+    #: Marks the start of raw appended data in a VTK XML file.
+    _APPENDED = re.compile(rb'<AppendedData encoding="raw">\s*_')
+    _ARRAY = re.compile(rb'<DataArray type="(\w+)" Name="([^"]*)"[^>]*?offset="(\d+)"')
+
+    def __init__(self, data: bytes, slots: list[tuple[int, int, str]]) -> None:
+        self.data = memoryview(data)
+        #: (start, stop, dtype name) of each changing array's payload, in the caller's order.
+        self.slots = slots
+        self._in_file_order = sorted(range(len(slots)), key=lambda k: slots[k][0])
+
+    @classmethod
+    def from_file(cls, path: Path, arrays: Sequence[tuple[str, NDArray]]) -> _VtpTemplate | None:
+        """The template of ``path``, or None when its layout is not the one expected (then
+        every frame is written by VTK).
+
+        Parameters
+        ----------
+        arrays : (name, first frame's values) of the changing arrays; ``Points`` for points.
+        """
+        data = path.read_bytes()
+        start = cls._APPENDED.search(data)
+        if start is None:
+            return None
+        header = data[:start.start()]
+        found = {}
+        for m in cls._ARRAY.finditer(header):
+            found.setdefault(m.group(2).decode(), (m.group(1).decode(), int(m.group(3))))
+        pts = re.search(rb"<Points>\s*" + cls._ARRAY.pattern, header)
+        if pts is not None:
+            found["Points"] = (pts.group(1).decode(), int(pts.group(3)))
+        slots = []
+        for name, values in arrays:
+            if name not in found or found[name][0] != _VTK_TYPES.get(values.dtype):
+                return None
+            at = start.end() + found[name][1]
+            size = int(np.frombuffer(data, dtype="<u8", count=1, offset=at)[0])
+            # The payload must be this frame's values, bit for bit, or the offsets lie.
+            if size != values.nbytes or at + 8 + size > len(data):
+                return None
+            stored = np.frombuffer(data, dtype=values.dtype, count=values.size, offset=at + 8)
+            if not np.array_equal(stored.view(np.uint8), values.reshape(-1).view(np.uint8)):
+                return None
+            slots.append((at + 8, at + 8 + size, values.dtype.name))
+        ranges = sorted(slots)
+        if any(a[1] > b[0] for a, b in zip(ranges, ranges[1:], strict=False)):
+            return None
+        return cls(data, slots)
+
+    def write(self, path: Path, values: Sequence[NDArray]) -> None:
+        """Write a frame whose changing arrays hold ``values`` (in the order given to
+        :meth:`from_file`, same dtypes and sizes)."""
+        pieces: list = []
+        at = 0
+        for k in self._in_file_order:
+            start, stop, dtype = self.slots[k]
+            v = np.ascontiguousarray(values[k], dtype=dtype)
+            if v.nbytes != stop - start:
+                raise ExportError(f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}")
+            pieces += [self.data[at:start], memoryview(v.reshape(-1)).cast("B")]
+            at = stop
+        pieces.append(self.data[at:])
+        with open(path, "wb") as fh:
+            fh.writelines(pieces)
 
 
 def write_frame_series(
@@ -330,7 +420,8 @@ def write_frame_series(
             except StopIteration:
                 raise ExportError(f"only {i} frames were given for {total} time values") from None
             frame = np.asarray(frame, dtype=np.float64)
-            p = out_frame.from_lps_mm(frame)
+            # LPS mm files take the frame as it is (it is only read): no copy per frame.
+            p = frame if out_frame.is_internal else out_frame.from_lps_mm(frame)
             if i == 0:
                 if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0:
                     raise ExportError(f"frame 0 must be an (N, 3) array, got shape {p.shape}")
@@ -353,27 +444,45 @@ def write_frame_series(
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
             for w in writers:
-                pw = p[w.v0:w.v1]
-                if w.poly is None:
-                    w.poly = _polydata(np.ascontiguousarray(pw), w.tri)
-                    from medideform.io.meshes import add_frame_field_data
-
-                    add_frame_field_data(w.poly, out_frame)
-                    if fmt == "vtp":
+                pw = np.ascontiguousarray(p[w.v0:w.v1])
+                if fmt == "vtp":
+                    if w.normals is None:
                         from medideform.core.normals import NormalsMaker
 
                         w.normals = NormalsMaker(w.tri, len(pw))
+                        # Per-frame arrays reused frame after frame: each frame is written
+                        # before the next is computed, and fresh pages cost as much as the maths.
+                        w.normals_out = np.empty((len(pw), 3), dtype=np.float32)
+                        w.disp_out = np.empty((len(pw), 3))
+                    arrays = [("Points", pw), (NORMALS_ARRAY, w.normals(pw, out=w.normals_out))]
+                    disp = None
+                    if rest_pts is not None:
+                        # Displacement in millimetres along the file's axes (rotated, never
+                        # scaled), from the LPS millimetre frame.
+                        disp = np.subtract(frame[w.v0:w.v1], rest_pts[w.v0:w.v1], out=w.disp_out)
+                        if not out_frame.is_internal:
+                            disp[:] = out_frame.directions_from_lps(disp)
+                        arrays.append((DISPLACEMENT_ARRAY, disp))
+                    if w.template is not None:
+                        w.template.write(stage / w.names[i], [a for _, a in arrays])
+                        written.append(directory / w.names[i])
+                        continue
+                if w.poly is None:
+                    w.poly = _polydata(pw, w.tri)
+                    from medideform.io.meshes import add_frame_field_data
+
+                    add_frame_field_data(w.poly, out_frame)
                 else:
-                    _set_points(w.poly, np.ascontiguousarray(pw))
-                if w.normals is not None:
-                    # Displacement in millimetres along the file's axes (rotated, never scaled).
-                    disp = (None if rest_pts is None else
-                            out_frame.directions_from_lps(frame[w.v0:w.v1] - rest_pts[w.v0:w.v1]))
-                    _set_point_arrays(w.poly, pw, w.normals, disp)
+                    _set_points(w.poly, pw)
+                if fmt == "vtp":
+                    _set_point_arrays(w.poly, arrays[1][1], disp)
                 # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
                 _write_one(w.poly, stage / w.names[i], fmt,
                            f"medideform {w.prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}",
                            atomic=False)
+                if fmt == "vtp" and i + 1 < total:
+                    # Later frames: these bytes with the changing arrays replaced.
+                    w.template = _VtpTemplate.from_file(stage / w.names[i], arrays)
                 written.append(directory / w.names[i])
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled("frame export cancelled; the old series (if any) is untouched")
@@ -426,6 +535,9 @@ class _PartWriter:
     names: list[str]
     poly: object = None
     normals: object = None
+    template: _VtpTemplate | None = None
+    normals_out: NDArray[np.float32] | None = None
+    disp_out: NDArray[np.float64] | None = None
 
 
 def _part_writers(prefix: str, parts, tri: NDArray[np.int64], total: int, fmt: str) -> list[_PartWriter]:

@@ -334,3 +334,58 @@ def test_rest_pose_of_another_mesh_is_refused(tmp_path, mesh):
         write_frame_series(tmp_path / "x", _frames(points, 2), faces, [0, 1],
                            rest=points[:-1])
     assert not list((tmp_path / "x").glob("*.vtp"))
+
+
+def _vtk_read(path):
+    r = vtkXMLPolyDataReader()
+    r.SetFileName(str(path))
+    r.Update()
+    return r.GetOutput()
+
+
+def test_every_frame_after_the_first_is_what_vtk_writes_for_it(tmp_path, mesh):
+    """Frames after the first are written from the first's bytes (VTK's layout) with the
+    changing arrays replaced: each must read back, with VTK's reader, exactly as a frame VTK
+    wrote itself would (points, normals, displacement, topology, SPACE/UNITS), here in a
+    file frame that is neither LPS nor millimetres, for two organs."""
+    from medideform.core.normals import vertex_normals
+    from medideform.io.units import FileFrame
+
+    points, faces = mesh
+    other = points + [100.0, 0.0, 0.0]
+    both = np.vstack([points, other])
+    tri = np.vstack([faces, faces + len(points)])
+    rest = both.copy()
+    n = 4
+    frames = [both * (1.0 + 0.03 * k) + [0.0, 0.0, 2.0 * k] for k in range(n)]
+    parts = [("liver", 0, len(points), 0, len(faces)),
+             ("kidney", len(points), len(both), len(faces), len(tri))]
+    ras_m = FileFrame("m", "RAS")
+    files = write_frame_series(tmp_path, iter(frames), tri, [0.1 * k for k in range(n)],
+                               rest=rest, parts=parts, file_frame=ras_m)
+    assert len(files) == 2 * n
+    flip = np.array([-1.0, -1.0, 1.0])  # LPS -> RAS
+    for k in range(n):
+        for name, v0, v1, f0, f1 in parts:
+            path = tmp_path / f"frame_{name}_{k:04d}.vtp"
+            head, raw, _ = path.read_bytes().partition(b'<AppendedData encoding="raw">')
+            assert raw and b"compressor=" not in head  # raw bytes: no zlib per frame
+            poly = _vtk_read(path)
+            pts = vtk_to_numpy(poly.GetPoints().GetData())
+            lps_mm = frames[k][v0:v1]
+            np.testing.assert_allclose(pts, lps_mm * flip / 1000.0, rtol=1e-15, atol=0)
+            conn = vtk_to_numpy(poly.GetPolys().GetConnectivityArray()).reshape(-1, 3)
+            np.testing.assert_array_equal(conn, tri[f0:f1] - v0)
+            disp = vtk_to_numpy(poly.GetPointData().GetArray("displacement"))
+            np.testing.assert_allclose(disp, (lps_mm - rest[v0:v1]) * flip, rtol=0, atol=1e-12)
+            nrm = vtk_to_numpy(poly.GetPointData().GetNormals())
+            np.testing.assert_array_equal(nrm, vertex_normals(pts, tri[f0:f1] - v0))
+            field = poly.GetFieldData()
+            assert field.GetAbstractArray("SPACE").GetValue(0) == "RAS"
+            assert field.GetAbstractArray("UNITS").GetValue(0) == "m"
+    # ParaView's collection reader (through pyvista) plays each organ's frames in time.
+    reader = pv.get_reader(str(tmp_path / "frame_kidney.pvd"))
+    np.testing.assert_allclose(reader.time_values, [0.1 * k for k in range(n)])
+    reader.set_active_time_value(reader.time_values[3])
+    block = reader.read()[0]
+    np.testing.assert_allclose(block.points, frames[3][len(points):] * flip / 1000.0, rtol=1e-15)
