@@ -124,7 +124,18 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
             blob[:n].tofile(plain / f"frame_{k:04d}.bin")
         raw.append(time.perf_counter() - t0)
 
+    normals = NormalsMaker(faces, len(rest))
+    out = np.empty((len(rest), 3), dtype=np.float32)
+    shading = []
+
+    def normals_run() -> None:  # the part of the export that is arithmetic, not bytes
+        t0 = time.perf_counter()
+        for p in frames:
+            normals(p, out=out)
+        shading.append(time.perf_counter() - t0)
+
     for rep in range(reps):
+        normals_run()
         # Alternating which goes first: the page cache's write-back of one run's dirty pages
         # slows whichever writes next.
         for run in ((ours_run, numpy_run) if rep % 2 == 0 else (numpy_run, ours_run)):
@@ -132,7 +143,6 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     # The previous export: VTK's XML writer, appended, zlib level 1 (a few frames suffice).
     from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
-    normals = NormalsMaker(faces, len(rest))
     poly = S._polydata(rest, faces)
     few = 5
     for _ in range(max(1, reps // 2)):
@@ -151,7 +161,7 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     shutil.rmtree(target, ignore_errors=True)
     return {"vertices": len(rest), "mb": float(np.mean(sizes)) / 1e6,
             "export": _median_ms(ours, SERIES_FRAMES), "numpy": _median_ms(raw, SERIES_FRAMES),
-            "zlib": _median_ms(zlib, SERIES_FRAMES)}
+            "zlib": _median_ms(zlib, SERIES_FRAMES), "normals": _median_ms(shading, SERIES_FRAMES)}
 
 
 def metrics_figures(mesh: Path, reps: int) -> dict:
@@ -200,6 +210,9 @@ def print_issue15(series: dict, metrics: dict) -> None:
           f"{series['numpy']:.1f} ms/frame: {ratio:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
           f"VTK XML zlib-1 (before) {series['zlib']:.1f} ms/frame: "
           f"{series['export'] / series['zlib']:.2f}x of it")
+    rest = series["export"] - series["normals"]
+    print(f"  of which vertex normals {series['normals']:.1f} ms/frame (computed, not written); "
+          f"the rest {rest:.1f} ms/frame: {rest / series['numpy']:.2f}x numpy's write")
     print(f"  metrics {metrics['metrics']:.2f} ms/frame (target <= {METRICS_MS_TARGET:g} ms: "
           f"{metrics['metrics'] / METRICS_MS_TARGET:.2f}x of it) vs the numpy version "
           f"{metrics['numpy']:.2f} ms/frame: {metrics['metrics'] / metrics['numpy']:.2f}x")
@@ -219,10 +232,10 @@ def main() -> None:
         tmp = Path(tmp)
         mesh = args.mesh or make_mesh(args.vertices, tmp)
         cache = tmp / "cache"
-        series = series_figures(mesh, tmp, args.reps)
+        disk = series_figures(mesh, tmp, args.reps)
         metrics = metrics_figures(mesh, args.reps)
         if args.only_issue15:
-            print_issue15(series, metrics)
+            print_issue15(disk, metrics)
             return
         cases = [
             ("1280x720 mp4+vtp+csv, weights included", "1280x720", True),
@@ -258,7 +271,7 @@ def main() -> None:
           "e2e fps = frames / wall time of the whole command (start-up, loading, weights, "
           "scene set-up included). Metrics include the heartbeat's ejection fraction sampled "
           "densely once per run.")
-    print_issue15(series, metrics)
+    print_issue15(disk, metrics)
 
 
 if __name__ == "__main__":

@@ -196,10 +196,17 @@ class VolumeMeter:
         """
         if not self.closed:
             return None
+        from medideform.core._mesh_kernels import signed_volumes_frames_kernel
+
         p = np.asarray(frames, dtype=np.float64)
-        # The compiled one-frame pass, frame by frame: 1 ms per 100k-vertex frame, against
-        # ~10 ms for the block-vectorised numpy version (gathers of frames x faces) it replaced.
-        return np.array([self.volume_mm3(frame) for frame in p], dtype=np.float64)
+        if p.ndim != 3 or p.shape[2] != 3:
+            raise ValueError(f"frames must be (F, N, 3), got {p.shape}")
+        # Vertex-major (N, F, 3): what ``ejection.deformed_frames`` holds under its transposed
+        # view, so usually no copy; one compiled pass over the faces serves every frame.
+        vertex_major = np.ascontiguousarray(p.transpose(1, 0, 2))
+        per_part = signed_volumes_frames_kernel(vertex_major, self.faces, self._components,
+                                                max(self._n_components, 1)) / 6.0
+        return np.abs(per_part).sum(axis=1)
 
     def capped_volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
         """``capped_volume_mm3`` of each frame, vectorised: (F, N, 3) -> (F,) or ``None``."""

@@ -78,6 +78,38 @@ def signed_volumes_kernel(points, faces, component, n_components):  # pragma: no
 
 
 @njit(cache=True, nogil=True)
+def signed_volumes_frames_kernel(points, faces, component, n_components):  # pragma: no cover
+    """:func:`signed_volumes_kernel` of many frames at once, vertex-major: ``points`` is
+    (N, F, 3), so each face reads its three vertices' positions in every frame from three
+    contiguous rows (the layout one matrix product gives for all frames). Returns (F, parts)."""
+    n, n_frames = points.shape[0], points.shape[1]
+    centre = np.zeros((n_frames, 3))
+    for v in range(n):
+        for f in range(n_frames):
+            centre[f, 0] += points[v, f, 0]
+            centre[f, 1] += points[v, f, 1]
+            centre[f, 2] += points[v, f, 2]
+    centre /= n
+    out = np.zeros((n_frames, n_components))
+    for k in range(faces.shape[0]):
+        a, b, c = faces[k, 0], faces[k, 1], faces[k, 2]
+        part = component[k]
+        for f in range(n_frames):
+            x0 = points[a, f, 0] - centre[f, 0]
+            y0 = points[a, f, 1] - centre[f, 1]
+            z0 = points[a, f, 2] - centre[f, 2]
+            x1 = points[b, f, 0] - centre[f, 0]
+            y1 = points[b, f, 1] - centre[f, 1]
+            z1 = points[b, f, 2] - centre[f, 2]
+            x2 = points[c, f, 0] - centre[f, 0]
+            y2 = points[c, f, 1] - centre[f, 1]
+            z2 = points[c, f, 2] - centre[f, 2]
+            out[f, part] += (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
+                             + z0 * (x1 * y2 - y1 * x2))
+    return out
+
+
+@njit(cache=True, nogil=True)
 def displacement_stats_kernel(points, rest):  # pragma: no cover - compiled
     """(max, mean) Euclidean distance between matching rows of two (N, 3) arrays."""
     n = points.shape[0]
@@ -101,4 +133,6 @@ def compile_all() -> None:
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
     vertex_normals_kernel(points, faces, np.zeros((4, 3)), np.empty((4, 3), dtype=np.float32))
     signed_volumes_kernel(points, faces, np.zeros(4, dtype=np.int64), 1)
+    signed_volumes_frames_kernel(np.ascontiguousarray(points[:, None, :]), faces,
+                                 np.zeros(4, dtype=np.int64), 1)
     displacement_stats_kernel(points, points)

@@ -43,7 +43,7 @@ def test_volume_matches_the_divergence_theorem_in_numpy(blob):
         assert meter.volume_mm3(p) == pytest.approx(_numpy_volume(p - p.mean(0), faces),
                                                     rel=1e-12)
     np.testing.assert_allclose(meter.volumes_mm3(np.stack(frames)),
-                               [meter.volume_mm3(p) for p in frames], rtol=0, atol=0)
+                               [meter.volume_mm3(p) for p in frames], rtol=1e-13, atol=0)
 
 
 def test_displacement_stats_match_numpy(blob):
