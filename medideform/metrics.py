@@ -150,6 +150,11 @@ class VolumeMeter:
     """
 
     def __init__(self, faces: ArrayLike, n_points: int, cap_holes: bool = True) -> None:
+        from medideform.core._mesh_kernels import compile_all
+
+        # numba and the kernels load once per process (about 1 s): with the mesh, not as a
+        # delay of the first frame's metrics.
+        compile_all()
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         self.closed = is_closed_oriented(self.faces)
         self._capped: _CappedMesh | None = None

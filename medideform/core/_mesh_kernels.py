@@ -9,6 +9,8 @@ written and measured in a few milliseconds.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import njit
 
@@ -126,9 +128,11 @@ def displacement_stats_kernel(points, rest):  # pragma: no cover - compiled
     return top, total / n
 
 
+@functools.cache
 def compile_all() -> None:
-    """Compile every kernel here into numba's cache (or load it from there): for a set-up
-    step, so the first window's normals and metrics do not wait for the compiler (~5 s)."""
+    """Compile every kernel here into numba's cache (or load it from there), once per process:
+    for a set-up step, so the first window's normals and metrics do not wait for the compiler
+    (~5 s), and for the mesh's loading (about 1 s from the cache), so the first frame does not."""
     points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
     vertex_normals_kernel(points, faces, np.zeros((4, 3)), np.empty((4, 3), dtype=np.float32))
