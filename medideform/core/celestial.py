@@ -31,9 +31,10 @@ def warmup() -> float:
     import time
 
     t0 = time.perf_counter()
-    from medideform.core import _kernels
+    from medideform.core import _kernels, _mesh_kernels
 
     _kernels.compile_all()
+    _mesh_kernels.compile_all()  # normals, volumes, displacements of every frame
     return time.perf_counter() - t0
 
 
