@@ -1,10 +1,16 @@
 """Weights benchmark: S-Celestial against the alternatives a user could pick, in one run.
 
-Prints a table per case (100k-vertex sphere, the real colon mesh) with the median of several
+First the headline ratio to scipy's thin-plate-spline basis with each method timed in its own
+process, processes alternating (ours, TPS, ours, TPS, ...): BLAS and numba thread pools keep
+spinning after a call and slow whatever runs next in the same process by up to 2x, so timing
+both in one process measures the neighbour as much as the method. Every S-Celestial row is
+verified as always (the call raises rather than return an unverified row).
+
+Then a table per case (100k-vertex sphere, the real colon mesh) with the median of several
 runs, the per-(vertex x control) cost, the ratios to the plain c-form Newton and to the TPS
 basis, iteration counts and linear-reproduction error. It asserts nothing about time.
 
-    .venv/bin/python bench/bench_weights.py [--runs 5] [--points 100000]
+    .venv/bin/python bench/bench_weights.py [--runs 5] [--points 100000] [--no-table]
 """
 
 from __future__ import annotations
@@ -111,6 +117,55 @@ def first_compile_seconds() -> tuple[float, float]:
     return first, again
 
 
+CASES = ("sphere", "colon")
+SOLO_METHODS = ("ours", "tps")
+
+
+def case_inputs(case: str, n_points: int, n_free: int) -> tuple[np.ndarray, np.ndarray]:
+    """The points and controls of a case, the same in every process (fixed seeds)."""
+    rng = np.random.default_rng(7)
+    p = sphere(n_points, rng) if case == "sphere" else colon()
+    if p is None:
+        raise SystemExit(f"{MESHES / 'colon_GCA_100k.vtk'} is missing")
+    return p, controls_for(p, n_free, rng)
+
+
+def solo(method: str, case: str, n_points: int, n_free: int, calls: int) -> None:
+    """Child process: one method on one case; one untimed call (compile, first-touch), then the
+    median of ``calls`` timed ones, printed as seconds."""
+    p, v = case_inputs(case, n_points, n_free)
+    fn = {"ours": lambda: s_celestial_weights(p, v), "tps": lambda: tps_basis(p, v)}[method]
+    fn()
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    print(float(np.median(times)))
+
+
+def own_process_ratios(n_points: int, n_free: int, runs: int, calls: int = 3) -> None:
+    """Ours against TPS, each in its own process, alternating; medians over the processes."""
+    print(f"\n## S-Celestial / TPS basis, each in its own process ({runs} alternating processes "
+          f"per method, each the median of {calls} calls after one untimed)\n")
+    print(f"| {'case':28s} | {'ours s':>7s} | {'TPS s':>7s} | {'ours/TPS':>8s} |")
+    print("|" + "|".join("-" * (k + 2) for k in (28, 7, 7, 8)) + "|")
+    for case in CASES:
+        if case == "colon" and colon() is None:
+            continue
+        got: dict[str, list[float]] = {m: [] for m in SOLO_METHODS}
+        for r in range(runs):
+            # Alternate which method starts each round, so neither always follows the other.
+            for m in (SOLO_METHODS if r % 2 == 0 else SOLO_METHODS[::-1]):
+                out = subprocess.run([sys.executable, __file__, "--solo", m, case, "--points",
+                                      str(n_points), "--free", str(n_free), "--calls", str(calls)],
+                                     check=True, capture_output=True, text=True).stdout
+                got[m].append(float(out.split()[-1]))
+        ours, tps = (float(np.median(got[m])) for m in SOLO_METHODS)
+        label = f"{case} ({case_inputs(case, n_points, n_free)[0].shape[0]:,} x {n_free + 8})"
+        print(f"| {label:28s} | {ours:7.4f} | {tps:7.4f} | {ours / tps:8.2f} |")
+
+
 def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
              bbw_points: int = 500) -> None:
     n_pts, n = points.shape[0], controls.shape[0]
@@ -210,12 +265,22 @@ def main() -> None:
     ap.add_argument("--free", type=int, default=22)
     ap.add_argument("--bbw-points", type=int, default=500,
                     help="subsample size for libigl BBW (its QP is far slower than the rest)")
+    ap.add_argument("--calls", type=int, default=3, help="timed calls per own-process run")
+    ap.add_argument("--no-table", action="store_true",
+                    help="only the own-process ratios, not the table of every method")
+    ap.add_argument("--solo", nargs=2, metavar=("METHOD", "CASE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.solo:
+        solo(args.solo[0], args.solo[1], args.points, args.free, args.calls)
+        return
     first, again = first_compile_seconds()
     import numba
 
     print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads; "
           f"first-ever compile {first:.1f} s, load from the on-disk cache {again:.2f} s")
+    own_process_ratios(args.points, args.free, args.runs, args.calls)
+    if args.no_table:
+        return
     rng = np.random.default_rng(7)
     p = sphere(args.points, rng)
     run_case("sphere", p, controls_for(p, args.free, rng), args.runs, args.bbw_points)

@@ -439,14 +439,19 @@ def _store_row(k, w, n, controls, px, py, pz, out, err):
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def s_celestial_rows(points, order, start, stop, controls, tol, coincident, block, warm,
-                     warm_max_iter, max_iter, max_backtrack, out, status, iters, err):
+                     y_init, use_init, y_out, warm_max_iter, max_iter, max_backtrack, out,
+                     status, iters, err):
     """S-Celestial rows for points[order[start:stop]], written to out[order[k]].
 
     Points are processed in blocks of ``block`` consecutive entries of ``order``, in parallel
     across blocks; within a block each point starts from its predecessor's solution when
     ``warm`` (the caller orders points along a space-filling curve), with at most
-    ``warm_max_iter`` iterations before a restart from the linearized start. ``err`` receives
-    each row's reproduction error, recomputed from the normalized row.
+    ``warm_max_iter`` iterations before a restart from the linearized start. With ``use_init``
+    each point k starts instead from its own ``y_init[k]`` (its solution for a slightly
+    different set of controls: the solution does not depend on the controls' order), capped
+    and restarted alike. Every point's final ``y`` goes to ``y_out[k]`` (NaN for a point on a
+    control, which has none). ``err`` receives each row's reproduction error, recomputed from
+    the normalized row.
     """
     n = controls.shape[0]
     m = stop - start
@@ -473,10 +478,16 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
             hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
+                y_out[k, 0] = y_out[k, 1] = y_out[k, 2] = np.nan
                 continue
             ok = False
             used = 0
-            if warm and have_warm:
+            if use_init:
+                y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
+                    ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
+                                         max_backtrack)
+            elif warm and have_warm:
                 ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
                                       max_backtrack)
             if not ok:
@@ -489,6 +500,7 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
                                            max_backtrack)
                 used += more
             have_warm = ok
+            y_out[k, 0], y_out[k, 1], y_out[k, 2] = y[0], y[1], y[2]
             for i in range(n):
                 w[i] = t[i] * t[i] * inv_d[i]
             _store_row(k, w, n, controls, px, py, pz, out, err)
@@ -622,7 +634,8 @@ def compile_all() -> None:
     prepare(pts, np.array([[1.0, 0.0, 0.0, -1.0]]), 1e-12)
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
-        s_celestial_rows(pts, order, 0, 2, ctl, 1e-13, 1e-12, 64, True, 12, 200, 40,
-                         out, status, iters, err)
+        ys = np.zeros((2, 3))
+        s_celestial_rows(pts, order, 0, 2, ctl, 1e-13, 1e-12, 64, True, ys, False, ys, 12, 200,
+                         40, out, status, iters, err)
         t_celestial_rows(pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40,
                          out, status, iters, err)

@@ -51,6 +51,62 @@ def _check_inputs(points: ArrayLike, controls: ArrayLike) -> tuple[NDArray, NDAr
     return p, v
 
 
+class SolverState:
+    """Opaque per-point S-Celestial solver state, from ``return_state=True``.
+
+    Holds each point's solution in the solver's own variable (the centre of its wrapping
+    sphere, which does not depend on the order of the controls) together with the points and
+    controls it was solved for. Pass it as ``start=`` to re-solve after a small edit.
+    """
+
+    __slots__ = ("points", "controls", "y")
+
+    def __init__(self, points: NDArray, controls: NDArray, y: NDArray) -> None:
+        self.points = points
+        self.controls = controls
+        self.y = y
+
+    def __repr__(self) -> str:
+        return f"SolverState({len(self.points)} points, {len(self.controls)} controls)"
+
+
+def _rows_equal(a: NDArray, b: NDArray) -> NDArray:
+    return (a == b).all(axis=1)
+
+
+def _one_row_apart(old: NDArray, new: NDArray) -> bool:
+    """True when ``new`` is ``old`` with one row moved (same count: rows matched by index), or
+    one row added or removed (rows matched by equal coordinates), or no change at all."""
+    if len(old) == len(new):
+        return int((~_rows_equal(old, new)).sum()) <= 1
+    if abs(len(old) - len(new)) != 1:
+        return False
+    small, big = (old, new) if len(old) < len(new) else (new, old)
+    # Every row of the smaller set must be found in the larger one, each used once.
+    free = np.ones(len(big), dtype=bool)
+    for row in small:
+        hit = np.flatnonzero(free & _rows_equal(big, row[None, :]))
+        if not len(hit):
+            return False
+        free[hit[0]] = False
+    return True
+
+
+def _usable_start(start: SolverState | None, p: NDArray, v: NDArray) -> NDArray | None:
+    """The per-point starts of ``start`` when it was solved for these points and controls one
+    edit apart, else None (a cold solve)."""
+    if start is None:
+        return None
+    if not isinstance(start, SolverState):
+        raise TypeError("start must be the state returned by s_celestial_weights(..., "
+                        "return_state=True)")
+    if start.points.shape != p.shape or not np.array_equal(start.points, p):
+        return None
+    if not _one_row_apart(start.controls, v):
+        return None
+    return start.y
+
+
 def _describe(indices: NDArray, total: int) -> str:
     shown = ", ".join(str(i) for i in indices[:10])
     more = f" and {len(indices) - 10} more" if len(indices) > 10 else ""
@@ -66,16 +122,20 @@ def _solve(
     dtype: type,
     chunk_size: int | None,
     warm_start: bool,
-) -> NDArray:
+    start_state: SolverState | None = None,
+    want_state: bool = False,
+) -> NDArray | tuple[NDArray, SolverState]:
     from medideform.core import _kernels
 
     p, v = _check_inputs(points, controls)
+    y_init = _usable_start(start_state, p, v)
+    y_out = np.empty((len(p), 3))
     n_pts, n = len(p), len(v)
     if dtype not in (np.float64, np.float32):
         raise ValueError("dtype must be numpy.float64 or numpy.float32")
     out = np.empty((n_pts, n), dtype=dtype)
     if n_pts == 0:
-        return out
+        return (out, SolverState(p.copy(), v.copy(), y_out)) if want_state else out
     extent = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     v_rel = v - v.mean(axis=0)
     p_rel = p - v.mean(axis=0)
@@ -94,7 +154,8 @@ def _solve(
                 f"{n} control points; enlarge the hull margin or add control points around them",
                 indices=bad,
             )
-    if not warm_start:
+    if not warm_start or y_init is not None:
+        # Each point starts from its own previous solution: keep memory order.
         order = np.arange(n_pts, dtype=np.intp)
     chunk = max(1, int(chunk_size or C.CHUNK_SIZE))
     status = np.empty(n_pts, dtype=np.int8)
@@ -106,8 +167,10 @@ def _solve(
         stop = min(n_pts, start + chunk)
         if scheme == "s":
             _kernels.s_celestial_rows(p_rel, order, start, stop, v_rel, tol, coincident,
-                                      C.WARM_BLOCK, warm_start, C.WARM_MAX_ITER, C.MAX_ITER,
-                                      C.MAX_BACKTRACK, out, status, iters, err)
+                                      C.WARM_BLOCK, warm_start,
+                                      y_out if y_init is None else y_init, y_init is not None,
+                                      y_out, C.WARM_MAX_ITER, C.MAX_ITER, C.MAX_BACKTRACK, out,
+                                      status, iters, err)
         else:
             _kernels.t_celestial_rows(p_rel, order, start, stop, v_rel, s, tol, coincident,
                                       C.WARM_BLOCK, C.MAX_ITER, C.MAX_BACKTRACK, out, status,
@@ -120,7 +183,7 @@ def _solve(
     worst = float(err[~bad].max(initial=0.0)) / extent
     last_stats.clear()
     last_stats.update(mean_iter=float(iters.mean()), max_iter=int(iters.max()),
-                      worst_residual=worst)
+                      worst_residual=worst, incremental=float(y_init is not None))
     if bad.any():
         bad = np.flatnonzero(bad)
         raise ConvergenceError(
@@ -128,6 +191,8 @@ def _solve(
             "close to the controls' hull: move the nearest hull points outward",
             indices=bad,
         )
+    if want_state:
+        return out, SolverState(p.copy(), v.copy(), y_out)
     return out
 
 
@@ -139,7 +204,9 @@ def s_celestial_weights(
     dtype: type = np.float64,
     chunk_size: int | None = None,
     warm_start: bool = True,
-) -> NDArray:
+    return_state: bool = False,
+    start: SolverState | None = None,
+) -> NDArray | tuple[NDArray, SolverState]:
     """S-Celestial coordinates (paper section 5) of ``points`` with respect to ``controls``.
 
     Parameters
@@ -157,11 +224,22 @@ def s_celestial_weights(
     warm_start : bool
         Order points along a space-filling curve and start each from its neighbour's
         solution (capped, with a cold restart); every row is verified either way.
+    return_state : bool
+        Also return the solver state of every point (for ``start=`` after an edit).
+    start : SolverState, optional
+        The state of an earlier call on the same points whose controls differ from
+        ``controls`` by one moved row (same count, rows matched by index), or one added or
+        removed row (matched by equal coordinates). Each point then starts from its own
+        previous solution (capped, with a cold restart), and the rows are verified as always;
+        the result equals a cold solve's to the solver's tolerance. A state that does not
+        match is ignored (a cold solve).
 
     Returns
     -------
     (N, n) dtype
         Rows non-negative, summing to one, with ``W @ controls == points``.
+    SolverState
+        Only with ``return_state=True``.
 
     Raises
     ------
@@ -172,7 +250,8 @@ def s_celestial_weights(
     CancelledError
         The progress callback returned ``False``.
     """
-    return _solve("s", points, controls, None, progress, dtype, chunk_size, warm_start)
+    return _solve("s", points, controls, None, progress, dtype, chunk_size, warm_start,
+                  start, return_state)
 
 
 def t_celestial_weights(
