@@ -8,6 +8,9 @@ STAMP := $(VENV)/.installed
 $(STAMP): setup.cfg pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q -e '.[test]'
+	# Compile the numba kernels into their on-disk cache now, so the first window's weights
+	# arrive within the solve time rather than after a ~20 s compile.
+	$(PY) -m medideform.core.compile_kernels
 	touch $(STAMP)
 
 sysdeps:

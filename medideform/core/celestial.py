@@ -37,6 +37,19 @@ def warmup() -> float:
     return time.perf_counter() - t0
 
 
+def kernels_cached() -> bool:
+    """Whether numba's on-disk cache holds the weights kernel for this source and numba version
+    (so :func:`warmup` loads rather than compiles). Reads only the cache's index."""
+    from medideform.core import _kernels
+
+    try:
+        index = _kernels.s_celestial_rows._cache._cache_file._load_index()
+    except Exception:  # numba's cache layout is private: on any surprise, assume it is there
+        return True
+    # One entry per output dtype that compile_all() builds.
+    return len(index) >= 2
+
+
 def _check_inputs(points: ArrayLike, controls: ArrayLike) -> tuple[NDArray, NDArray]:
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.ascontiguousarray(controls, dtype=np.float64)

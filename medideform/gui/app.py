@@ -748,7 +748,12 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
 
     def start_warmup(self) -> None:
         """Compile the weights kernel in the background, with a status message."""
-        self.statusBar().showMessage("Preparing the weights kernel (first launch compiles it)…")
+        from medideform.core.celestial import kernels_cached
+
+        if kernels_cached():
+            self.statusBar().showMessage("Loading the weights kernel…")
+        else:
+            self.statusBar().showMessage("Weights kernel: compiling (first run only)…")
 
         def done(secs: float) -> None:
             log.info("kernel warm-up %.2f s", secs)

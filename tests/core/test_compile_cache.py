@@ -8,19 +8,27 @@ import sys
 
 PROBE = """
 from medideform.core import warmup, _kernels
+from medideform.core.celestial import kernels_cached
+before = kernels_cached()
 warmup()
+assert kernels_cached()
 hits = sum(sum(k.stats.cache_hits.values()) for k in (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare))
 misses = sum(sum(k.stats.cache_misses.values()) for k in (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare))
-print(hits, misses)
+print(hits, misses, int(before))
 """
 
 
-def test_second_launch_loads_from_the_cache(tmp_path):
+def test_the_install_step_fills_the_cache_and_the_next_launch_loads_it(tmp_path):
+    """``make``'s install stamp runs ``medideform.core.compile_kernels`` on a fresh cache; the
+    next process (the window) finds every kernel there, and says so (it shows "compiling
+    (first run only)" only when ``kernels_cached()`` is False)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    first = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True)
-    second = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True)
-    hits1, misses1 = map(int, first.stdout.split())
-    hits2, misses2 = map(int, second.stdout.split())
-    assert misses1 > 0 and hits1 == 0, "a fresh cache directory must compile"
-    assert misses2 == 0 and hits2 >= 3, "the second launch must load every kernel from disk"
+    first = subprocess.run([sys.executable, "-m", "medideform.core.compile_kernels"], env=env,
+                           capture_output=True, text=True, check=True)
+    assert first.stdout.startswith("medideform: kernels compiled in "), "a fresh cache compiles"
     assert any(p.suffix == ".nbi" for p in tmp_path.rglob("*"))
+    second = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
+                            text=True, check=True)
+    hits, misses, cached = map(int, second.stdout.split())
+    assert cached == 1
+    assert misses == 0 and hits >= 3, "the second launch must load every kernel from disk"
