@@ -267,20 +267,20 @@ def main() -> None:
                     help="subsample size for libigl BBW (its QP is far slower than the rest)")
     ap.add_argument("--calls", type=int, default=3, help="timed calls per own-process run")
     ap.add_argument("--no-table", action="store_true",
-                    help="only the own-process ratios, not the table of every method")
+                    help="only the own-process ratios (no compile timing, no table of every method)")
     ap.add_argument("--solo", nargs=2, metavar=("METHOD", "CASE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.solo:
         solo(args.solo[0], args.solo[1], args.points, args.free, args.calls)
         return
-    first, again = first_compile_seconds()
     import numba
 
-    print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads; "
-          f"first-ever compile {first:.1f} s, load from the on-disk cache {again:.2f} s")
+    print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     own_process_ratios(args.points, args.free, args.runs, args.calls)
     if args.no_table:
         return
+    first, again = first_compile_seconds()
+    print(f"\nfirst-ever compile {first:.1f} s, load from the on-disk cache {again:.2f} s")
     rng = np.random.default_rng(7)
     p = sphere(args.points, rng)
     run_case("sphere", p, controls_for(p, args.free, rng), args.runs, args.bbw_points)

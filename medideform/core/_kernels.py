@@ -52,12 +52,12 @@ def _ball_map(yy):
     if yy < 1e-8:
         return 1.0 - yy, 1.0 - yy / 3.0, -2.0 / 3.0
     r = np.sqrt(yy)
-    f = np.tanh(r) / r
-    if r > 300.0:
-        rho = 0.0
-    else:
-        c = np.cosh(r)
-        rho = 1.0 / (c * c)
+    # One transcendental instead of tanh and cosh: with m = expm1(-2r) (accurate for small r),
+    # tanh(r) = -m / (2 + m) and 1 / cosh(r)^2 = 4 (1 + m) / (2 + m)^2.
+    m = np.expm1(-2.0 * r)
+    inv = 1.0 / (2.0 + m)
+    f = -m * inv / r
+    rho = 4.0 * (1.0 + m) * inv * inv
     return rho, f, (rho - f) / yy
 
 
@@ -102,14 +102,18 @@ def _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, k):
         x, yq, zq = qx[i], qy[i], qz[i]
         s = x * z0 + yq * z1 + zq * z2
         r = np.sqrt(s * s + rho)
-        ti = s + r if s >= 0.0 else rho / (r - s)
+        # u = r + |s|; t = u (s >= 0) or rho / u (s < 0, without the cancellation of s + r),
+        # and c = t / r: both quotients from the one reciprocal 1 / (u r), so one division.
+        u = r + abs(s)
+        h = 1.0 / (u * r)
+        ti = u if s >= 0.0 else rho * r * h
         t[i] = ti
         bt = ti * ti
         g0 += bt * x
         g1 += bt * yq
         g2 += bt * zq
         sw += bt * inv_d[i]
-        c = ti / r
+        c = ti * u * h
         ct = c * ti
         a00 += ct * x * x
         a01 += ct * x * yq
@@ -329,8 +333,6 @@ def _s_continuation(px, py, pz, cx, cy, cz, controls, coincident, qx, qy, qz, in
 def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
     """Unit directions to the controls and 1/d; returns the index of a coincident control or -1."""
     n = controls.shape[0]
-    dmin = np.inf
-    hit = 0
     for i in range(n):
         dx = controls[i, 0] - px
         dy = controls[i, 1] - py
@@ -341,10 +343,15 @@ def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
         qy[i] = dy * inv
         qz[i] = dz * inv
         inv_d[i] = inv
-        if d < dmin:
-            dmin = d
+    # The nearest control in a loop of its own: tracking its index above kept LLVM from
+    # vectorizing the square roots and divisions. d = 0 gives inv_d = inf, the largest.
+    hit = 0
+    best = inv_d[0]
+    for i in range(1, n):
+        if inv_d[i] > best:
+            best = inv_d[i]
             hit = i
-    return hit if dmin <= coincident else -1
+    return hit if not best * coincident < 1.0 else -1
 
 
 _MORTON_BITS = 6  # per axis: 2^18 cells; points sharing a cell are close enough to warm-start
