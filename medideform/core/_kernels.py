@@ -150,16 +150,24 @@ def _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, k):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_step=3.0):
+def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, chord=False,
+              max_step=3.0):
     """Newton with backtracking in y from y (updated in place). Returns (converged, iterations).
 
     A full Newton step is evaluated with the fused pass, so an accepted full step already has
     the Jacobian for the next iteration: about one pass over the controls per iteration.
-    ``kbuf`` is (2, 9) scratch: the current Jacobian and a trial one.
+    ``kbuf`` is (2, 9) scratch: the current Jacobian and a trial one; on return ``kbuf[0]``
+    holds the last Jacobian computed. With ``chord`` the first step uses that Jacobian as it
+    is (it belongs to the neighbour whose solution ``y`` is), so the first pass needs only the
+    residual; if that step does not descend, the exact Jacobian is computed and Newton goes on.
     """
     y0, y1, y2 = y[0], y[1], y[2]
     cur = 0
-    g0, g1, g2, gn, sw = _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, kbuf[cur])
+    approx = chord
+    if approx:
+        g0, g1, g2, gn, sw = _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+    else:
+        g0, g1, g2, gn, sw = _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, kbuf[cur])
     have_jac = True
     t_at_y = True
     it = 0
@@ -206,7 +214,10 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                 else:
                     cur = 1 - cur
                 accepted = True
+                approx = False
                 t_at_y = True
+            elif approx:
+                accepted = False
             else:
                 step = 0.5
                 for _ in range(max_backtrack):
@@ -219,6 +230,12 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                         t_at_y = True
                         break
                     step *= 0.5
+        if not accepted and approx:
+            # The neighbour's Jacobian gave no descent step: compute this point's and go on.
+            approx = False
+            have_jac = False
+            it -= 1
+            continue
         if not accepted:
             # Newton does not descend: a steepest-descent direction of |G|^2 / 2 (K^T G).
             e0 = -(k[0] * g0 + k[3] * g1 + k[6] * g2)
@@ -243,6 +260,9 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                 break
     if not t_at_y:
         _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+    if cur == 1:
+        for i in range(9):
+            kbuf[0, i] = kbuf[1, i]
     y[0], y[1], y[2] = y0, y1, y2
     return converged, it
 
@@ -496,7 +516,7 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
                                          max_backtrack)
             elif warm and have_warm:
                 ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
-                                      max_backtrack)
+                                      max_backtrack, True)
             if not ok:
                 _cold_start(qx, qy, qz, y)
                 ok, more = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
