@@ -166,6 +166,39 @@ def own_process_ratios(n_points: int, n_free: int, runs: int, calls: int = 3) ->
         print(f"| {label:28s} | {ours:7.4f} | {tps:7.4f} | {ours / tps:8.2f} |")
 
 
+def incremental_ratios(n_points: int, n_free: int, runs: int) -> None:
+    """``start=state`` after one moved, added or removed control against a full solve of the
+    same new controls, both in this process, alternating call by call (the same method, so
+    neither inherits the other's thread pools)."""
+    p, v = case_inputs("sphere", n_points, n_free)
+    _, state = s_celestial_weights(p, v, return_state=True)
+    rng = np.random.default_rng(3)
+    diag = float(np.linalg.norm(p.max(0) - p.min(0)))
+    edits = {
+        "move one control": np.vstack([v[:-1], v[-1] + rng.normal(size=3) * 0.03 * diag]),
+        "add one control": np.vstack([v, p.mean(0) + rng.normal(size=3) * 0.1 * diag]),
+        "remove one control": v[:-1],
+    }
+    print(f"\n## Incremental update vs full solve, sphere {len(p):,} x {len(v)} "
+          f"(medians of {runs}, alternating)\n")
+    print(f"| {'edit':20s} | {'start=state s':>13s} | {'full s':>7s} | {'ratio':>5s} | "
+          f"{'max |W - W_cold|':>16s} |")
+    print("|" + "|".join("-" * (k + 2) for k in (20, 13, 7, 5, 16)) + "|")
+    for label, new in edits.items():
+        t_inc, t_full = [], []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            w_inc = s_celestial_weights(p, new, start=state)
+            t_inc.append(time.perf_counter() - t0)
+            assert celestial.last_stats["incremental"] == 1.0
+            t0 = time.perf_counter()
+            w_full = s_celestial_weights(p, new)
+            t_full.append(time.perf_counter() - t0)
+        a, b = float(np.median(t_inc)), float(np.median(t_full))
+        print(f"| {label:20s} | {a:13.4f} | {b:7.4f} | {a / b:5.2f} | "
+              f"{float(np.abs(w_inc - w_full).max()):16.1e} |")
+
+
 def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
              bbw_points: int = 500) -> None:
     n_pts, n = points.shape[0], controls.shape[0]
@@ -277,6 +310,7 @@ def main() -> None:
 
     print(f"numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads")
     own_process_ratios(args.points, args.free, args.runs, args.calls)
+    incremental_ratios(args.points, args.free, args.runs)
     if args.no_table:
         return
     first, again = first_compile_seconds()

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_celestial import assert_valid_rows, controls_around, read_vertices
 
 from medideform.core import celestial, s_celestial_weights
 from medideform.core.celestial import SolverState
-
-from test_celestial import assert_valid_rows, controls_around, read_vertices
 
 EQUAL = 1e-10
 
