@@ -118,6 +118,10 @@ class WeightsJob:
     controls: NDArray[np.float64]
     mesh_key: str
     cache: Any
+    # The session's box for the last solve's SolverState: after an edit of one control the
+    # next solve starts every point from its previous solution (s_celestial_weights checks
+    # that the state matches these points and controls, and solves cold when it does not).
+    solver_state: dict | None = None
 
     def run(self, progress: Progress | None = None) -> NDArray[np.float64]:
         """Weights from the cache, or computed (then stored in the cache).
@@ -146,11 +150,16 @@ class WeightsJob:
         if progress is not None:
             def cb(done: int, total: int) -> bool:
                 return progress(done, total) is not False
+        box = self.solver_state
         try:
-            w = s_celestial_weights(self.points, self.controls, progress=cb)
+            w, state = s_celestial_weights(self.points, self.controls, progress=cb,
+                                           return_state=True,
+                                           start=None if box is None else box.get("last"))
         except CancelledError as exc:
             raise Cancelled("weight computation cancelled") from exc
         w = np.asarray(w, dtype=np.float64)
+        if box is not None:
+            box["last"] = state
         if self.cache is not None:
             try:
                 self.cache.put(self.mesh_key, self.controls, w, scheme=WEIGHT_SCHEME)
@@ -249,6 +258,7 @@ class Session:
         self._history: History[_State] = History(self._state)
         self._drag_start: _State | None = None
         self._weights: NDArray[np.float64] | None = None
+        self._solver_state: dict = {}
         self._weights_for = ""
         self._pose: NDArray[np.float64] | None = None
         self._motions: dict | None = None
@@ -405,6 +415,7 @@ class Session:
         self._rest_volume_mm3 = self._volume.volume_mm3(pts)
         self._weights = None
         self._weights_for = ""
+        self._solver_state = {}  # a new mesh: the last solve's state belongs to the old one
         self._pose = None
         self._drag_start = None
 
@@ -731,7 +742,7 @@ class Session:
                 f"{MAX_WEIGHTS_BYTES / 2**30:.0f} GiB: decimate the mesh or use fewer points")
         return WeightsJob(key=self.weights_key(), points=self._rest,
                           controls=np.array(self._state.points), mesh_key=self._mesh_key,
-                          cache=self._cache)
+                          cache=self._cache, solver_state=self._solver_state)
 
     def compute_weights(self, progress: Progress | None = None) -> NDArray[np.float64]:
         """Weights for the current controls (from the cache when possible), installed at once.
