@@ -12,6 +12,13 @@ scale like ``rho^2``. With the algebraic map that is a power of ``|y|`` and Newt
 (``|y|`` grows by ~25% per step: 39 iterations at barycentric 1e-8, none converging past 1e-7);
 with tanh it is an exponential of ``|y|``, for which Newton is fast, as it is for T-Celestial.
 
+Warm starts along the space-filling curve go one step further than "start from the
+neighbour's solution": the neighbour's last (residual-only) pass also yields dG/dp, so the next
+point starts from the first-order prediction y + dy with K dy = -(dG/dp) dp, and takes its first
+step with the neighbour's Jacobian K (a residual-only pass), computing its own only when that
+step does not descend. Mean iterations on the 100k sphere went from 3.07 to 2.73. Every such
+start is capped and falls back to the linearized cold start, and every row is verified.
+
 Every kernel writes, for each point, its normalized row, a status (1 converged, 0 not) and the
 iteration count. The caller verifies every row again before returning anything.
 """
@@ -52,12 +59,12 @@ def _ball_map(yy):
     if yy < 1e-8:
         return 1.0 - yy, 1.0 - yy / 3.0, -2.0 / 3.0
     r = np.sqrt(yy)
-    f = np.tanh(r) / r
-    if r > 300.0:
-        rho = 0.0
-    else:
-        c = np.cosh(r)
-        rho = 1.0 / (c * c)
+    # One transcendental instead of tanh and cosh: with m = expm1(-2r) (accurate for small r),
+    # tanh(r) = -m / (2 + m) and 1 / cosh(r)^2 = 4 (1 + m) / (2 + m)^2.
+    m = np.expm1(-2.0 * r)
+    inv = 1.0 / (2.0 + m)
+    f = -m * inv / r
+    rho = 4.0 * (1.0 + m) * inv * inv
     return rho, f, (rho - f) / yy
 
 
@@ -102,14 +109,18 @@ def _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, k):
         x, yq, zq = qx[i], qy[i], qz[i]
         s = x * z0 + yq * z1 + zq * z2
         r = np.sqrt(s * s + rho)
-        ti = s + r if s >= 0.0 else rho / (r - s)
+        # u = r + |s|; t = u (s >= 0) or rho / u (s < 0, without the cancellation of s + r),
+        # and c = t / r: both quotients from the one reciprocal 1 / (u r), so one division.
+        u = r + abs(s)
+        h = 1.0 / (u * r)
+        ti = u if s >= 0.0 else rho * r * h
         t[i] = ti
         bt = ti * ti
         g0 += bt * x
         g1 += bt * yq
         g2 += bt * zq
         sw += bt * inv_d[i]
-        c = ti / r
+        c = ti * u * h
         ct = c * ti
         a00 += ct * x * x
         a01 += ct * x * yq
@@ -145,17 +156,80 @@ def _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, k):
     return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
 
 
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _s_residual_sens(y0, y1, y2, qx, qy, qz, inv_d, t, sens):
+    """Like _s_residual, and also dG/dp at fixed y into sens[:9] (row-major), so the next
+    point along the curve can start from a first-order prediction rather than from this
+    point's solution. With P_i = (I - q_i q_i^T) / d_i = -dq_i/dp and c_i = t_i / R_i:
+    dG/dp = -2 (sum c_i t_i q_i / d_i) z^T + sum ((2 c_i t_i s_i + t_i^2) / d_i) q_i q_i^T
+    - (sum t_i^2 / d_i) I.
+    """
+    n = qx.shape[0]
+    rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+    z0, z1, z2 = y0 * f, y1 * f, y2 * f
+    g0 = g1 = g2 = sw = 0.0
+    a0 = a1 = a2 = 0.0
+    b00 = b01 = b02 = b11 = b12 = b22 = 0.0
+    for i in range(n):
+        x, yq, zq = qx[i], qy[i], qz[i]
+        s = x * z0 + yq * z1 + zq * z2
+        r = np.sqrt(s * s + rho)
+        u = r + abs(s)
+        h = 1.0 / (u * r)
+        ti = u if s >= 0.0 else rho * r * h
+        t[i] = ti
+        bt = ti * ti
+        g0 += bt * x
+        g1 += bt * yq
+        g2 += bt * zq
+        di = inv_d[i]
+        sw += bt * di
+        e = ti * u * h * ti * di
+        a0 += e * x
+        a1 += e * yq
+        a2 += e * zq
+        wq = 2.0 * e * s + bt * di
+        b00 += wq * x * x
+        b01 += wq * x * yq
+        b02 += wq * x * zq
+        b11 += wq * yq * yq
+        b12 += wq * yq * zq
+        b22 += wq * zq * zq
+    sens[0] = b00 - 2.0 * a0 * z0 - sw
+    sens[1] = b01 - 2.0 * a0 * z1
+    sens[2] = b02 - 2.0 * a0 * z2
+    sens[3] = b01 - 2.0 * a1 * z0
+    sens[4] = b11 - 2.0 * a1 * z1 - sw
+    sens[5] = b12 - 2.0 * a1 * z2
+    sens[6] = b02 - 2.0 * a2 * z0
+    sens[7] = b12 - 2.0 * a2 * z1
+    sens[8] = b22 - 2.0 * a2 * z2 - sw
+    return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
+
+
 @njit(cache=True, error_model="numpy", nogil=True)
-def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_step=3.0):
+def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, chord=False,
+              sens=None, max_step=3.0):
     """Newton with backtracking in y from y (updated in place). Returns (converged, iterations).
 
     A full Newton step is evaluated with the fused pass, so an accepted full step already has
     the Jacobian for the next iteration: about one pass over the controls per iteration.
-    ``kbuf`` is (2, 9) scratch: the current Jacobian and a trial one.
+    ``kbuf`` is (2, 9) scratch: the current Jacobian and a trial one; on return ``kbuf[0]``
+    holds the last Jacobian computed. With ``chord`` the first step uses that Jacobian as it
+    is (it belongs to the neighbour whose solution ``y`` is), so the first pass needs only the
+    residual; if that step does not descend, the exact Jacobian is computed and Newton goes on.
+    With ``sens`` (10), a step predicted to be the last also leaves dG/dp in ``sens[:9]``, and
+    ``sens[9]`` says (1.0) whether it did at the returned solution.
     """
+    if sens is not None:
+        sens[9] = 0.0
     y0, y1, y2 = y[0], y[1], y[2]
     cur = 0
-    g0, g1, g2, gn, sw = _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, kbuf[cur])
+    approx = chord
+    if approx:
+        g0, g1, g2, gn, sw = _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+    else:
+        g0, g1, g2, gn, sw = _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, kbuf[cur])
     have_jac = True
     t_at_y = True
     it = 0
@@ -168,6 +242,8 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
         if it >= max_iter:
             break
         it += 1
+        if sens is not None:
+            sens[9] = 0.0  # another step: only a last one that is accepted leaves dG/dp
         if not have_jac:
             g0, g1, g2, gn, sw = _s_eval(y0, y1, y2, qx, qy, qz, inv_d, t, kbuf[cur])
             have_jac = True
@@ -190,7 +266,9 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
             e_k = gn / sw
             last = e_prev > 0.0 and e_k * e_k * e_k < 0.01 * tol * e_prev * e_prev
             e_prev = e_k
-            if last:
+            if last and sens is not None:
+                h0, h1, h2, hn, hw = _s_residual_sens(n0, n1, n2, qx, qy, qz, inv_d, t, sens)
+            elif last:
                 h0, h1, h2, hn, hw = _s_residual(n0, n1, n2, qx, qy, qz, inv_d, t)
             else:
                 h0, h1, h2, hn, hw = _s_eval(n0, n1, n2, qx, qy, qz, inv_d, t, kbuf[1 - cur])
@@ -202,7 +280,12 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                 else:
                     cur = 1 - cur
                 accepted = True
+                approx = False
                 t_at_y = True
+                if last and sens is not None:
+                    sens[9] = 1.0
+            elif approx:
+                accepted = False
             else:
                 step = 0.5
                 for _ in range(max_backtrack):
@@ -215,6 +298,12 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                         t_at_y = True
                         break
                     step *= 0.5
+        if not accepted and approx:
+            # The neighbour's Jacobian gave no descent step: compute this point's and go on.
+            approx = False
+            have_jac = False
+            it -= 1
+            continue
         if not accepted:
             # Newton does not descend: a steepest-descent direction of |G|^2 / 2 (K^T G).
             e0 = -(k[0] * g0 + k[3] * g1 + k[6] * g2)
@@ -239,6 +328,9 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, max_s
                 break
     if not t_at_y:
         _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+    if cur == 1:
+        for i in range(9):
+            kbuf[0, i] = kbuf[1, i]
     y[0], y[1], y[2] = y0, y1, y2
     return converged, it
 
@@ -329,8 +421,6 @@ def _s_continuation(px, py, pz, cx, cy, cz, controls, coincident, qx, qy, qz, in
 def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
     """Unit directions to the controls and 1/d; returns the index of a coincident control or -1."""
     n = controls.shape[0]
-    dmin = np.inf
-    hit = 0
     for i in range(n):
         dx = controls[i, 0] - px
         dy = controls[i, 1] - py
@@ -341,10 +431,15 @@ def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
         qy[i] = dy * inv
         qz[i] = dz * inv
         inv_d[i] = inv
-        if d < dmin:
-            dmin = d
+    # The nearest control in a loop of its own: tracking its index above kept LLVM from
+    # vectorizing the square roots and divisions. d = 0 gives inv_d = inf, the largest.
+    hit = 0
+    best = inv_d[0]
+    for i in range(1, n):
+        if inv_d[i] > best:
+            best = inv_d[i]
             hit = i
-    return hit if dmin <= coincident else -1
+    return hit if not best * coincident < 1.0 else -1
 
 
 _MORTON_BITS = 6  # per axis: 2^18 cells; points sharing a cell are close enough to warm-start
@@ -439,14 +534,19 @@ def _store_row(k, w, n, controls, px, py, pz, out, err):
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def s_celestial_rows(points, order, start, stop, controls, tol, coincident, block, warm,
-                     warm_max_iter, max_iter, max_backtrack, out, status, iters, err):
+                     y_init, use_init, y_out, warm_max_iter, max_iter, max_backtrack, out,
+                     status, iters, err):
     """S-Celestial rows for points[order[start:stop]], written to out[order[k]].
 
     Points are processed in blocks of ``block`` consecutive entries of ``order``, in parallel
     across blocks; within a block each point starts from its predecessor's solution when
     ``warm`` (the caller orders points along a space-filling curve), with at most
-    ``warm_max_iter`` iterations before a restart from the linearized start. ``err`` receives
-    each row's reproduction error, recomputed from the normalized row.
+    ``warm_max_iter`` iterations before a restart from the linearized start. With ``use_init``
+    each point k starts instead from its own ``y_init[k]`` (its solution for a slightly
+    different set of controls: the solution does not depend on the controls' order), capped
+    and restarted alike. Every point's final ``y`` goes to ``y_out[k]`` (NaN for a point on a
+    control, which has none). ``err`` receives each row's reproduction error, recomputed from
+    the normalized row.
     """
     n = controls.shape[0]
     m = stop - start
@@ -465,20 +565,43 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
         t = np.empty(n)
         w = np.empty(n)
         kbuf = np.empty((2, 9))
+        sens = np.zeros(10)
         y = np.zeros(3)
         have_warm = False
+        ppx = ppy = ppz = 0.0
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
             px, py, pz = points[k, 0], points[k, 1], points[k, 2]
             hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
+                y_out[k, 0] = y_out[k, 1] = y_out[k, 2] = np.nan
                 continue
             ok = False
             used = 0
-            if warm and have_warm:
+            if use_init:
+                y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
+                    ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
+                                         max_backtrack)
+            elif warm and have_warm:
+                if sens[9] == 1.0:
+                    # First-order prediction from the neighbour: dy = -K^-1 (dG/dp) dp, with
+                    # the neighbour's Jacobian; capped like a Newton step.
+                    dp0, dp1, dp2 = px - ppx, py - ppy, pz - ppz
+                    v0 = sens[0] * dp0 + sens[1] * dp1 + sens[2] * dp2
+                    v1 = sens[3] * dp0 + sens[4] * dp1 + sens[5] * dp2
+                    v2 = sens[6] * dp0 + sens[7] * dp1 + sens[8] * dp2
+                    kk = kbuf[0]
+                    e0, e1, e2, okp = _solve3(kk[0], kk[1], kk[2], kk[3], kk[4], kk[5], kk[6],
+                                              kk[7], kk[8], -v0, -v1, -v2)
+                    en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                    if okp and en < 1.0:
+                        y[0] += e0
+                        y[1] += e1
+                        y[2] += e2
                 ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
-                                      max_backtrack)
+                                     max_backtrack, True, sens)
             if not ok:
                 _cold_start(qx, qy, qz, y)
                 ok, more = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
@@ -489,6 +612,8 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
                                            max_backtrack)
                 used += more
             have_warm = ok
+            ppx, ppy, ppz = px, py, pz
+            y_out[k, 0], y_out[k, 1], y_out[k, 2] = y[0], y[1], y[2]
             for i in range(n):
                 w[i] = t[i] * t[i] * inv_d[i]
             _store_row(k, w, n, controls, px, py, pz, out, err)
@@ -622,7 +747,8 @@ def compile_all() -> None:
     prepare(pts, np.array([[1.0, 0.0, 0.0, -1.0]]), 1e-12)
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
-        s_celestial_rows(pts, order, 0, 2, ctl, 1e-13, 1e-12, 64, True, 12, 200, 40,
-                         out, status, iters, err)
+        ys = np.zeros((2, 3))
+        s_celestial_rows(pts, order, 0, 2, ctl, 1e-13, 1e-12, 64, True, ys, False, ys, 12, 200,
+                         40, out, status, iters, err)
         t_celestial_rows(pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40,
                          out, status, iters, err)
