@@ -363,11 +363,12 @@ def _check_load_options(opts: object, name: str) -> None:
     if not isinstance(opts, dict):
         raise SessionFileError(f"{name}: extra.load_options must be an object, "
                                f"not {type(opts).__name__}")
-    dec = opts.get("decimate")
-    if dec is not None and (isinstance(dec, bool) or not isinstance(dec, int)
-                            or not 0 < dec < 2**31):
-        raise SessionFileError(f"{name}: extra.load_options.decimate must be a vertex count "
-                               "or null")
+    for key in ("decimate", "target_vertices"):  # vertex counts
+        count = opts.get(key)
+        if count is not None and (isinstance(count, bool) or not isinstance(count, int)
+                                  or not 0 < count < 2**31):
+            raise SessionFileError(f"{name}: extra.load_options.{key} must be a vertex count "
+                                   "or null")
     keep = opts.get("keep", "all")
     if keep not in _LOAD_KEEP:
         raise SessionFileError(f"{name}: extra.load_options.keep must be one of "
@@ -377,11 +378,6 @@ def _check_load_options(opts: object, name: str) -> None:
                                or not all(isinstance(x, str) and 0 < len(x) <= 200 for x in labels)):
         raise SessionFileError(f"{name}: extra.load_options.labels must be a list of label names "
                                f"or values (1 to {_MAX_LABELS})")
-    target = opts.get("target_vertices")
-    if target is not None and (isinstance(target, bool) or not isinstance(target, int)
-                               or not 0 < target < 2**31):
-        raise SessionFileError(f"{name}: extra.load_options.target_vertices must be a vertex count "
-                               "or null")
     table = opts.get("label_table")
     if table is not None and (not isinstance(table, str) or "\0" in table or not table.strip()):
         raise SessionFileError(f"{name}: extra.load_options.label_table must be a file path")
