@@ -53,11 +53,26 @@ def make_mesh(target: int, out: Path) -> Path:
     return path
 
 
-def run_case(mesh: Path, cache: Path, out: Path, *, size: str, cycles: float,
-             series: bool) -> dict:
-    args = [sys.executable, "-m", "medideform", "animate", str(mesh), "--motion", "heartbeat",
-            "--cycles", str(cycles), "--video", str(out / "v.mp4"), "--metrics",
-            str(out / "m.csv"), "--size", size, "--cache-dir", str(cache)]
+def run_case(mesh: Path, cache: Path, out: Path, *, size: str, cycles: float, series: bool) -> dict:
+    args = [
+        sys.executable,
+        "-m",
+        "medideform",
+        "animate",
+        str(mesh),
+        "--motion",
+        "heartbeat",
+        "--cycles",
+        str(cycles),
+        "--video",
+        str(out / "v.mp4"),
+        "--metrics",
+        str(out / "m.csv"),
+        "--size",
+        size,
+        "--cache-dir",
+        str(cache),
+    ]
     if series:
         args += ["--export-dir", str(out / "frames"), "--format", "vtp"]
     t0 = time.perf_counter()
@@ -77,8 +92,7 @@ def _mesh_arrays(mesh: Path):
     import pyvista as pv
 
     m = pv.read(str(mesh)).triangulate()
-    return (np.asarray(m.points, dtype=np.float64),
-            m.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
+    return (np.asarray(m.points, dtype=np.float64), m.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
 
 
 def _median_ms(samples: list[float], frames: int) -> float:
@@ -138,7 +152,7 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
         normals_run()
         # Alternating which goes first: the page cache's write-back of one run's dirty pages
         # slows whichever writes next.
-        for run in ((ours_run, numpy_run) if rep % 2 == 0 else (numpy_run, ours_run)):
+        for run in (ours_run, numpy_run) if rep % 2 == 0 else (numpy_run, ours_run):
             run()
     # The previous export: VTK's XML writer, appended, zlib level 1 (a few frames suffice).
     from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
@@ -159,9 +173,14 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
             w.Write()
         zlib.append((time.perf_counter() - t0) / few * SERIES_FRAMES)
     shutil.rmtree(target, ignore_errors=True)
-    return {"vertices": len(rest), "mb": float(np.mean(sizes)) / 1e6,
-            "export": _median_ms(ours, SERIES_FRAMES), "numpy": _median_ms(raw, SERIES_FRAMES),
-            "zlib": _median_ms(zlib, SERIES_FRAMES), "normals": _median_ms(shading, SERIES_FRAMES)}
+    return {
+        "vertices": len(rest),
+        "mb": float(np.mean(sizes)) / 1e6,
+        "export": _median_ms(ours, SERIES_FRAMES),
+        "numpy": _median_ms(raw, SERIES_FRAMES),
+        "zlib": _median_ms(zlib, SERIES_FRAMES),
+        "normals": _median_ms(shading, SERIES_FRAMES),
+    }
 
 
 def metrics_figures(mesh: Path, reps: int) -> dict:
@@ -180,8 +199,11 @@ def metrics_figures(mesh: Path, reps: int) -> dict:
         c = p.mean(axis=0)
         x, y, z = (np.ascontiguousarray(p[:, k]) - c[k] for k in range(3))
         f0, f1, f2 = cols
-        vol = (x[f0] * (y[f1] * z[f2] - z[f1] * y[f2]) + y[f0] * (z[f1] * x[f2] - x[f1] * z[f2])
-               + z[f0] * (x[f1] * y[f2] - y[f1] * x[f2])).sum() / 6.0
+        vol = (
+            x[f0] * (y[f1] * z[f2] - z[f1] * y[f2])
+            + y[f0] * (z[f1] * x[f2] - x[f1] * z[f2])
+            + z[f0] * (x[f1] * y[f2] - y[f1] * x[f2])
+        ).sum() / 6.0
         d = p - rest
         d = np.sqrt(np.einsum("ij,ij->i", d, d))
         return abs(vol), d.max(), d.mean()
@@ -203,19 +225,27 @@ def metrics_figures(mesh: Path, reps: int) -> dict:
 
 
 def print_issue15(series: dict, metrics: dict) -> None:
-    print(f"\nissue 15, frames at disk speed ({series['vertices']} vertices, {SERIES_FRAMES} "
-          f"frames, {series['mb']:.1f} MB per VTP frame, medians):")
+    print(
+        f"\nissue 15, frames at disk speed ({series['vertices']} vertices, {SERIES_FRAMES} "
+        f"frames, {series['mb']:.1f} MB per VTP frame, medians):"
+    )
     ratio = series["export"] / series["numpy"]
-    print(f"  export {series['export']:.1f} ms/frame vs numpy writing the same bytes "
-          f"{series['numpy']:.1f} ms/frame: {ratio:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
-          f"VTK XML zlib-1 (before) {series['zlib']:.1f} ms/frame: "
-          f"{series['export'] / series['zlib']:.2f}x of it")
+    print(
+        f"  export {series['export']:.1f} ms/frame vs numpy writing the same bytes "
+        f"{series['numpy']:.1f} ms/frame: {ratio:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
+        f"VTK XML zlib-1 (before) {series['zlib']:.1f} ms/frame: "
+        f"{series['export'] / series['zlib']:.2f}x of it"
+    )
     rest = series["export"] - series["normals"]
-    print(f"  of which vertex normals {series['normals']:.1f} ms/frame (computed, not written); "
-          f"the rest {rest:.1f} ms/frame: {rest / series['numpy']:.2f}x numpy's write")
-    print(f"  metrics {metrics['metrics']:.2f} ms/frame (target <= {METRICS_MS_TARGET:g} ms: "
-          f"{metrics['metrics'] / METRICS_MS_TARGET:.2f}x of it) vs the numpy version "
-          f"{metrics['numpy']:.2f} ms/frame: {metrics['metrics'] / metrics['numpy']:.2f}x")
+    print(
+        f"  of which vertex normals {series['normals']:.1f} ms/frame (computed, not written); "
+        f"the rest {rest:.1f} ms/frame: {rest / series['numpy']:.2f}x numpy's write"
+    )
+    print(
+        f"  metrics {metrics['metrics']:.2f} ms/frame (target <= {METRICS_MS_TARGET:g} ms: "
+        f"{metrics['metrics'] / METRICS_MS_TARGET:.2f}x of it) vs the numpy version "
+        f"{metrics['numpy']:.2f} ms/frame: {metrics['metrics'] / metrics['numpy']:.2f}x"
+    )
 
 
 def main() -> None:
@@ -224,8 +254,11 @@ def main() -> None:
     ap.add_argument("--cycles", type=float, default=1.0, help="heartbeat cycles (25 frames each)")
     ap.add_argument("--mesh", type=Path, default=None, help="use this mesh instead")
     ap.add_argument("--reps", type=int, default=5, help="runs per issue-15 figure (median)")
-    ap.add_argument("--only-issue15", action="store_true",
-                    help="skip the animate cases, print only the issue-15 ratios")
+    ap.add_argument(
+        "--only-issue15",
+        action="store_true",
+        help="skip the animate cases, print only the issue-15 ratios",
+    )
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory(prefix="bench_animate_") as tmp:
@@ -251,26 +284,38 @@ def main() -> None:
             print(f"  ran: {label} ({r['wall']:.1f} s)", file=sys.stderr)
 
     n = rows[0][1]["vertices"]
-    print(f"\nmedideform animate, heartbeat (8 hull + suggested controls), {n} vertices, "
-          f"{rows[0][1]['frames']} frames per run")
-    head = (f"{'case':<40} {'weights':>8} {'setup':>6} {'deform':>7} {'metric':>7} "
-            f"{'render':>7} {'encode':>7} {'export':>7} {'loop':>7} {'e2e':>7}")
+    print(
+        f"\nmedideform animate, heartbeat (8 hull + suggested controls), {n} vertices, "
+        f"{rows[0][1]['frames']} frames per run"
+    )
+    head = (
+        f"{'case':<40} {'weights':>8} {'setup':>6} {'deform':>7} {'metric':>7} "
+        f"{'render':>7} {'encode':>7} {'export':>7} {'loop':>7} {'e2e':>7}"
+    )
     print(head)
-    print(f"{'':<40} {'s':>8} {'s':>6} {'ms/fr':>7} {'ms/fr':>7} {'ms/fr':>7} {'ms/fr':>7} "
-          f"{'ms/fr':>7} {'fps':>7} {'fps':>7}")
+    print(
+        f"{'':<40} {'s':>8} {'s':>6} {'ms/fr':>7} {'ms/fr':>7} {'ms/fr':>7} {'ms/fr':>7} "
+        f"{'ms/fr':>7} {'fps':>7} {'fps':>7}"
+    )
     for label, r in rows:
         f = r["frames"]
-        per = {k: 1000 * r.get(k, 0.0) / f for k in
-               ("deformation", "metrics", "rendering", "encoding", "export")}
+        per = {
+            k: 1000 * r.get(k, 0.0) / f
+            for k in ("deformation", "metrics", "rendering", "encoding", "export")
+        }
         loop = sum(per.values()) / 1000 * f
-        print(f"{label:<40} {r.get('weights', 0):8.2f} {r.get('setup', 0):6.2f} "
-              f"{per['deformation']:7.1f} {per['metrics']:7.1f} {per['rendering']:7.1f} "
-              f"{per['encoding']:7.1f} {per['export']:7.1f} {f / loop:7.1f} "
-              f"{f / r['wall']:7.2f}")
-    print("loop fps = frames / (deformation + metrics + rendering + encoding + export); "
-          "e2e fps = frames / wall time of the whole command (start-up, loading, weights, "
-          "scene set-up included). Metrics include the heartbeat's ejection fraction sampled "
-          "densely once per run.")
+        print(
+            f"{label:<40} {r.get('weights', 0):8.2f} {r.get('setup', 0):6.2f} "
+            f"{per['deformation']:7.1f} {per['metrics']:7.1f} {per['rendering']:7.1f} "
+            f"{per['encoding']:7.1f} {per['export']:7.1f} {f / loop:7.1f} "
+            f"{f / r['wall']:7.2f}"
+        )
+    print(
+        "loop fps = frames / (deformation + metrics + rendering + encoding + export); "
+        "e2e fps = frames / wall time of the whole command (start-up, loading, weights, "
+        "scene set-up included). Metrics include the heartbeat's ejection fraction sampled "
+        "densely once per run."
+    )
     print_issue15(disk, metrics)
 
 

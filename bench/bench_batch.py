@@ -34,8 +34,10 @@ MOTIONS = {"heart": "heartbeat", "stomach": "stomach"}  # others: breathing
 def make_cohort(folder: Path, cases: int) -> Path:
     """Copies of the bundled and repository meshes (>= ``cases``) and a manifest; returns it."""
     sources = sorted((ROOT / "datasets_synthetic").glob("*.vtp")) + sorted(
-        p for p in (ROOT / "tests" / "data" / "meshes").iterdir()
-        if p.suffix.lower() in (".vtk", ".vtp", ".ply", ".stl", ".obj"))
+        p
+        for p in (ROOT / "tests" / "data" / "meshes").iterdir()
+        if p.suffix.lower() in (".vtk", ".vtp", ".ply", ".stl", ".obj")
+    )
     rows = ["path,motion"]
     k = 0
     while k < cases:
@@ -51,9 +53,22 @@ def make_cohort(folder: Path, cases: int) -> Path:
 
 
 def run(manifest: Path, out: Path, workers: int, args) -> tuple[float, list[dict], str]:
-    cmd = [sys.executable, "-m", "medideform", "batch", str(manifest), "--frames",
-           str(args.frames), "--decimate", str(args.decimate), "--no-cache", "--workers",
-           str(workers), "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "medideform",
+        "batch",
+        str(manifest),
+        "--frames",
+        str(args.frames),
+        "--decimate",
+        str(args.decimate),
+        "--no-cache",
+        "--workers",
+        str(workers),
+        "--out",
+        str(out),
+    ]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -77,8 +92,10 @@ def main() -> None:
         (tmp / "in").mkdir()
         manifest = make_cohort(tmp / "in", args.cases)
         n = len(manifest.read_text().splitlines()) - 1
-        print(f"cohort: {n} cases ({args.decimate} vertices each after decimation, "
-              f"{args.frames} frames, vtp series, no weights cache); {os.cpu_count()} cores")
+        print(
+            f"cohort: {n} cases ({args.decimate} vertices each after decimation, "
+            f"{args.frames} frames, vtp series, no weights cache); {os.cpu_count()} cores"
+        )
         results = {}
         for workers in (1, 2):
             wall, rows, line = run(manifest, tmp / f"out{workers}", workers, args)
@@ -88,8 +105,10 @@ def main() -> None:
         print(f"  resumed: {line}")
 
     print()
-    print(f"{'workers':>8} {'wall s':>8} {'cases/min':>10} {'speed-up':>9} "
-          f"{'median case s':>14} {'peak RSS/worker MB':>19}")
+    print(
+        f"{'workers':>8} {'wall s':>8} {'cases/min':>10} {'speed-up':>9} "
+        f"{'median case s':>14} {'peak RSS/worker MB':>19}"
+    )
     base = None
     for workers, (wall, rows) in results.items():
         ok = [r for r in rows if r["status"] == "ok"]
@@ -102,14 +121,18 @@ def main() -> None:
                 per_worker[w] = max(per_worker.get(w, 0.0), float(r["worker_peak_rss_mb"]))
         rss = max(per_worker.values()) if per_worker else float("nan")
         med = statistics.median(float(r["total_s"]) for r in ok) if ok else float("nan")
-        print(f"{workers:>8} {wall:>8.1f} {rate:>10.1f} {rate / base:>8.2f}x {med:>14.2f} "
-              f"{rss:>19.0f}")
+        print(
+            f"{workers:>8} {wall:>8.1f} {rate:>10.1f} {rate / base:>8.2f}x {med:>14.2f} "
+            f"{rss:>19.0f}"
+        )
         failed = [r for r in rows if r["status"] == "failed"]
         for r in failed:
             print(f"         failed: {r['case']}: {r['reason']}")
     skipped = sum(r["status"] == "skipped" for r in resumed_rows)
-    print(f"resumed run with nothing to do: {resumed_wall:.1f} s ({skipped} of "
-          f"{len(resumed_rows)} cases skipped, no worker started)")
+    print(
+        f"resumed run with nothing to do: {resumed_wall:.1f} s ({skipped} of "
+        f"{len(resumed_rows)} cases skipped, no worker started)"
+    )
 
 
 if __name__ == "__main__":

@@ -26,8 +26,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ORGANS = sorted((ROOT / "datasets_synthetic").glob("*.vtp")) + sorted(
-    p for p in (ROOT / "tests" / "data" / "meshes").iterdir()
-    if p.suffix in (".vtk", ".ply", ".vtp", ".stl", ".obj"))
+    p
+    for p in (ROOT / "tests" / "data" / "meshes").iterdir()
+    if p.suffix in (".vtk", ".ply", ".vtp", ".stl", ".obj")
+)
 MOTIONS = ("heartbeat", "breathing", "stomach")
 LINE_RE = re.compile(r"morph targets: (\d+) .*?worst vertex error ([0-9.e+-]+) of the")
 NEEDS_RE = re.compile(r"needs (\d+) targets")
@@ -44,11 +46,32 @@ def mb(n: int) -> str:
 
 
 def run(mesh: Path, motion: str, out: Path, cache: Path, fps: float, sizes: bool) -> dict:
-    cmd = [sys.executable, "-m", "medideform", "animate", str(mesh), "--motion", motion,
-           "--fps", str(fps), "--gltf", str(out / "a.glb"), "--cache-dir", str(cache)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "medideform",
+        "animate",
+        str(mesh),
+        "--motion",
+        motion,
+        "--fps",
+        str(fps),
+        "--gltf",
+        str(out / "a.glb"),
+        "--cache-dir",
+        str(cache),
+    ]
     if sizes:
-        cmd += ["--html", str(out / "a.html"), "--video", str(out / "a.mp4"), "--size",
-                "640x480", "--export-dir", str(out / "frames")]
+        cmd += [
+            "--html",
+            str(out / "a.html"),
+            "--video",
+            str(out / "a.mp4"),
+            "--size",
+            "640x480",
+            "--export-dir",
+            str(out / "frames"),
+        ]
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -58,23 +81,37 @@ def run(mesh: Path, motion: str, out: Path, cache: Path, fps: float, sizes: bool
         row.update(R=m.group(1), err=f"{float(m.group(2)):.1e}")
     else:
         need = NEEDS_RE.search(r.stderr)
-        row.update(R=f"refused (needs {need.group(1)})" if need else "error",
-                   err=r.stderr.strip().splitlines()[-1][:60] if r.stderr.strip() else "")
-    for key, name in (("glb", "a.glb"), ("html", "a.html"), ("mp4", "a.mp4"),
-                      ("vtp", "frames")):
+        row.update(
+            R=f"refused (needs {need.group(1)})" if need else "error",
+            err=r.stderr.strip().splitlines()[-1][:60] if r.stderr.strip() else "",
+        )
+    for key, name in (("glb", "a.glb"), ("html", "a.html"), ("mp4", "a.mp4"), ("vtp", "frames")):
         row[key] = size_of(out / name)
     return row
 
 
 def page_load(html: Path, prof: Path) -> tuple[float, float]:
     """Wall seconds for headless Chromium to screenshot the page, and an empty page."""
+
     def shot(url: str) -> float:
         t0 = time.perf_counter()
-        subprocess.run(["chromium", "--headless", "--no-sandbox", "--disable-gpu",
-                        "--disable-background-networking", "--no-first-run",
-                        f"--user-data-dir={prof}", "--window-size=1280,800",
-                        "--virtual-time-budget=500", f"--screenshot={prof / 'shot.png'}", url],
-                       capture_output=True, check=True)
+        subprocess.run(
+            [
+                "chromium",
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--no-first-run",
+                f"--user-data-dir={prof}",
+                "--window-size=1280,800",
+                "--virtual-time-budget=500",
+                f"--screenshot={prof / 'shot.png'}",
+                url,
+            ],
+            capture_output=True,
+            check=True,
+        )
         return time.perf_counter() - t0
 
     empty = html.parent / "empty.html"
@@ -97,8 +134,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cache = tmp / "cache"
-        print(f"{'organ':<28} {'motion':<10} {'R':>18} {'worst err':>10} {'GLB MB':>7} "
-              f"{'page MB':>7} {'MP4 MB':>7} {'VTP MB':>7} {'load s':>7}")
+        print(
+            f"{'organ':<28} {'motion':<10} {'R':>18} {'worst err':>10} {'GLB MB':>7} "
+            f"{'page MB':>7} {'MP4 MB':>7} {'VTP MB':>7} {'load s':>7}"
+        )
         for mesh in organs:
             for motion in args.motions:
                 out = tmp / f"{mesh.stem}-{motion}"
@@ -108,9 +147,12 @@ def main() -> None:
                 if args.page and (out / "a.html").exists() and shutil.which("chromium"):
                     full, empty = page_load(out / "a.html", tmp / "prof")
                     load = f"{full:.2f}/{empty:.2f}"
-                print(f"{row['organ']:<28} {row['motion']:<10} {row['R']:>18} {row['err']:>10} "
-                      f"{mb(row['glb']):>7} {mb(row['html']):>7} {mb(row['mp4']):>7} "
-                      f"{mb(row['vtp']):>7} {load:>7}", flush=True)
+                print(
+                    f"{row['organ']:<28} {row['motion']:<10} {row['R']:>18} {row['err']:>10} "
+                    f"{mb(row['glb']):>7} {mb(row['html']):>7} {mb(row['mp4']):>7} "
+                    f"{mb(row['vtp']):>7} {load:>7}",
+                    flush=True,
+                )
                 shutil.rmtree(out)
     if args.page:
         print("load s: wall seconds of headless Chromium screenshotting the page / an empty page")

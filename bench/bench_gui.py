@@ -46,8 +46,9 @@ def rss_mb() -> float:
 STAGES = ("motion", "deform", "normals", "metrics", "glyphs", "render")
 
 
-def bare_loop(points_per_frame: list, faces: np.ndarray, size: tuple[int, int],
-              seconds: float) -> float:
+def bare_loop(
+    points_per_frame: list, faces: np.ndarray, size: tuple[int, int], seconds: float
+) -> float:
     """Frames per second of a bare pyvistaqt loop: assign the points, render, repeat."""
     import pyvista as pv
     from PyQt5 import QtCore
@@ -58,8 +59,9 @@ def bare_loop(points_per_frame: list, faces: np.ndarray, size: tuple[int, int],
     plotter = QtInteractor(None, multi_samples=0, auto_update=False)
     plotter.resize(*size)
     plotter.show()
-    mesh = pv.PolyData(points_per_frame[0].copy(),
-                       np.hstack([np.full((len(faces), 1), 3), faces]).ravel())
+    mesh = pv.PolyData(
+        points_per_frame[0].copy(), np.hstack([np.full((len(faces), 1), 3), faces]).ravel()
+    )
     mesh.point_data["Normals"] = vertex_normals(points_per_frame[0], faces)
     mesh.point_data.active_normals_name = "Normals"
     plotter.add_mesh(mesh, color=(0.8, 0.3, 0.27), smooth_shading=True)
@@ -143,9 +145,13 @@ def main() -> None:
         cp = s.controls
         free = lo + (hi - lo) * rng.uniform(0.2, 0.8, size=(args.free, 3))
         win.weights.enabled = False
-        s.set_controls(ControlPoints(points=np.vstack([cp.points, free]),
-                                     labels=list(cp.labels) + [f"B{i}" for i in range(args.free)],
-                                     is_hull=np.r_[cp.is_hull, np.zeros(args.free, bool)]))
+        s.set_controls(
+            ControlPoints(
+                points=np.vstack([cp.points, free]),
+                labels=list(cp.labels) + [f"B{i}" for i in range(args.free)],
+                is_hull=np.r_[cp.is_hull, np.zeros(args.free, bool)],
+            )
+        )
         win.weights.enabled = True
         gaps.clear()
         after.clear()
@@ -168,8 +174,10 @@ def main() -> None:
         results["proxy vertices (of the mesh's)"] = k
         results["proxy triangles"] = vp.proxy.n_cells if k else 0
         # CPU seconds per stage, frames and wall seconds summed over the rounds
-        split = {label: {"frames": 0.0, "wall": 0.0, **{st: 0.0 for st in STAGES}}
-                 for label in ("full", "proxy")}
+        split = {
+            label: {"frames": 0.0, "wall": 0.0, **{st: 0.0 for st in STAGES}}
+            for label in ("full", "proxy")
+        }
 
         def play(label: str, lod: bool) -> float:
             vp.lod_enabled = lod
@@ -199,11 +207,18 @@ def main() -> None:
             fps["proxy"].append(play("proxy", True))
             fps["bare"].append(bare_loop(frames, np.asarray(s.faces), size, args.play_seconds))
             if k:
-                fps["bare proxy"].append(bare_loop([f[vp.proxy_rows] for f in frames],
-                                                   proxy_faces, size, args.play_seconds))
+                fps["bare proxy"].append(
+                    bare_loop(
+                        [f[vp.proxy_rows] for f in frames], proxy_faces, size, args.play_seconds
+                    )
+                )
         med = {key: float(np.median(v)) if v else float("nan") for key, v in fps.items()}
         fps_full, fps_proxy, bare_full, bare_proxy = (
-            med["full"], med["proxy"], med["bare"], med["bare proxy"])
+            med["full"],
+            med["proxy"],
+            med["bare"],
+            med["bare proxy"],
+        )
         results["window playback, proxy while playing (frames/s)"] = fps_proxy
         results[f"window playback at full detail, {n:,} vertices (frames/s)"] = fps_full
         results[f"bare pyvistaqt loop, {n:,} vertices (frames/s)"] = bare_full

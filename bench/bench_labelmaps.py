@@ -30,8 +30,12 @@ def facts(points: np.ndarray, faces: np.ndarray) -> tuple[float, np.ndarray]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", type=Path)
-    ap.add_argument("--target-vertices", type=int, default=labelmaps.DEFAULT_TARGET_VERTICES,
-                    help="vertex budget per label (each label is surfaced alone, as when chosen alone)")
+    ap.add_argument(
+        "--target-vertices",
+        type=int,
+        default=labelmaps.DEFAULT_TARGET_VERTICES,
+        help="vertex budget per label (each label is surfaced alone, as when chosen alone)",
+    )
     args = ap.parse_args()
     files = args.files or sorted(DATA.glob("*.nrrd")) + sorted(DATA.glob("*.nii*"))
     for path in files:
@@ -40,11 +44,15 @@ def main() -> int:
         t_info = time.perf_counter() - t0
         d = np.asarray(lm.direction).reshape(3, 3)
         sp = np.asarray(lm.spacing)
-        print(f"\n## {path.name}: {lm.format}, {len(lm.segments)} labels, grid "
-              f"{'x'.join(map(str, lm.size))}, spacing {' x '.join(f'{v:.3g}' for v in sp)} mm, "
-              f"labels listed in {t_info:.2f} s\n")
-        print("| label | voxels | voxel mL | surface mL | volume err | centroid err (vox) "
-              "| bounds err (vox) | vertices | time s |")
+        print(
+            f"\n## {path.name}: {lm.format}, {len(lm.segments)} labels, grid "
+            f"{'x'.join(map(str, lm.size))}, spacing {' x '.join(f'{v:.3g}' for v in sp)} mm, "
+            f"labels listed in {t_info:.2f} s\n"
+        )
+        print(
+            "| label | voxels | voxel mL | surface mL | volume err | centroid err (vox) "
+            "| bounds err (vox) | vertices | time s |"
+        )
         print("|---|---|---|---|---|---|---|---|---|")
         worst = [0.0, 0.0]
         for seg in lm.segments:
@@ -58,12 +66,19 @@ def main() -> int:
             local = (surf.points - np.asarray(lm.origin)) @ d
             lo_vox = np.asarray(seg.voxel_lo) - 0.5
             hi_vox = np.asarray(seg.voxel_hi) + 0.5
-            b_err = float(np.max(np.abs(np.concatenate([local.min(0) / sp - lo_vox,
-                                                        local.max(0) / sp - hi_vox]))))
+            b_err = float(
+                np.max(
+                    np.abs(np.concatenate([local.min(0) / sp - lo_vox, local.max(0) / sp - hi_vox]))
+                )
+            )
             worst = [max(worst[0], abs(err)), max(worst[1], cen_vox)]
-            print(f"| {seg.label} | {seg.voxels:,} | {seg.volume_ml:.2f} | {vol / 1000:.2f} | "
-                  f"{100 * err:+.2f} % | {cen_vox:.3f} | {b_err:.2f} | {len(surf.points):,} | {dt:.2f} |")
-        print(f"\nworst volume error {100 * worst[0]:.2f} %, worst centroid error {worst[1]:.3f} voxel")
+            print(
+                f"| {seg.label} | {seg.voxels:,} | {seg.volume_ml:.2f} | {vol / 1000:.2f} | "
+                f"{100 * err:+.2f} % | {cen_vox:.3f} | {b_err:.2f} | {len(surf.points):,} | {dt:.2f} |"
+            )
+        print(
+            f"\nworst volume error {100 * worst[0]:.2f} %, worst centroid error {worst[1]:.3f} voxel"
+        )
     return 0
 
 

@@ -47,8 +47,9 @@ def fine_series(levels: int) -> tuple[np.ndarray, np.ndarray]:
     frames, faces = s.frames, s.faces
     for _ in range(levels):
         edges, faces = subdivide(faces, frames.shape[1])
-        frames = np.concatenate([frames, 0.5 * (frames[:, edges[:, 0]] + frames[:, edges[:, 1]])],
-                                axis=1)
+        frames = np.concatenate(
+            [frames, 0.5 * (frames[:, edges[:, 0]] + frames[:, edges[:, 1]])], axis=1
+        )
     return frames, faces
 
 
@@ -64,8 +65,10 @@ def sweep() -> None:
     for name in ("LV_ENDOCARDIAL", "EPICARDIAL"):
         s = read_series([BIVME / f"patient1_{name}_{k:03d}.vtk" for k in range(25)])
         rest = s.frames[0]
-        print(f"\n{name}: worst-frame mean / max error (% of the diagonal), EF of the replay "
-              f"(measured {ejection_fraction(volume_curves(s.faces, s.frames, s.frames)[0]):.1f} %)")
+        print(
+            f"\n{name}: worst-frame mean / max error (% of the diagonal), EF of the replay "
+            f"(measured {ejection_fraction(volume_curves(s.faces, s.frames, s.frames)[0]):.1f} %)"
+        )
         print("offset  " + "".join(f"{k:>20d}" for k in counts))
         for inflate in (-0.05, 0.0, 0.05, 0.10, 0.15, 0.20, 0.25):
             cells = []
@@ -85,8 +88,10 @@ def sweep() -> None:
         v, hull = fitmod.with_hull(rest, heart)
         fit = fitmod.fit_controls(s.frames, v, hull, weights=s_celestial_weights(rest, v))
         mean, mx = fit.worst()
-        print(f"heartbeat's suggested controls ({len(heart)} free): mean {100 * mean:.2f} %, "
-              f"max {100 * mx:.2f} %")
+        print(
+            f"heartbeat's suggested controls ({len(heart)} free): mean {100 * mean:.2f} %, "
+            f"max {100 * mx:.2f} %"
+        )
 
 
 def main() -> None:
@@ -104,17 +109,21 @@ def main() -> None:
 
     t0 = time.perf_counter()
     frames, faces = fine_series(args.levels)
-    print(f"series: {frames.shape[0]} frames x {frames.shape[1]} vertices, {len(faces)} faces "
-          f"(built in {time.perf_counter() - t0:.1f} s)")
+    print(
+        f"series: {frames.shape[0]} frames x {frames.shape[1]} vertices, {len(faces)} faces "
+        f"(built in {time.perf_counter() - t0:.1f} s)"
+    )
     # In memory first: the fit alone, without reading files.
     t1 = time.perf_counter()
     fit = auto_fit(frames, faces)
     total = time.perf_counter() - t1
     n = len(frames)
-    print(f"in memory: {fit.n_free} free controls; choosing them {fit.sweep_seconds:.2f} s, "
-          f"weights {fit.weights_seconds:.2f} s, least squares {1000 * fit.solve_seconds / n:.1f} "
-          f"ms per frame; whole fit {total:.1f} s = {1000 * total / n:.0f} ms per frame; "
-          f"worst frame mean {100 * fit.worst()[0]:.2f} %, max {100 * fit.worst()[1]:.2f} %")
+    print(
+        f"in memory: {fit.n_free} free controls; choosing them {fit.sweep_seconds:.2f} s, "
+        f"weights {fit.weights_seconds:.2f} s, least squares {1000 * fit.solve_seconds / n:.1f} "
+        f"ms per frame; whole fit {total:.1f} s = {1000 * total / n:.0f} ms per frame; "
+        f"worst frame mean {100 * fit.worst()[0]:.2f} %, max {100 * fit.worst()[1]:.2f} %"
+    )
     if args.in_memory:
         return
     with tempfile.TemporaryDirectory() as tmp:
@@ -125,10 +134,12 @@ def main() -> None:
         assert cli(["learn", str(d / "series" / "frame.pvd"), "--out", str(out)]) == 0
         wall = time.perf_counter() - t1
         fit = json.loads(out.read_text())["fit"]
-    print(f"learn wall time {wall:.1f} s for {len(frames)} frames (reading, sweep on "
-          f"{min(frames.shape[1], 4000)} vertices, final weights, solve, volumes); "
-          f"worst frame mean {100 * fit['worst_mean_error']:.2f} %, "
-          f"max {100 * fit['worst_max_error']:.2f} %")
+    print(
+        f"learn wall time {wall:.1f} s for {len(frames)} frames (reading, sweep on "
+        f"{min(frames.shape[1], 4000)} vertices, final weights, solve, volumes); "
+        f"worst frame mean {100 * fit['worst_mean_error']:.2f} %, "
+        f"max {100 * fit['worst_max_error']:.2f} %"
+    )
 
 
 if __name__ == "__main__":

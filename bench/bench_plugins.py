@@ -56,14 +56,24 @@ def guard_cost(n: int = 20000) -> float:
 def main() -> None:
     runs = []
     for _ in range(3):
-        out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, check=True)
+        out = subprocess.run(
+            [sys.executable, "-c", CHILD], capture_output=True, text=True, check=True
+        )
         runs.append([float(v) for v in out.stdout.split()])
     n = int(runs[0][0])
     start = {}
     for mode in ("sequential", "overlap"):
         start[mode] = statistics.median(
-            float(subprocess.run([sys.executable, "-c", GUI_START, mode], capture_output=True,
-                                 text=True, check=True).stdout) for _ in range(3))
+            float(
+                subprocess.run(
+                    [sys.executable, "-c", GUI_START, mode],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout
+            )
+            for _ in range(3)
+        )
     med = [statistics.median(r[i] for r in runs) for i in (1, 2, 3)]
     worker: list[float] = []
     th = threading.Thread(target=lambda: worker.append(guard_cost()))
@@ -74,7 +84,9 @@ def main() -> None:
     print(f"{'in-process import + trial run (as before)':<62} {med[1]:>8.3f} s")
     print(f"{'rediscovery (verdicts remembered)':<62} {med[2]:>8.3f} s")
     print(f"{'window start: import Qt/VTK, then discovery':<62} {start['sequential']:>8.3f} s")
-    print(f"{'window start: the same, the check overlapping the imports':<62} {start['overlap']:>8.3f} s")
+    print(
+        f"{'window start: the same, the check overlapping the imports':<62} {start['overlap']:>8.3f} s"
+    )
     print(f"{'time-limit guard per plugin call, main thread':<62} {guard_cost():>7.1f} us")
     print(f"{'time-limit guard per plugin call, worker thread':<62} {worker[0]:>7.1f} us")
 

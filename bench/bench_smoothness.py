@@ -26,8 +26,10 @@ MOTIONS = ("heartbeat", "stomach", "breathing")
 def meshes() -> list[Path]:
     """The bundled synthetic organs and the real meshes the tests read."""
     return sorted((ROOT / "datasets_synthetic").glob("*.vtp")) + sorted(
-        p for p in (ROOT / "tests" / "data" / "meshes").iterdir()
-        if p.suffix.lower() in (".vtk", ".vtp", ".ply", ".stl", ".obj"))
+        p
+        for p in (ROOT / "tests" / "data" / "meshes").iterdir()
+        if p.suffix.lower() in (".vtk", ".vtp", ".ply", ".stl", ".obj")
+    )
 
 
 def roughness(path: Path, motion: str, frames: int, cache_dir: str | None) -> tuple[float, str]:

@@ -92,7 +92,7 @@ def bbw(points: np.ndarray, controls: np.ndarray) -> np.ndarray | None:
     w = igl.bbw(allp, tets, b, bc)
     if isinstance(w, tuple):
         w = w[-1]
-    w = np.asarray(w)[len(controls):]
+    w = np.asarray(w)[len(controls) :]
     return w / w.sum(axis=1, keepdims=True)
 
 
@@ -110,10 +110,16 @@ def first_compile_seconds() -> tuple[float, float]:
     code = "import time; t=time.perf_counter(); from medideform.core import warmup; warmup(); print(time.perf_counter()-t)"
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=d)
-        first = float(subprocess.run([sys.executable, "-c", code], env=env, check=True,
-                                     capture_output=True, text=True).stdout)
-        again = float(subprocess.run([sys.executable, "-c", code], env=env, check=True,
-                                     capture_output=True, text=True).stdout)
+        first = float(
+            subprocess.run(
+                [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
+            ).stdout
+        )
+        again = float(
+            subprocess.run(
+                [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
+            ).stdout
+        )
     return first, again
 
 
@@ -146,8 +152,10 @@ def solo(method: str, case: str, n_points: int, n_free: int, calls: int) -> None
 
 def own_process_ratios(n_points: int, n_free: int, runs: int, calls: int = 3) -> None:
     """Ours against TPS, each in its own process, alternating; medians over the processes."""
-    print(f"\n## S-Celestial / TPS basis, each in its own process ({runs} alternating processes "
-          f"per method, each the median of {calls} calls after one untimed)\n")
+    print(
+        f"\n## S-Celestial / TPS basis, each in its own process ({runs} alternating processes "
+        f"per method, each the median of {calls} calls after one untimed)\n"
+    )
     print(f"| {'case':28s} | {'ours s':>7s} | {'TPS s':>7s} | {'ours/TPS':>8s} |")
     print("|" + "|".join("-" * (k + 2) for k in (28, 7, 7, 8)) + "|")
     for case in CASES:
@@ -156,10 +164,25 @@ def own_process_ratios(n_points: int, n_free: int, runs: int, calls: int = 3) ->
         got: dict[str, list[float]] = {m: [] for m in SOLO_METHODS}
         for r in range(runs):
             # Alternate which method starts each round, so neither always follows the other.
-            for m in (SOLO_METHODS if r % 2 == 0 else SOLO_METHODS[::-1]):
-                out = subprocess.run([sys.executable, __file__, "--solo", m, case, "--points",
-                                      str(n_points), "--free", str(n_free), "--calls", str(calls)],
-                                     check=True, capture_output=True, text=True).stdout
+            for m in SOLO_METHODS if r % 2 == 0 else SOLO_METHODS[::-1]:
+                out = subprocess.run(
+                    [
+                        sys.executable,
+                        __file__,
+                        "--solo",
+                        m,
+                        case,
+                        "--points",
+                        str(n_points),
+                        "--free",
+                        str(n_free),
+                        "--calls",
+                        str(calls),
+                    ],
+                    check=True,
+                    capture_output=True,
+                    text=True,
+                ).stdout
                 got[m].append(float(out.split()[-1]))
         ours, tps = (float(np.median(got[m])) for m in SOLO_METHODS)
         label = f"{case} ({case_inputs(case, n_points, n_free)[0].shape[0]:,} x {n_free + 8})"
@@ -179,10 +202,14 @@ def incremental_ratios(n_points: int, n_free: int, runs: int) -> None:
         "add one control": np.vstack([v, p.mean(0) + rng.normal(size=3) * 0.1 * diag]),
         "remove one control": v[:-1],
     }
-    print(f"\n## Incremental update vs full solve, sphere {len(p):,} x {len(v)} "
-          f"(medians of {runs}, alternating)\n")
-    print(f"| {'edit':20s} | {'start=state s':>13s} | {'full s':>7s} | {'ratio':>5s} | "
-          f"{'max |W - W_cold|':>16s} |")
+    print(
+        f"\n## Incremental update vs full solve, sphere {len(p):,} x {len(v)} "
+        f"(medians of {runs}, alternating)\n"
+    )
+    print(
+        f"| {'edit':20s} | {'start=state s':>13s} | {'full s':>7s} | {'ratio':>5s} | "
+        f"{'max |W - W_cold|':>16s} |"
+    )
     print("|" + "|".join("-" * (k + 2) for k in (20, 13, 7, 5, 16)) + "|")
     for label, new in edits.items():
         t_inc, t_full = [], []
@@ -195,12 +222,15 @@ def incremental_ratios(n_points: int, n_free: int, runs: int) -> None:
             w_full = s_celestial_weights(p, new)
             t_full.append(time.perf_counter() - t0)
         a, b = float(np.median(t_inc)), float(np.median(t_full))
-        print(f"| {label:20s} | {a:13.4f} | {b:7.4f} | {a / b:5.2f} | "
-              f"{float(np.abs(w_inc - w_full).max()):16.1e} |")
+        print(
+            f"| {label:20s} | {a:13.4f} | {b:7.4f} | {a / b:5.2f} | "
+            f"{float(np.abs(w_inc - w_full).max()):16.1e} |"
+        )
 
 
-def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
-             bbw_points: int = 500) -> None:
+def run_case(
+    name: str, points: np.ndarray, controls: np.ndarray, runs: int, bbw_points: int = 500
+) -> None:
     n_pts, n = points.shape[0], controls.shape[0]
     diag = float(np.linalg.norm(points.max(0) - points.min(0)))
     rows = []
@@ -217,6 +247,7 @@ def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
             w = fn()
             st = celestial.last_stats
             return w, f"{st['mean_iter']:.2f}/{st['max_iter']}"
+
         return run
 
     def base():
@@ -225,12 +256,22 @@ def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
 
     methods = [
         ("S-Celestial (ours, warm start)", s_stats(lambda: s_celestial_weights(points, controls))),
-        ("S-Celestial (ours, cold start)",
-         s_stats(lambda: s_celestial_weights(points, controls, warm_start=False))),
-        ("S-Celestial (ours, float32 store)",
-         lambda: (s_celestial_weights(points, controls, dtype=np.float32).astype(np.float64), None)),
+        (
+            "S-Celestial (ours, cold start)",
+            s_stats(lambda: s_celestial_weights(points, controls, warm_start=False)),
+        ),
+        (
+            "S-Celestial (ours, float32 store)",
+            lambda: (
+                s_celestial_weights(points, controls, dtype=np.float32).astype(np.float64),
+                None,
+            ),
+        ),
         ("plain c-form numba Newton", base),
-        ("T-Celestial (ours, convex Newton)", s_stats(lambda: t_celestial_weights(points, controls))),
+        (
+            "T-Celestial (ours, convex Newton)",
+            s_stats(lambda: t_celestial_weights(points, controls)),
+        ),
         ("Shepard (inverse distance^2)", lambda: (shepard(points, controls), None)),
         ("TPS basis (scipy RBFInterpolator)", lambda: (tps_basis(points, controls), None)),
     ]
@@ -264,13 +305,21 @@ def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
     try:
         t, w = timed(lambda: bbw(sub, controls), 1)
         if w is None:
-            rows.append(("libigl BBW: not installed (pip install '.[bench]')",
-                         None, None, None, None, 0))
+            rows.append(
+                ("libigl BBW: not installed (pip install '.[bench]')", None, None, None, None, 0)
+            )
         else:
             diag_sub = float(np.linalg.norm(sub.max(0) - sub.min(0)))
-            rows.append((f"libigl BBW (+tets), {len(sub):,} pts only", t,
-                         float(np.abs(w @ controls - sub).max()) / diag_sub, float(w.min()), None,
-                         len(sub)))
+            rows.append(
+                (
+                    f"libigl BBW (+tets), {len(sub):,} pts only",
+                    t,
+                    float(np.abs(w @ controls - sub).max()) / diag_sub,
+                    float(w.min()),
+                    None,
+                    len(sub),
+                )
+            )
     except Exception as exc:  # the optional extra may fail on this input
         rows.append((f"libigl BBW: {type(exc).__name__}", None, None, None, None, 0))
 
@@ -280,15 +329,21 @@ def run_case(name: str, points: np.ndarray, controls: np.ndarray, runs: int,
 
     print(f"\n## {name}: {n_pts:,} points x {n} controls (medians of {runs} runs)\n")
     print(f"deform(W, moved controls): {t_def * 1e3:.2f} ms (median of 21)\n")
-    print(f"| {'method':36s} | {'time s':>8s} | {'us/(v*c)':>8s} | {'/c-form':>7s} | {'/TPS':>6s} "
-          f"| {'iter mean/max':>13s} | {'max |WV-P|/diag':>15s} | {'min w':>9s} |")
+    print(
+        f"| {'method':36s} | {'time s':>8s} | {'us/(v*c)':>8s} | {'/c-form':>7s} | {'/TPS':>6s} "
+        f"| {'iter mean/max':>13s} | {'max |WV-P|/diag':>15s} | {'min w':>9s} |"
+    )
     print("|" + "|".join("-" * (k + 2) for k in (36, 8, 8, 7, 6, 13, 15, 9)) + "|")
     for label, sec, rep, wmin, iters, n_eff in rows:
         if sec is None:
-            print(f"| {label:36s} | {'n/a':>8s} | {'':8s} | {'':7s} | {'':6s} | {'':13s} | {'':15s} | {'':9s} |")
+            print(
+                f"| {label:36s} | {'n/a':>8s} | {'':8s} | {'':7s} | {'':6s} | {'':13s} | {'':15s} | {'':9s} |"
+            )
             continue
-        print(f"| {label:36s} | {sec:8.3f} | {sec / (n_eff * n) * 1e6:8.4f} | {sec / t_base:7.2f} "
-              f"| {sec / t_tps:6.2f} | {iters or '':>13s} | {rep:15.2e} | {wmin:9.2e} |")
+        print(
+            f"| {label:36s} | {sec:8.3f} | {sec / (n_eff * n) * 1e6:8.4f} | {sec / t_base:7.2f} "
+            f"| {sec / t_tps:6.2f} | {iters or '':>13s} | {rep:15.2e} | {wmin:9.2e} |"
+        )
 
 
 def main() -> None:
@@ -296,11 +351,18 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--free", type=int, default=22)
-    ap.add_argument("--bbw-points", type=int, default=500,
-                    help="subsample size for libigl BBW (its QP is far slower than the rest)")
+    ap.add_argument(
+        "--bbw-points",
+        type=int,
+        default=500,
+        help="subsample size for libigl BBW (its QP is far slower than the rest)",
+    )
     ap.add_argument("--calls", type=int, default=3, help="timed calls per own-process run")
-    ap.add_argument("--no-table", action="store_true",
-                    help="only the own-process ratios (no compile timing, no table of every method)")
+    ap.add_argument(
+        "--no-table",
+        action="store_true",
+        help="only the own-process ratios (no compile timing, no table of every method)",
+    )
     ap.add_argument("--solo", nargs=2, metavar=("METHOD", "CASE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.solo:
@@ -320,8 +382,13 @@ def main() -> None:
     run_case("sphere", p, controls_for(p, args.free, rng), args.runs, args.bbw_points)
     c = colon()
     if c is not None:
-        run_case("colon_GCA_100k.vtk (file order)", c, controls_for(c, args.free, rng), args.runs,
-                 args.bbw_points)
+        run_case(
+            "colon_GCA_100k.vtk (file order)",
+            c,
+            controls_for(c, args.free, rng),
+            args.runs,
+            args.bbw_points,
+        )
 
 
 if __name__ == "__main__":

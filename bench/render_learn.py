@@ -32,9 +32,27 @@ def main(out: str) -> None:
         frames = [str(BIVME / f"patient1_EPICARDIAL_{k:03d}.vtk") for k in range(25)]
         assert cli(["learn", *frames, "--out", str(d / "epi.json")]) == 0
         assert cli(["transfer", str(d / "epi.json"), str(HEART), "--out", str(d / "h.json")]) == 0
-        assert cli(["animate", str(HEART), "--motion", "learned", "--set", f"file={d / 'h.json'}",
-                    "--frames", "25", "--export-dir", str(d / "f"), "--metrics",
-                    str(d / "m.csv"), "--cache-dir", str(d / "cache")]) == 0
+        assert (
+            cli(
+                [
+                    "animate",
+                    str(HEART),
+                    "--motion",
+                    "learned",
+                    "--set",
+                    f"file={d / 'h.json'}",
+                    "--frames",
+                    "25",
+                    "--export-dir",
+                    str(d / "f"),
+                    "--metrics",
+                    str(d / "m.csv"),
+                    "--cache-dir",
+                    str(d / "cache"),
+                ]
+            )
+            == 0
+        )
         with (d / "m.csv").open() as fh:
             vols = [float(r["volume_ml"]) for r in csv.DictReader(fh)]
         rest = pv.read(str(d / "f" / "frame_0000.vtp"))
@@ -46,8 +64,13 @@ def main(out: str) -> None:
                 p.subplot(i, j)
                 if k:  # the rest shape under frame 0 itself would only z-fight
                     p.add_mesh(rest, color="white", opacity=0.15)
-                p.add_mesh(mesh, scalars="displacement (mm)", clim=[0, 30], cmap="viridis",
-                           show_scalar_bar=(i == 0 and j == len(SHOWN) - 1))
+                p.add_mesh(
+                    mesh,
+                    scalars="displacement (mm)",
+                    clim=[0, 30],
+                    cmap="viridis",
+                    show_scalar_bar=(i == 0 and j == len(SHOWN) - 1),
+                )
                 p.camera_position = view
                 p.add_text(f"frame {k}: {vols[k]:.0f} mL", font_size=9)
         p.screenshot(out)

@@ -102,13 +102,20 @@ def catmull_rom(nodes: NDArray, per_mm: float) -> NDArray:
     padded = np.vstack([2 * nodes[0] - nodes[1], nodes, 2 * nodes[-1] - nodes[-2]])
     out = []
     for i in range(len(nodes) - 1):
-        p0, p1, p2, p3 = padded[i:i + 4]
+        p0, p1, p2, p3 = padded[i : i + 4]
         chord = float(np.sqrt(((p2[:3] - p1[:3]) ** 2).sum()))
         m = max(2, int(chord * per_mm))
         t = (np.arange(m) / m)[:, None]
         t2, t3 = t * t, t * t * t
-        out.append(0.5 * (2 * p1 + (p2 - p0) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2
-                          + (3 * p1 - p0 - 3 * p2 + p3) * t3))
+        out.append(
+            0.5
+            * (
+                2 * p1
+                + (p2 - p0) * t
+                + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2
+                + (3 * p1 - p0 - 3 * p2 + p3) * t3
+            )
+        )
     out.append(nodes[-1:])
     return np.vstack(out)
 
@@ -175,29 +182,39 @@ def heart_field(x, y, z, rng):
 def stomach_field(x, y, z, rng, meta):
     # J-shaped centre line in the coronal plane: fundus high on the patient's left (+x), body
     # descending, antrum turning to the right (-x), pylorus rising slightly at the right end.
-    nodes = np.array([
-        [48.0, 8.0, 92.0],     # fundus
-        [52.0, 4.0, 48.0],     # upper body
-        [42.0, -2.0, 2.0],     # body
-        [18.0, -10.0, -42.0],  # lower body / angular incisure
-        [-22.0, -16.0, -60.0],  # antrum
-        [-58.0, -16.0, -48.0],  # distal antrum
-        [-80.0, -12.0, -28.0],  # pylorus
-        [-90.0, -10.0, -18.0],  # pyloric canal end
-    ])
+    nodes = np.array(
+        [
+            [48.0, 8.0, 92.0],  # fundus
+            [52.0, 4.0, 48.0],  # upper body
+            [42.0, -2.0, 2.0],  # body
+            [18.0, -10.0, -42.0],  # lower body / angular incisure
+            [-22.0, -16.0, -60.0],  # antrum
+            [-58.0, -16.0, -48.0],  # distal antrum
+            [-80.0, -12.0, -28.0],  # pylorus
+            [-90.0, -10.0, -18.0],  # pyloric canal end
+        ]
+    )
     radii = np.array([44.0, 40.0, 36.0, 32.0, 26.0, 18.0, 10.0, 9.0])
     body, line, rad = tube(x, y, z, nodes, radii)
     # Oesophagus stub entering at the cardia, medial to the fundus dome.
-    eso, _, _ = tube(x, y, z, np.array([[14.0, 8.0, 88.0], [8.0, 10.0, 118.0],
-                                        [4.0, 12.0, 142.0]]), np.array([11.0, 10.0, 10.0]),
-                     k=8)
+    eso, _, _ = tube(
+        x,
+        y,
+        z,
+        np.array([[14.0, 8.0, 88.0], [8.0, 10.0, 118.0], [4.0, 12.0, 142.0]]),
+        np.array([11.0, 10.0, 10.0]),
+        k=8,
+    )
     f = smin(body, eso, 10.0)
     f = f + bumps(x, y, z, rng, 12, ((-80, -40, -80), (80, 40, 120)), 1.5, 18.0)
     keep = np.linspace(0, len(line) - 1, 41).round().astype(int)
     meta["centerline"] = line[keep]
     meta["centerline_radius"] = rad[keep]
     meta["landmarks"] = {
-        "fundus": nodes[0], "body": nodes[2], "antrum": nodes[4], "pylorus": nodes[6],
+        "fundus": nodes[0],
+        "body": nodes[2],
+        "antrum": nodes[4],
+        "pylorus": nodes[6],
         "cardia": np.array([14.0, 8.0, 88.0]),
     }
     return f
@@ -211,7 +228,7 @@ def liver_field(x, y, z, rng):
     # Visceral (inferior) face: a plane tilted up toward the front, giving the wedge profile.
     n = np.array([0.0, 0.45, -1.0])
     n /= math.sqrt(float((n * n).sum()))
-    plane = (x * n[0] + y * n[1] + (z + 38.0) * n[2])
+    plane = x * n[0] + y * n[1] + (z + 38.0) * n[2]
     f = smax(f, plane, 12.0)
     # Diaphragmatic dome flattened slightly on top.
     f = smax(f, z - 70.0, 18.0)
@@ -228,14 +245,28 @@ def kidney_field(x, y, z, rng):
 
 
 ORGANS: dict[str, Organ] = {
-    "heart": Organ("heart", ((-62, -44, -80), (40, 40, 58)), 12_000, heart_field,
-                   {"long_axis": np.array([0.0, 0.0, 1.0])}),
+    "heart": Organ(
+        "heart",
+        ((-62, -44, -80), (40, 40, 58)),
+        12_000,
+        heart_field,
+        {"long_axis": np.array([0.0, 0.0, 1.0])},
+    ),
     "stomach": Organ("stomach", ((-108, -50, -92), (104, 62, 160)), 15_000, None, step=2.0),
-    "liver": Organ("liver", ((-112, -75, -90), (112, 90, 80)), 15_000, liver_field,
-                   {"craniocaudal_axis": np.array([0.0, 0.0, 1.0])}),
-    "kidney": Organ("kidney", ((-40, -26, -64), (36, 26, 64)), 8_000, kidney_field,
-                    {"long_axis": np.array([0.0, 0.0, 1.0]),
-                     "hilum_direction": np.array([-1.0, 0.0, 0.0])}),
+    "liver": Organ(
+        "liver",
+        ((-112, -75, -90), (112, 90, 80)),
+        15_000,
+        liver_field,
+        {"craniocaudal_axis": np.array([0.0, 0.0, 1.0])},
+    ),
+    "kidney": Organ(
+        "kidney",
+        ((-40, -26, -64), (36, 26, 64)),
+        8_000,
+        kidney_field,
+        {"long_axis": np.array([0.0, 0.0, 1.0]), "hilum_direction": np.array([-1.0, 0.0, 0.0])},
+    ),
 }
 ORGANS["stomach"].field = lambda x, y, z, rng: stomach_field(x, y, z, rng, ORGANS["stomach"].meta)
 
@@ -277,9 +308,9 @@ def remesh(surf, target_vertices: int):
     area = float(surf.area)
     # A regular triangulation has about 2 faces per vertex of area sqrt(3)/4 L^2 each.
     length = float(np.sqrt(2.0 * area / (np.sqrt(3.0) * target_vertices)))
-    ms.meshing_isotropic_explicit_remeshing(iterations=REMESH_ITERATIONS,
-                                            targetlen=pymeshlab.PureValue(length),
-                                            featuredeg=180.0)
+    ms.meshing_isotropic_explicit_remeshing(
+        iterations=REMESH_ITERATIONS, targetlen=pymeshlab.PureValue(length), featuredeg=180.0
+    )
     ms.apply_coord_taubin_smoothing(stepsmoothnum=10)
     m = ms.current_mesh()
     return np.asarray(m.vertex_matrix(), float), np.asarray(m.face_matrix(), np.int64)
@@ -315,8 +346,9 @@ def check(points: NDArray, faces: NDArray, name: str) -> None:
     if not (MIN_VERTICES <= len(points) <= MAX_VERTICES):
         problems.append(f"{len(points)} vertices")
     if (counts != 2).any():
-        problems.append(f"{int((counts == 1).sum())} boundary and "
-                        f"{int((counts > 2).sum())} non-manifold edges")
+        problems.append(
+            f"{int((counts == 1).sum())} boundary and {int((counts > 2).sum())} non-manifold edges"
+        )
     if n_components(len(points), faces) != 1:
         problems.append("several components")
     if np.unique(faces, axis=None).size != len(points):
@@ -383,9 +415,11 @@ def main(argv: list[str] | None = None) -> int:
         mesh = build(name)
         write(mesh, args.out / f"{name}.vtp")
         b = np.asarray(mesh.bounds).reshape(3, 2)
-        print(f"{name:8s} {mesh.n_points:6d} vertices {mesh.n_cells:6d} triangles  "
-              f"size {b[0, 1] - b[0, 0]:.0f} x {b[1, 1] - b[1, 0]:.0f} x "
-              f"{b[2, 1] - b[2, 0]:.0f} mm  volume {mesh.volume / 1000:.0f} mL")
+        print(
+            f"{name:8s} {mesh.n_points:6d} vertices {mesh.n_cells:6d} triangles  "
+            f"size {b[0, 1] - b[0, 0]:.0f} x {b[1, 1] - b[1, 0]:.0f} x "
+            f"{b[2, 1] - b[2, 0]:.0f} mm  volume {mesh.volume / 1000:.0f} mL"
+        )
     return 0
 
 

@@ -24,8 +24,7 @@ from medideform.errors import Cancelled, ExportError
 #: Formats of a frame series.
 SERIES_FORMATS = ("vtp", "stl")
 #: Timing stages reported, in order.
-STAGES = ("load", "weights", "setup", "deformation", "metrics", "rendering", "encoding",
-          "export")
+STAGES = ("load", "weights", "setup", "deformation", "metrics", "rendering", "encoding", "export")
 #: The stages of the per-frame loop (frames per second are computed over these).
 FRAME_STAGES = ("deformation", "metrics", "rendering", "encoding", "export")
 
@@ -103,14 +102,22 @@ class SeriesTarget:
         self.directory = Path(self.directory)
         self.fmt = str(self.fmt).lower().lstrip(".")
         if self.fmt not in SERIES_FORMATS:
-            raise ExportError(f"unknown series format {self.fmt!r}; choose one of: "
-                              f"{', '.join(SERIES_FORMATS)}")
+            raise ExportError(
+                f"unknown series format {self.fmt!r}; choose one of: {', '.join(SERIES_FORMATS)}"
+            )
 
 
-def run_animation(session, times: ArrayLike, *, metrics: bool = True,
-                  render: RenderFn | None = None, encode: EncodeFn | None = None,
-                  series: SeriesTarget | None = None, progress: Progress | None = None,
-                  timings: Timings | None = None) -> AnimationResult:
+def run_animation(
+    session,
+    times: ArrayLike,
+    *,
+    metrics: bool = True,
+    render: RenderFn | None = None,
+    encode: EncodeFn | None = None,
+    series: SeriesTarget | None = None,
+    progress: Progress | None = None,
+    timings: Timings | None = None,
+) -> AnimationResult:
     """Deform the session's mesh at each of ``times`` and feed every requested output.
 
     Parameters
@@ -166,12 +173,20 @@ def run_animation(session, times: ArrayLike, *, metrics: bool = True,
 
         t0 = time.perf_counter()
         try:
-            files = list(write_frame_series(series.directory, frames(), session.faces, times,
-                                            fmt=series.fmt, prefix=series.prefix,
-                                            protect=tuple(series.protect),
-                                            file_frame=getattr(session, "export_frame", None),
-                                            rest=session.rest_points,
-                                            parts=session.series_parts()))
+            files = list(
+                write_frame_series(
+                    series.directory,
+                    frames(),
+                    session.faces,
+                    times,
+                    fmt=series.fmt,
+                    prefix=series.prefix,
+                    protect=tuple(series.protect),
+                    file_frame=getattr(session, "export_frame", None),
+                    rest=session.rest_points,
+                    parts=session.series_parts(),
+                )
+            )
         finally:
             tm.seconds["export"] += time.perf_counter() - t0 - inner[0]
         parts = session.series_parts() or [(None,)]

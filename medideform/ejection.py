@@ -71,8 +71,10 @@ class Calibration:
         if not self.limit:
             return ""
         most = "at most" if self.limit == "max" else "at least"
-        return (f"this mesh ejects {most} {100 * self.produced:.1f}% with this heartbeat "
-                f"(asked {100 * self.target:.1f}%); using {100 * self.produced:.1f}%")
+        return (
+            f"this mesh ejects {most} {100 * self.produced:.1f}% with this heartbeat "
+            f"(asked {100 * self.target:.1f}%); using {100 * self.produced:.1f}%"
+        )
 
 
 def sample_times(period: float, samples: int = EF_SAMPLES_PER_CYCLE) -> NDArray[np.float64]:
@@ -80,24 +82,31 @@ def sample_times(period: float, samples: int = EF_SAMPLES_PER_CYCLE) -> NDArray[
     return np.arange(samples) * (float(period) / samples)
 
 
-def deformed_frames(weights: NDArray[np.float64], controls: NDArray[np.float64]
-                    ) -> NDArray[np.float64]:
+def deformed_frames(
+    weights: NDArray[np.float64], controls: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """(F, N, 3) vertices for (F, n, 3) control positions: one product for all the frames."""
     f, n, _ = controls.shape
     flat = np.ascontiguousarray(controls.transpose(1, 0, 2).reshape(n, 3 * f))
     return (weights @ flat).reshape(len(weights), f, 3).transpose(1, 0, 2)
 
 
-def controls_over_cycle(motion: Any, rest_controls: NDArray[np.float64],
-                        is_hull: NDArray[np.bool_], params: Mapping[str, Any],
-                        times: NDArray[np.float64]) -> NDArray[np.float64]:
+def controls_over_cycle(
+    motion: Any,
+    rest_controls: NDArray[np.float64],
+    is_hull: NDArray[np.bool_],
+    params: Mapping[str, Any],
+    times: NDArray[np.float64],
+) -> NDArray[np.float64]:
     """(F, n, 3) control positions of ``motion`` at ``times``."""
-    return np.stack([motion.positions(rest_controls, is_hull, float(t), dict(params))
-                     for t in times])
+    return np.stack(
+        [motion.positions(rest_controls, is_hull, float(t), dict(params)) for t in times]
+    )
 
 
-def mesh_ejection_fraction(meter: VolumeMeter, weights: NDArray[np.float64],
-                           controls: NDArray[np.float64]) -> float | None:
+def mesh_ejection_fraction(
+    meter: VolumeMeter, weights: NDArray[np.float64], controls: NDArray[np.float64]
+) -> float | None:
     """Ejection fraction (0..1) of the mesh over (F, n, 3) control frames; None without volume."""
     vols = meter.capped_volumes_mm3(deformed_frames(weights, controls))
     if vols is None:
@@ -106,8 +115,9 @@ def mesh_ejection_fraction(meter: VolumeMeter, weights: NDArray[np.float64],
     return None if pct is None else pct / 100.0
 
 
-def controls_ejection_fraction(controls: NDArray[np.float64], is_hull: NDArray[np.bool_]
-                               ) -> float | None:
+def controls_ejection_fraction(
+    controls: NDArray[np.float64], is_hull: NDArray[np.bool_]
+) -> float | None:
     """Ejection fraction (0..1) of the free controls' convex hull over (F, n, 3) frames.
 
     The controls' own configuration, measured rather than taken from the parameter, so it is
@@ -126,10 +136,17 @@ def controls_ejection_fraction(controls: NDArray[np.float64], is_hull: NDArray[n
     return None if pct is None else pct / 100.0
 
 
-def solve(meter: VolumeMeter, weights: NDArray[np.float64], motion: Any,
-          rest_controls: NDArray[np.float64], is_hull: NDArray[np.bool_],
-          params: Mapping[str, Any], *, tol: float = EF_SOLVE_TOL,
-          max_steps: int = EF_SOLVE_MAX_STEPS) -> Calibration | None:
+def solve(
+    meter: VolumeMeter,
+    weights: NDArray[np.float64],
+    motion: Any,
+    rest_controls: NDArray[np.float64],
+    is_hull: NDArray[np.bool_],
+    params: Mapping[str, Any],
+    *,
+    tol: float = EF_SOLVE_TOL,
+    max_steps: int = EF_SOLVE_MAX_STEPS,
+) -> Calibration | None:
     """The controls' ejection fraction whose mesh ejects ``params["ejection_fraction"]``.
 
     Bracketed false position (Illinois) over the parameter's declared range: the mesh
@@ -200,12 +217,18 @@ def solve(meter: VolumeMeter, weights: NDArray[np.float64], motion: Any,
     return Calibration(goal, float(x), float(final))
 
 
-def calibration_key(mesh_key: str, rest_controls: NDArray[np.float64],
-                    is_hull: NDArray[np.bool_], motion_name: str,
-                    params: Mapping[str, Any]) -> str:
+def calibration_key(
+    mesh_key: str,
+    rest_controls: NDArray[np.float64],
+    is_hull: NDArray[np.bool_],
+    motion_name: str,
+    params: Mapping[str, Any],
+) -> str:
     """Hash of everything a calibration depends on: mesh, controls, motion and its parameters."""
-    h = hashlib.sha256(f"medideform-ef|{CALIBRATION_VERSION}|{EF_SAMPLES_PER_CYCLE}|"
-                       f"{mesh_key}|{motion_name}|".encode())
+    h = hashlib.sha256(
+        f"medideform-ef|{CALIBRATION_VERSION}|{EF_SAMPLES_PER_CYCLE}|"
+        f"{mesh_key}|{motion_name}|".encode()
+    )
     h.update(np.ascontiguousarray(rest_controls, dtype="<f8").tobytes())
     h.update(np.asarray(is_hull, dtype=bool).tobytes())
     h.update(json.dumps(dict(params), sort_keys=True, default=str).encode())
@@ -229,8 +252,12 @@ class CalibrationCache:
         path = self._path(key)
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-            cal = Calibration(float(data["target"]), float(data["controls"]),
-                              float(data["produced"]), str(data.get("limit", "")))
+            cal = Calibration(
+                float(data["target"]),
+                float(data["controls"]),
+                float(data["produced"]),
+                str(data.get("limit", "")),
+            )
         except FileNotFoundError:
             return None
         except (OSError, ValueError, KeyError, TypeError) as exc:
@@ -272,8 +299,9 @@ class CalibrationJob:
             cached = self.cache.get(self.key)
             if cached is not None and self._holds(cached):
                 return cached
-        cal = solve(self.meter, self.weights, self.motion, self.rest_controls, self.is_hull,
-                    self.params)
+        cal = solve(
+            self.meter, self.weights, self.motion, self.rest_controls, self.is_hull, self.params
+        )
         if cal is not None and self.cache is not None:
             self.cache.put(self.key, cal)
         return cal
@@ -281,8 +309,12 @@ class CalibrationJob:
     def _holds(self, cal: Calibration) -> bool:
         if abs(cal.target - float(self.params[EF_PARAM])) > 1e-12:
             return False
-        frames = controls_over_cycle(self.motion, self.rest_controls, self.is_hull,
-                                     {**self.params, EF_PARAM: cal.controls, EF_BASIS: "controls"},
-                                     sample_times(self.motion.period(self.params)))
+        frames = controls_over_cycle(
+            self.motion,
+            self.rest_controls,
+            self.is_hull,
+            {**self.params, EF_PARAM: cal.controls, EF_BASIS: "controls"},
+            sample_times(self.motion.period(self.params)),
+        )
         got = mesh_ejection_fraction(self.meter, self.weights, frames)
         return got is not None and abs(got - cal.produced) <= 1e-9

@@ -37,7 +37,7 @@ class History(Generic[S]):
 
     def push(self, state: S) -> None:
         """Record ``state`` as the result of a new edit; the redo branch is discarded."""
-        del self._states[self._index + 1:]
+        del self._states[self._index + 1 :]
         self._states.append(state)
         if len(self._states) > self._limit + 1:
             del self._states[0]

@@ -61,8 +61,9 @@ def _face_components(faces: NDArray[np.int64], n_points: int) -> NDArray[np.int6
 
     rows = np.concatenate([faces[:, 0], faces[:, 1]])
     cols = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)),
-                       shape=(n_points, n_points))
+    graph = coo_matrix(
+        (np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n_points, n_points)
+    )
     _, labels = connected_components(graph, directed=False)
     return labels[faces[:, 0]].astype(np.int64)
 
@@ -110,8 +111,9 @@ def boundary_loops(faces: ArrayLike) -> list[NDArray[np.int64]] | None:
 class _CappedMesh:
     """An open mesh with each boundary loop closed by a fan around the loop's centroid."""
 
-    def __init__(self, faces: NDArray[np.int64], n_points: int,
-                 loops: list[NDArray[np.int64]]) -> None:
+    def __init__(
+        self, faces: NDArray[np.int64], n_points: int, loops: list[NDArray[np.int64]]
+    ) -> None:
         caps = []
         for k, loop in enumerate(loops):
             centre = n_points + k
@@ -164,8 +166,11 @@ class VolumeMeter:
                 capped = _CappedMesh(self.faces, n_points, loops)
                 if capped.meter.closed:
                     self._capped = capped
-        self._components = (_face_components(self.faces, n_points) if self.closed
-                            else np.zeros(len(self.faces), dtype=np.int64))
+        self._components = (
+            _face_components(self.faces, n_points)
+            if self.closed
+            else np.zeros(len(self.faces), dtype=np.int64)
+        )
         self._n_components = int(self._components.max()) + 1 if len(self.faces) else 0
 
     def volume_mm3(self, points: ArrayLike) -> float | None:
@@ -183,8 +188,9 @@ class VolumeMeter:
         # One compiled pass over the faces (1 ms at 100k vertices; the gathers and
         # temporaries of the numpy version took 10): a per-frame metric must cost little
         # next to the deformation itself. The kernel centres the points (precision).
-        per_part = signed_volumes_kernel(p, self.faces, self._components,
-                                         max(self._n_components, 1)) / 6.0
+        per_part = (
+            signed_volumes_kernel(p, self.faces, self._components, max(self._n_components, 1)) / 6.0
+        )
         # Each component's orientation may differ (a file with inward normals): |sum| per part.
         return float(np.abs(per_part).sum())
 
@@ -209,8 +215,12 @@ class VolumeMeter:
         # Vertex-major (N, F, 3): what ``ejection.deformed_frames`` holds under its transposed
         # view, so usually no copy; one compiled pass over the faces serves every frame.
         vertex_major = np.ascontiguousarray(p.transpose(1, 0, 2))
-        per_part = signed_volumes_frames_kernel(vertex_major, self.faces, self._components,
-                                                max(self._n_components, 1)) / 6.0
+        per_part = (
+            signed_volumes_frames_kernel(
+                vertex_major, self.faces, self._components, max(self._n_components, 1)
+            )
+            / 6.0
+        )
         return np.abs(per_part).sum(axis=1)
 
     def capped_volumes_mm3(self, frames: ArrayLike) -> NDArray[np.float64] | None:
@@ -290,10 +300,12 @@ def two_ring_mean(faces: ArrayLike, n_points: int):
     from scipy.sparse import coo_matrix, diags
 
     f = np.asarray(faces, dtype=np.int64)
-    rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0],
-                           np.arange(n_points)])
-    cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2],
-                           np.arange(n_points)])
+    rows = np.concatenate(
+        [f[:, 0], f[:, 1], f[:, 2], f[:, 1], f[:, 2], f[:, 0], np.arange(n_points)]
+    )
+    cols = np.concatenate(
+        [f[:, 1], f[:, 2], f[:, 0], f[:, 0], f[:, 1], f[:, 2], np.arange(n_points)]
+    )
     ring = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_points, n_points)).tocsr()
     ring.data[:] = 1.0
     two = ring @ ring
@@ -301,8 +313,9 @@ def two_ring_mean(faces: ArrayLike, n_points: int):
     return diags(1.0 / np.asarray(two.sum(axis=1)).ravel()) @ two
 
 
-def displacement_roughness(rest: ArrayLike, frames: ArrayLike, faces: ArrayLike,
-                           still: float = 0.01) -> tuple[float, int, int]:
+def displacement_roughness(
+    rest: ArrayLike, frames: ArrayLike, faces: ArrayLike, still: float = 0.01
+) -> tuple[float, int, int]:
     """How far a motion's displacement field is from smooth on the surface (0 = smooth).
 
     For each frame, the displacement of every vertex minus its mean over the vertex's 2-ring,

@@ -21,11 +21,17 @@ STANDOFF_GROWTH = 1.05
 STANDOFF_STEPS = 60
 
 
-def stand_off(controls: ArrayLike, origins: ArrayLike, mesh_points: ArrayLike,
-              margin: ArrayLike, *, groups: ArrayLike | None = None,
-              box: tuple[ArrayLike, ArrayLike] | None = None,
-              growth: float = STANDOFF_GROWTH, max_steps: int = STANDOFF_STEPS
-              ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def stand_off(
+    controls: ArrayLike,
+    origins: ArrayLike,
+    mesh_points: ArrayLike,
+    margin: ArrayLike,
+    *,
+    groups: ArrayLike | None = None,
+    box: tuple[ArrayLike, ArrayLike] | None = None,
+    growth: float = STANDOFF_GROWTH,
+    max_steps: int = STANDOFF_STEPS,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Controls pushed outward along the ray from their origin until each clears the mesh.
 
     Every control ends at least ``margin`` from every mesh vertex, unless the next step would
@@ -59,13 +65,19 @@ def stand_off(controls: ArrayLike, origins: ArrayLike, mesh_points: ArrayLike,
     c = np.array(controls, dtype=np.float64).reshape(-1, 3)
     o = np.broadcast_to(np.asarray(origins, dtype=np.float64), c.shape)
     need = np.broadcast_to(np.asarray(margin, dtype=np.float64), (len(c),))
-    label = (np.arange(len(c)) if groups is None
-             else np.unique(np.asarray(groups), return_inverse=True)[1].reshape(-1))
+    label = (
+        np.arange(len(c))
+        if groups is None
+        else np.unique(np.asarray(groups), return_inverse=True)[1].reshape(-1)
+    )
     if len(c) == 0:
         return c, np.ones(0, dtype=bool)
     tree = cKDTree(np.asarray(mesh_points, dtype=np.float64))
-    lo, hi = ((None, None) if box is None
-              else (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64)))
+    lo, hi = (
+        (None, None)
+        if box is None
+        else (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
+    )
     active = np.ones(label.max() + 1, dtype=bool)
     for _ in range(max_steps):
         near, _ = tree.query(c)

@@ -132,8 +132,11 @@ def discover_motions(
             raise
         except BaseException as exc:  # a plugin may raise anything, even SystemExit, on import
             exc = exc.exc if isinstance(exc, _PluginRaised) else exc
-            problems.append(PluginProblem(label, f"{type(exc).__name__}: {one_line(exc)}", source,
-                                          verdict.motion))
+            problems.append(
+                PluginProblem(
+                    label, f"{type(exc).__name__}: {one_line(exc)}", source, verdict.motion
+                )
+            )
             continue
         if motion.name in found:
             problems.append(
@@ -163,7 +166,9 @@ def get_motion(name: str, extra_dirs: Sequence[str | os.PathLike] = ()) -> Motio
     raise MotionError(unavailable_reason(name, motions, problems))
 
 
-def unavailable_reason(name: str, motions: Mapping[str, Any], problems: Sequence[PluginProblem]) -> str:
+def unavailable_reason(
+    name: str, motions: Mapping[str, Any], problems: Sequence[PluginProblem]
+) -> str:
     """Why the motion ``name`` cannot be used, in one line: its plugin's failure, or a typo.
 
     A plugin is matched by its file (or entry-point) name and, when it got that far, its ``NAME``.
@@ -188,8 +193,10 @@ def plugin_time_limit_s() -> float:
 
 
 def _too_slow() -> str:
-    return (f"took longer than {plugin_time_limit_s():g} s to import and check (the time limit); "
-            "it was stopped and skipped")
+    return (
+        f"took longer than {plugin_time_limit_s():g} s to import and check (the time limit); "
+        "it was stopped and skipped"
+    )
 
 
 @dataclass(frozen=True)
@@ -298,8 +305,10 @@ def start_plugin_check(extra_dirs: Sequence[str | os.PathLike] = ()) -> None:
 
 
 #: Run by the child: sys.path as the parent's, then the probe loop (medideform._plugin_probe).
-_BOOT = ("import sys, json; spec = json.loads(sys.argv[1]); sys.path[:] = spec['path']; "
-         "from medideform._plugin_probe import main; main(spec)")
+_BOOT = (
+    "import sys, json; spec = json.loads(sys.argv[1]); sys.path[:] = spec['path']; "
+    "from medideform._plugin_probe import main; main(spec)"
+)
 
 
 def _probe(cands: Sequence[_Candidate], limit: float) -> dict[int, _Verdict]:
@@ -307,12 +316,19 @@ def _probe(cands: Sequence[_Candidate], limit: float) -> dict[int, _Verdict]:
     out: dict[int, _Verdict] = {}
     pending = list(range(len(cands)))
     while pending:
-        spec = {"path": list(sys.path), "parent": os.getpid(),
-                "plugins": [[i, cands[i].label, cands[i].kind, cands[i].target] for i in pending]}
+        spec = {
+            "path": list(sys.path),
+            "parent": os.getpid(),
+            "plugins": [[i, cands[i].label, cands[i].kind, cands[i].target] for i in pending],
+        }
         try:
-            proc = subprocess.Popen([sys.executable, "-c", _BOOT, json.dumps(spec)],
-                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                    stderr=subprocess.DEVNULL, start_new_session=True)
+            proc = subprocess.Popen(
+                [sys.executable, "-c", _BOOT, json.dumps(spec)],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
         except OSError as exc:
             log.warning("plugins are checked in-process only: %s", exc)
             return out
@@ -329,8 +345,10 @@ def _probe(cands: Sequence[_Candidate], limit: float) -> dict[int, _Verdict]:
                 current = None
         except _ProbeTimeout:
             if current is None:  # the child did not even start: do not blame a plugin
-                log.warning("the plugin check did not start within %.0f s; checked in-process only",
-                            PROBE_START_LIMIT_S)
+                log.warning(
+                    "the plugin check did not start within %.0f s; checked in-process only",
+                    PROBE_START_LIMIT_S,
+                )
                 return out
             out[current] = _Verdict(_too_slow())
         finally:
@@ -339,10 +357,14 @@ def _probe(cands: Sequence[_Candidate], limit: float) -> dict[int, _Verdict]:
             proc.wait()
         if current is not None and current not in out:
             code = proc.returncode
-            out[current] = _Verdict(f"ended the process while importing (exit code {code}); skipped")
+            out[current] = _Verdict(
+                f"ended the process while importing (exit code {code}); skipped"
+            )
         elif current is None and len(out) < len(cands) and not any(i in out for i in pending):
-            log.warning("the plugin check ended early (exit code %s); checked in-process only",
-                        proc.returncode)
+            log.warning(
+                "the plugin check ended early (exit code %s); checked in-process only",
+                proc.returncode,
+            )
             return out
         pending = [i for i in pending if i not in out]
     return out
@@ -426,7 +448,9 @@ def _candidates(
     for folder in plugin_dirs(extra_dirs):
         if not folder.is_dir():
             if folder != builtin_plugin_dir():
-                problems.append(PluginProblem(folder.name, "plugin folder does not exist", str(folder)))
+                problems.append(
+                    PluginProblem(folder.name, "plugin folder does not exist", str(folder))
+                )
             continue
         for path in sorted(folder.iterdir()):
             if path.name.startswith(("_", ".")):
@@ -438,7 +462,9 @@ def _candidates(
     try:
         entry_points = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
     except Exception as exc:  # broken distribution metadata must not stop the built-ins
-        problems.append(PluginProblem(ENTRY_POINT_GROUP, f"entry points unreadable: {one_line(exc)}"))
+        problems.append(
+            PluginProblem(ENTRY_POINT_GROUP, f"entry points unreadable: {one_line(exc)}")
+        )
         return
     for ep in sorted(entry_points, key=lambda e: e.name):
         yield _Candidate(ep.name, f"entry point {ep.value}", "entry", ep.value)
@@ -464,4 +490,3 @@ def _load_file(init: Path, where: Path) -> ModuleType:
         sys.modules.pop(modname, None)
         raise
     return module
-

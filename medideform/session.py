@@ -83,12 +83,20 @@ MAX_FRAMES = 100_000
 #: Weight scheme stored in the cache key.
 WEIGHT_SCHEME = "s"
 #: Columns of the metrics CSV, each named with its unit.
-METRICS_COLUMNS = ("time_s", "volume_ml", "volume_change_pct", "max_displacement_mm",
-                   "mean_displacement_mm")
+METRICS_COLUMNS = (
+    "time_s",
+    "volume_ml",
+    "volume_change_pct",
+    "max_displacement_mm",
+    "mean_displacement_mm",
+)
 #: Extra columns for a heartbeat: the cycle's ejection fraction, produced (by the mesh) and
 #: requested, and the one of the control points' own configuration.
-EF_COLUMNS = ("ejection_fraction_produced_pct", "ejection_fraction_requested_pct",
-              "ejection_fraction_controls_pct")
+EF_COLUMNS = (
+    "ejection_fraction_produced_pct",
+    "ejection_fraction_requested_pct",
+    "ejection_fraction_controls_pct",
+)
 
 Callback = Callable[[str, dict], None]
 Progress = Callable[[int, int], bool | None]
@@ -137,8 +145,13 @@ class WeightsJob:
         check_weights_memory(len(self.points), len(self.controls))
         if self.cache is not None:
             try:
-                cached = self.cache.get(self.mesh_key, self.controls, len(self.points),
-                                        scheme=WEIGHT_SCHEME, points=self.points)
+                cached = self.cache.get(
+                    self.mesh_key,
+                    self.controls,
+                    len(self.points),
+                    scheme=WEIGHT_SCHEME,
+                    points=self.points,
+                )
             except Exception as exc:  # a broken cache must never stop the work
                 log.warning("weights cache unreadable: %s", exc)
                 cached = None
@@ -148,13 +161,19 @@ class WeightsJob:
                 return np.asarray(cached, dtype=np.float64)
         cb = None
         if progress is not None:
+
             def cb(done: int, total: int) -> bool:
                 return progress(done, total) is not False
+
         box = self.solver_state
         try:
-            w, state = s_celestial_weights(self.points, self.controls, progress=cb,
-                                           return_state=True,
-                                           start=None if box is None else box.get("last"))
+            w, state = s_celestial_weights(
+                self.points,
+                self.controls,
+                progress=cb,
+                return_state=True,
+                start=None if box is None else box.get("last"),
+            )
         except CancelledError as exc:
             raise Cancelled("weight computation cancelled") from exc
         w = np.asarray(w, dtype=np.float64)
@@ -187,9 +206,11 @@ def limit_blas_threads() -> None:
 
 def _label_options(labels, target_vertices, label_table) -> dict:
     """Label-map loading options in the form ``load_mesh`` and the session file take."""
-    return {"labels": None if labels is None else [str(x) for x in labels],
-            "target_vertices": None if target_vertices is None else int(target_vertices),
-            "label_table": None if label_table is None else str(label_table)}
+    return {
+        "labels": None if labels is None else [str(x) for x in labels],
+        "target_vertices": None if target_vertices is None else int(target_vertices),
+        "label_table": None if label_table is None else str(label_table),
+    }
 
 
 def _hull_labels() -> list[str]:
@@ -225,16 +246,21 @@ class Session:
         ``None`` keeps the input file's (so exports line up with the user's other files).
     """
 
-    def __init__(self, cache_dir: str | Path | None | bool = None, *, unit: str = "auto",
-                 export_unit: str | None = None, export_space: str | None = None) -> None:
+    def __init__(
+        self,
+        cache_dir: str | Path | None | bool = None,
+        *,
+        unit: str = "auto",
+        export_unit: str | None = None,
+        export_space: str | None = None,
+    ) -> None:
         from medideform.io import units
 
         limit_blas_threads()
         try:
             self.unit_option = units.check_unit(unit or "auto", "--unit")
             self._export_unit = units.check_unit(export_unit, "--export-unit", allow_auto=False)
-            self._export_space = units.check_space(export_space, "--export-space",
-                                                   allow_auto=False)
+            self._export_space = units.check_space(export_space, "--export-space", allow_auto=False)
         except ValueError as exc:
             raise MedideformError(str(exc)) from None
         self.source_frame = units.INTERNAL
@@ -268,8 +294,7 @@ class Session:
         #: Solve a missing calibration when a frame needs it (headless use). A window sets
         #: False and runs ``calibration_job()`` on a worker instead.
         self.solve_on_demand = True
-        self._ef_cache = (None if self._cache is None
-                          else CalibrationCache(self._cache.directory))
+        self._ef_cache = None if self._cache is None else CalibrationCache(self._cache.directory)
         from medideform.plugins import start_plugin_check
 
         start_plugin_check()  # the plugins' child-process check overlaps with loading the mesh
@@ -363,9 +388,17 @@ class Session:
             return None
         return self.report.notice(self.mesh_path.name)
 
-    def open_mesh(self, path: str | Path, *, decimate: int | float | None = None,
-                  keep: str = "all", unit: str | None = None, labels: Sequence[str] | None = None,
-                  target_vertices: int | None = None, label_table: str | Path | None = None):
+    def open_mesh(
+        self,
+        path: str | Path,
+        *,
+        decimate: int | float | None = None,
+        keep: str = "all",
+        unit: str | None = None,
+        labels: Sequence[str] | None = None,
+        target_vertices: int | None = None,
+        label_table: str | Path | None = None,
+    ):
         """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
 
         ``unit`` (default: the session's ``unit_option``) is the file's length unit or "auto".
@@ -380,14 +413,27 @@ class Session:
         from medideform.io.meshes import load_mesh
 
         label_opts = _label_options(labels, target_vertices, label_table)
-        loaded = load_mesh(path, decimate=decimate, keep=keep, unit=unit or self.unit_option,
-                           **label_opts)
-        self._install_mesh(loaded, Path(path), {"decimate": decimate, "keep": keep,
-                                                **{k: v for k, v in label_opts.items() if v is not None}})
+        loaded = load_mesh(
+            path, decimate=decimate, keep=keep, unit=unit or self.unit_option, **label_opts
+        )
+        self._install_mesh(
+            loaded,
+            Path(path),
+            {
+                "decimate": decimate,
+                "keep": keep,
+                **{k: v for k, v in label_opts.items() if v is not None},
+            },
+        )
         self.camera = None  # a view of the previous mesh would point at nothing
         hull = hull_points(self._rest)
-        self._state = _State(_frozen(hull), tuple(_hull_labels()), (True,) * 8,
-                             self._state.motion_name, copy.deepcopy(self._state.motion_params))
+        self._state = _State(
+            _frozen(hull),
+            tuple(_hull_labels()),
+            (True,) * 8,
+            self._state.motion_name,
+            copy.deepcopy(self._state.motion_params),
+        )
         self._history.reset(self._state)
         self._controls_changed("set", list(range(8)))
         self._emit("mesh", {"report": self.report})
@@ -426,8 +472,11 @@ class Session:
         from medideform.io.controls import ControlPoints
 
         st = self._state
-        return ControlPoints(points=np.array(st.points), labels=list(st.labels),
-                             is_hull=np.array(st.is_hull, dtype=bool))
+        return ControlPoints(
+            points=np.array(st.points),
+            labels=list(st.labels),
+            is_hull=np.array(st.is_hull, dtype=bool),
+        )
 
     @property
     def control_points(self) -> NDArray[np.float64]:
@@ -457,30 +506,50 @@ class Session:
             raise MedideformError(f"no control point {i}: there are {n} (0..{n - 1})")
         return i
 
-    def _replace(self, *, points=None, labels=None, is_hull=None, motion_name=...,
-                 motion_params=None, tag: str = "") -> _State:
+    def _replace(
+        self,
+        *,
+        points=None,
+        labels=None,
+        is_hull=None,
+        motion_name=...,
+        motion_params=None,
+        tag: str = "",
+    ) -> _State:
         st = self._state
         if points is not None and len(points) > MAX_CONTROLS:
             need = ""
             if self._rest is not None:
                 from medideform.io.outputs import format_bytes, matrix_bytes
 
-                need = (f"; their weights for {len(self._rest)} vertices would need about "
-                        f"{format_bytes(matrix_bytes(len(self._rest), len(points)))} of memory")
-            raise MedideformError(f"{len(points)} control points are too many: the limit is "
-                                  f"{MAX_CONTROLS} (hull points included){need}")
+                need = (
+                    f"; their weights for {len(self._rest)} vertices would need about "
+                    f"{format_bytes(matrix_bytes(len(self._rest), len(points)))} of memory"
+                )
+            raise MedideformError(
+                f"{len(points)} control points are too many: the limit is "
+                f"{MAX_CONTROLS} (hull points included){need}"
+            )
         return _State(
             points=_frozen(st.points if points is None else points),
             labels=tuple(st.labels if labels is None else labels),
             is_hull=tuple(st.is_hull if is_hull is None else is_hull),
             motion_name=st.motion_name if motion_name is ... else motion_name,
-            motion_params=copy.deepcopy(st.motion_params if motion_params is None
-                                        else motion_params),
+            motion_params=copy.deepcopy(
+                st.motion_params if motion_params is None else motion_params
+            ),
             tag=tag,
         )
 
-    def _commit(self, new: _State, reason: str, indices: list[int], *,
-                controls_changed: bool = True, motion_changed: bool = False) -> None:
+    def _commit(
+        self,
+        new: _State,
+        reason: str,
+        indices: list[int],
+        *,
+        controls_changed: bool = True,
+        motion_changed: bool = False,
+    ) -> None:
         """Make ``new`` current, record one undo step (unless dragging) and emit events."""
         self._state = new
         if self._drag_start is None:
@@ -492,7 +561,9 @@ class Session:
         if controls_changed:
             self._controls_changed(reason, indices)
         if motion_changed:
-            self._emit("motion", {"name": new.motion_name, "params": copy.deepcopy(new.motion_params)})
+            self._emit(
+                "motion", {"name": new.motion_name, "params": copy.deepcopy(new.motion_params)}
+            )
         if self._drag_start is None:
             self._emit_history()
 
@@ -508,8 +579,11 @@ class Session:
         p = _as_xyz(xyz)
         st = self._state
         label = label or self._next_label()
-        new = self._replace(points=np.vstack([st.points, p]), labels=[*st.labels, label],
-                            is_hull=[*st.is_hull, False])
+        new = self._replace(
+            points=np.vstack([st.points, p]),
+            labels=[*st.labels, label],
+            is_hull=[*st.is_hull, False],
+        )
         i = len(st.labels)
         self._commit(new, "add", [i])
         return i
@@ -540,11 +614,13 @@ class Session:
         i = self._check_index(i)
         st = self._state
         if st.is_hull[i]:
-            raise MedideformError(
-                "hull points keep the mesh inside the controls; move it instead")
+            raise MedideformError("hull points keep the mesh inside the controls; move it instead")
         keep = [k for k in range(len(st.labels)) if k != i]
-        new = self._replace(points=st.points[keep], labels=[st.labels[k] for k in keep],
-                            is_hull=[st.is_hull[k] for k in keep])
+        new = self._replace(
+            points=st.points[keep],
+            labels=[st.labels[k] for k in keep],
+            is_hull=[st.is_hull[k] for k in keep],
+        )
         self._commit(new, "remove", [i])
 
     def rename_control(self, i: int, label: str) -> None:
@@ -573,7 +649,7 @@ class Session:
         for k in range(len(labels)):
             if not labels[k]:
                 if is_hull[k]:
-                    labels[k] = f"H{sum(is_hull[:k + 1])}"
+                    labels[k] = f"H{sum(is_hull[: k + 1])}"
                 else:
                     nfree += 1
                     labels[k] = f"P{nfree}"
@@ -583,8 +659,9 @@ class Session:
     def reset_controls(self) -> None:
         """Back to the 8 hull points only (one undo step)."""
         self._need_mesh()
-        new = self._replace(points=hull_points(self._rest), labels=_hull_labels(),
-                            is_hull=[True] * 8)
+        new = self._replace(
+            points=hull_points(self._rest), labels=_hull_labels(), is_hull=[True] * 8
+        )
         self._commit(new, "set", list(range(8)))
 
     def use_suggested_controls(self) -> int:
@@ -606,8 +683,11 @@ class Session:
             outside = outside_hull_mask(extra, hull)
             extra = extra[~outside]
         labels = _hull_labels() + [f"P{k + 1}" for k in range(len(extra))]
-        new = self._replace(points=np.vstack([hull, extra]), labels=labels,
-                            is_hull=[True] * 8 + [False] * len(extra))
+        new = self._replace(
+            points=np.vstack([hull, extra]),
+            labels=labels,
+            is_hull=[True] * 8 + [False] * len(extra),
+        )
         self._commit(new, "set", list(range(len(labels))))
         return len(extra)
 
@@ -622,11 +702,13 @@ class Session:
             raise MotionError(
                 f"{outside} of {len(self._rest)} mesh vertices lie outside the control points "
                 f"that motion '{self.motion.name}' brings (it was made for another mesh); map it "
-                "onto this mesh first with `medideform transfer`")
+                "onto this mesh first with `medideform transfer`"
+            )
         from medideform.io.controls import ControlPoints
 
-        self.set_controls(ControlPoints(points=points, labels=[s or "" for s in labels],
-                                        is_hull=is_hull))
+        self.set_controls(
+            ControlPoints(points=points, labels=[s or "" for s in labels], is_hull=is_hull)
+        )
         return int((~np.asarray(is_hull, dtype=bool)).sum())
 
     def check_inside(self) -> None:
@@ -641,7 +723,8 @@ class Session:
             raise OutsideHullError(
                 f"{n} of {len(mask)} mesh vertices lie outside the control points' hull; "
                 "move the hull points outwards or reset the controls",
-                np.flatnonzero(mask))
+                np.flatnonzero(mask),
+            )
 
     # ------------------------------------------------------------------ history and drag
     @property
@@ -655,13 +738,19 @@ class Session:
     def _restore(self, st: _State, reason: str) -> None:
         old = self._state
         self._state = st
-        ctrl = (old.labels != st.labels or old.is_hull != st.is_hull
-                or old.points.shape != st.points.shape or not np.array_equal(old.points, st.points))
+        ctrl = (
+            old.labels != st.labels
+            or old.is_hull != st.is_hull
+            or old.points.shape != st.points.shape
+            or not np.array_equal(old.points, st.points)
+        )
         mot = old.motion_name != st.motion_name or old.motion_params != st.motion_params
         if ctrl:
             self._controls_changed(reason, list(range(len(st.labels))))
         if mot:
-            self._emit("motion", {"name": st.motion_name, "params": copy.deepcopy(st.motion_params)})
+            self._emit(
+                "motion", {"name": st.motion_name, "params": copy.deepcopy(st.motion_params)}
+            )
         self._emit_history()
 
     def undo(self) -> bool:
@@ -745,10 +834,16 @@ class Session:
             raise MedideformError(
                 f"the weights would take {need / 2**30:.1f} GiB ({len(self._rest):,} vertices x "
                 f"{len(self._state.points)} control points); the limit is "
-                f"{MAX_WEIGHTS_BYTES / 2**30:.0f} GiB: decimate the mesh or use fewer points")
-        return WeightsJob(key=self.weights_key(), points=self._rest,
-                          controls=np.array(self._state.points), mesh_key=self._mesh_key,
-                          cache=self._cache, solver_state=self._solver_state)
+                f"{MAX_WEIGHTS_BYTES / 2**30:.0f} GiB: decimate the mesh or use fewer points"
+            )
+        return WeightsJob(
+            key=self.weights_key(),
+            points=self._rest,
+            controls=np.array(self._state.points),
+            mesh_key=self._mesh_key,
+            cache=self._cache,
+            solver_state=self._solver_state,
+        )
 
     def compute_weights(self, progress: Progress | None = None) -> NDArray[np.float64]:
         """Weights for the current controls (from the cache when possible), installed at once.
@@ -849,8 +944,13 @@ class Session:
         params = dict(self._state.motion_params)
         params[key] = value
         full = self._validate(motion, params)
-        self._commit(self._replace(motion_params=full, tag=f"param:{key}"), "set", [],
-                     controls_changed=False, motion_changed=True)
+        self._commit(
+            self._replace(motion_params=full, tag=f"param:{key}"),
+            "set",
+            [],
+            controls_changed=False,
+            motion_changed=True,
+        )
 
     @staticmethod
     def _validate(motion, params: dict) -> dict:
@@ -875,18 +975,23 @@ class Session:
         motion = self.motion
         if motion is None:
             return np.array(st.points)
-        pos = motion.positions(np.array(st.points), np.array(st.is_hull, dtype=bool), float(t),
-                               self._plugin_params(st))
+        pos = motion.positions(
+            np.array(st.points), np.array(st.is_hull, dtype=bool), float(t), self._plugin_params(st)
+        )
         pos = np.asarray(pos, dtype=np.float64)
         if pos.shape != st.points.shape:
             raise MotionError(
                 f"motion {st.motion_name!r} returned {pos.shape} positions for "
-                f"{len(st.points)} controls")
+                f"{len(st.points)} controls"
+            )
         return pos
 
-    def deformed_points(self, controls: ArrayLike | None = None,
-                        t: float | None = None,
-                        rows: ArrayLike | None = None) -> NDArray[np.float64]:
+    def deformed_points(
+        self,
+        controls: ArrayLike | None = None,
+        t: float | None = None,
+        rows: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
         """(N, 3) deformed vertices ``W @ controls``.
 
         ``controls`` wins; else ``t`` gives the motion's controls at that time; else the pose.
@@ -902,8 +1007,9 @@ class Session:
             w = w[np.asarray(rows, dtype=np.intp)]
         return deform(w, controls)
 
-    def frame_times(self, fps: float = 30, cycles: float = 1.0,
-                    frames: int | None = None) -> NDArray[np.float64]:
+    def frame_times(
+        self, fps: float = 30, cycles: float = 1.0, frames: int | None = None
+    ) -> NDArray[np.float64]:
         """(F,) frame times in seconds: frame 0 is t = 0 (rest), the loop end is excluded.
 
         Without ``frames`` the count is ``round(cycles * period * fps)``; with it exactly
@@ -919,7 +1025,8 @@ class Session:
             if not wanted <= MAX_FRAMES:
                 raise MedideformError(
                     f"{cycles:g} cycles x {self.period:g} s x {fps:g} fps would be {wanted:,.0f} "
-                    f"frames; the limit is {MAX_FRAMES:,}: lower the frame rate or the cycles")
+                    f"frames; the limit is {MAX_FRAMES:,}: lower the frame rate or the cycles"
+                )
             n = max(1, int(round(wanted)))
         else:
             n = int(frames)
@@ -943,8 +1050,7 @@ class Session:
         mx, mean = displacement_stats(points, self._rest)
         return {
             "volume_ml": None if vol is None else vol / 1000.0,
-            "volume_change_pct": (None if vol is None or not rest
-                                  else 100.0 * (vol - rest) / rest),
+            "volume_change_pct": (None if vol is None or not rest else 100.0 * (vol - rest) / rest),
             "max_displacement_mm": mx,
             "mean_displacement_mm": mean,
         }
@@ -974,11 +1080,20 @@ class Session:
         A heartbeat whose ``ejection_basis`` is ``"mesh"`` on a mesh with a measurable volume
         needs one, once the weights are ready (the mesh's response depends on them).
         """
-        if (st.motion_params.get(EF_BASIS) != "mesh" or EF_PARAM not in st.motion_params
-                or self.ejection_fraction_basis is None or not self.weights_ready):
+        if (
+            st.motion_params.get(EF_BASIS) != "mesh"
+            or EF_PARAM not in st.motion_params
+            or self.ejection_fraction_basis is None
+            or not self.weights_ready
+        ):
             return None
-        return calibration_key(self._mesh_key, st.points, np.array(st.is_hull, dtype=bool),
-                               str(st.motion_name), st.motion_params)
+        return calibration_key(
+            self._mesh_key,
+            st.points,
+            np.array(st.is_hull, dtype=bool),
+            str(st.motion_name),
+            st.motion_params,
+        )
 
     def calibration_job(self) -> CalibrationJob | None:
         """A snapshot to solve on a worker (``job.run()``), then ``install_calibration``.
@@ -995,11 +1110,16 @@ class Session:
     def _calibration_job(self, key: str) -> CalibrationJob:
         st = self._state
         self._calibrating.add(key)
-        return CalibrationJob(key=key, meter=self._volume, weights=self._weights,
-                              motion=self._get_motion(st.motion_name),
-                              rest_controls=np.array(st.points),
-                              is_hull=np.array(st.is_hull, dtype=bool),
-                              params=copy.deepcopy(st.motion_params), cache=self._ef_cache)
+        return CalibrationJob(
+            key=key,
+            meter=self._volume,
+            weights=self._weights,
+            motion=self._get_motion(st.motion_name),
+            rest_controls=np.array(st.points),
+            is_hull=np.array(st.is_hull, dtype=bool),
+            params=copy.deepcopy(st.motion_params),
+            cache=self._ef_cache,
+        )
 
     def install_calibration(self, key: str, calibration: Calibration | None) -> None:
         """Keep a worker's calibration (any key: a later edit may come back to it); emits
@@ -1042,8 +1162,12 @@ class Session:
         if key is None:
             return st.motion_params
         cal = self._calibrations.get(key)
-        if (cal is None and self.solve_on_demand and key not in self._calibrating
-                and st is self._state):
+        if (
+            cal is None
+            and self.solve_on_demand
+            and key not in self._calibrating
+            and st is self._state
+        ):
             cal = self.calibrate_ejection()
         if cal is not None:
             value = cal.controls
@@ -1051,18 +1175,26 @@ class Session:
             # Being solved on a worker: play the last solution scaled to the new target.
             last = self._last_calibration
             asked = float(st.motion_params[EF_PARAM])
-            value = asked if last is None or last.target <= 0 else asked * last.controls / last.target
+            value = (
+                asked if last is None or last.target <= 0 else asked * last.controls / last.target
+            )
             spec = self._get_motion(st.motion_name).parameter(EF_PARAM)
             value = min(max(value, float(spec.minimum or 0.0)), float(spec.maximum or 1.0))
         return {**st.motion_params, EF_PARAM: value, EF_BASIS: "controls"}
 
     def _cycle_controls(self, st: _State, times: Iterable[float]) -> NDArray[np.float64]:
         motion = self._get_motion(st.motion_name)
-        return controls_over_cycle(motion, np.array(st.points), np.array(st.is_hull, dtype=bool),
-                                   self._plugin_params(st), np.asarray(list(times), dtype=float))
+        return controls_over_cycle(
+            motion,
+            np.array(st.points),
+            np.array(st.is_hull, dtype=bool),
+            self._plugin_params(st),
+            np.asarray(list(times), dtype=float),
+        )
 
-    def ejection_fraction(self, times: Iterable[float] | None = None
-                          ) -> tuple[float | None, float | None]:
+    def ejection_fraction(
+        self, times: Iterable[float] | None = None
+    ) -> tuple[float | None, float | None]:
         """(produced, requested) ejection fraction as fractions (0..1).
 
         ``produced`` is ``(EDV - ESV) / EDV`` of the mesh's enclosed volume over ``times``
@@ -1092,11 +1224,11 @@ class Session:
             return None
         if times is None:
             times = sample_times(self.period)
-        return controls_ejection_fraction(self._cycle_controls(st, times),
-                                          np.array(st.is_hull, dtype=bool))
+        return controls_ejection_fraction(
+            self._cycle_controls(st, times), np.array(st.is_hull, dtype=bool)
+        )
 
-    def metrics_rows(self, times: Iterable[float], progress: Progress | None = None
-                     ) -> list[dict]:
+    def metrics_rows(self, times: Iterable[float], progress: Progress | None = None) -> list[dict]:
         """Metrics of the frames at ``times`` (each row also holds ``time_s``)."""
         times = list(times)
         rows = []
@@ -1107,15 +1239,17 @@ class Session:
                 raise Cancelled("metrics cancelled")
         return rows
 
-    def write_metrics_csv(self, path: str | Path, times: Iterable[float],
-                          progress: Progress | None = None) -> Path:
+    def write_metrics_csv(
+        self, path: str | Path, times: Iterable[float], progress: Progress | None = None
+    ) -> Path:
         """Write per-frame metrics at ``times`` as CSV (atomically); returns the path."""
         rows = self.metrics_rows(times, progress)
         heartbeat = self.requested_ejection_fraction() is not None
         ejection = self.ejection_fraction() if heartbeat else None
         controls = self.controls_ejection_fraction() if heartbeat else None
-        return write_metrics_csv(path, rows, ejection, protect=self._protected(),
-                                 controls_ef=controls)
+        return write_metrics_csv(
+            path, rows, ejection, protect=self._protected(), controls_ef=controls
+        )
 
     # ------------------------------------------------------------------ keyframes
     def add_keyframe(self, t: float) -> None:
@@ -1126,8 +1260,11 @@ class Session:
         """
         self._need_mesh()
         motion = self._get_motion("keyframes")
-        params = (dict(self._state.motion_params) if self._state.motion_name == "keyframes"
-                  else dict(motion.validate({})))
+        params = (
+            dict(self._state.motion_params)
+            if self._state.motion_name == "keyframes"
+            else dict(motion.validate({}))
+        )
         frames = [dict(k) for k in params.get("keyframes", []) or []]
         t = float(t)
         frames = [k for k in frames if abs(float(k["t"]) - t) > 1e-9]
@@ -1135,8 +1272,13 @@ class Session:
         frames.sort(key=lambda k: float(k["t"]))
         params["keyframes"] = frames
         full = self._validate(motion, params)
-        self._commit(self._replace(motion_name="keyframes", motion_params=full), "set", [],
-                     controls_changed=False, motion_changed=True)
+        self._commit(
+            self._replace(motion_name="keyframes", motion_params=full),
+            "set",
+            [],
+            controls_changed=False,
+            motion_changed=True,
+        )
 
     # ------------------------------------------------------------------ files
     def _protected(self) -> tuple[Path, ...]:
@@ -1149,12 +1291,19 @@ class Session:
         self._need_mesh()
         extra = dict(self.extra)
         extra["load_options"] = dict(self._load_options)
-        state = SessionState(mesh_path=str(self.mesh_path), mesh_sha256=self.mesh_sha256,
-                             controls=self.controls, motion=self._state.motion_name,
-                             motion_params=self.motion_params, camera=self.camera, extra=extra,
-                             mesh_unit=self.source_frame.unit,
-                             mesh_space=self.source_frame.space,
-                             export_unit=self._export_unit, export_space=self._export_space)
+        state = SessionState(
+            mesh_path=str(self.mesh_path),
+            mesh_sha256=self.mesh_sha256,
+            controls=self.controls,
+            motion=self._state.motion_name,
+            motion_params=self.motion_params,
+            camera=self.camera,
+            extra=extra,
+            mesh_unit=self.source_frame.unit,
+            mesh_space=self.source_frame.space,
+            export_unit=self._export_unit,
+            export_space=self._export_space,
+        )
         save_session(path, state)
         return Path(path)
 
@@ -1174,29 +1323,43 @@ class Session:
         # controls (stored in LPS mm) land where they were placed.
         unit = state.mesh_unit or self.unit_option
         if state.mesh_unit and self.unit_option not in ("auto", state.mesh_unit):
-            warnings.append(f"--unit {self.unit_option} ignored: the session's mesh is in "
-                            f"{state.mesh_unit}")
-        label_opts = _label_options(opts.get("labels"), opts.get("target_vertices"),
-                                    opts.get("label_table"))
-        loaded = load_mesh(mesh_path, decimate=opts.get("decimate"), keep=opts.get("keep", "all"),
-                           unit=unit, space=state.mesh_space or "auto", **label_opts)
+            warnings.append(
+                f"--unit {self.unit_option} ignored: the session's mesh is in {state.mesh_unit}"
+            )
+        label_opts = _label_options(
+            opts.get("labels"), opts.get("target_vertices"), opts.get("label_table")
+        )
+        loaded = load_mesh(
+            mesh_path,
+            decimate=opts.get("decimate"),
+            keep=opts.get("keep", "all"),
+            unit=unit,
+            space=state.mesh_space or "auto",
+            **label_opts,
+        )
         cp = state.controls
         camera = state.camera
         if state.mesh_unit is None and not loaded.frame.is_internal:
             # A session written before units were honoured stored the file's raw coordinates.
-            cp = cp.__class__(points=loaded.frame.to_lps_mm(cp.points), labels=list(cp.labels),
-                              is_hull=np.asarray(cp.is_hull, dtype=bool))
+            cp = cp.__class__(
+                points=loaded.frame.to_lps_mm(cp.points),
+                labels=list(cp.labels),
+                is_hull=np.asarray(cp.is_hull, dtype=bool),
+            )
             state.motion_params = _legacy_keyframes_to_lps_mm(state.motion_params, loaded.frame)
             camera = None
-            warnings.append(f"an older session: controls converted from {loaded.frame.describe()} "
-                            "to LPS mm, camera reset")
+            warnings.append(
+                f"an older session: controls converted from {loaded.frame.describe()} "
+                "to LPS mm, camera reset"
+            )
         if self._export_unit is None and self._export_space is None:
             self._export_unit, self._export_space = state.export_unit, state.export_space
         motion_name, params = state.motion, dict(state.motion_params or {})
         if motion_name is not None and self.motion_unavailable(motion_name):
             # The plugin is broken, stopped or gone: open the work anyway and say why.
-            warnings.append(f"{self.motion_unavailable(motion_name)}; the session opens "
-                            "without a motion")
+            warnings.append(
+                f"{self.motion_unavailable(motion_name)}; the session opens without a motion"
+            )
             motion_name, params = None, {}
         if motion_name is not None:
             try:
@@ -1205,16 +1368,28 @@ class Session:
                 warnings.append(f"motion parameters reset to defaults: {exc}")
                 params = self._validate(self._get_motion(motion_name), {})
         if len(state.controls.points) > MAX_CONTROLS:
-            raise SessionFileError(f"{Path(path).name}: {len(state.controls.points)} control points "
-                                   f"are too many: the limit is {MAX_CONTROLS}")
-        self._install_mesh(loaded, mesh_path, {"decimate": opts.get("decimate"),
-                                               "keep": opts.get("keep", "all"),
-                                               **{k: v for k, v in label_opts.items() if v is not None}})
+            raise SessionFileError(
+                f"{Path(path).name}: {len(state.controls.points)} control points "
+                f"are too many: the limit is {MAX_CONTROLS}"
+            )
+        self._install_mesh(
+            loaded,
+            mesh_path,
+            {
+                "decimate": opts.get("decimate"),
+                "keep": opts.get("keep", "all"),
+                **{k: v for k, v in label_opts.items() if v is not None},
+            },
+        )
         self.camera = camera
         self.extra = extra
-        self._state = _State(_frozen(np.asarray(cp.points, dtype=np.float64).reshape(-1, 3)),
-                             tuple(cp.labels), tuple(bool(h) for h in np.asarray(cp.is_hull)),
-                             motion_name, params)
+        self._state = _State(
+            _frozen(np.asarray(cp.points, dtype=np.float64).reshape(-1, 3)),
+            tuple(cp.labels),
+            tuple(bool(h) for h in np.asarray(cp.is_hull)),
+            motion_name,
+            params,
+        )
         self._history.reset(self._state)
         self._controls_changed("set", list(range(len(self._state.labels))))
         self._emit("motion", {"name": motion_name, "params": copy.deepcopy(params)})
@@ -1222,8 +1397,7 @@ class Session:
         self._emit_history()
         return warnings
 
-    def import_controls(self, path: str | Path, *,
-                        markups_index: int | None = None) -> list[str]:
+    def import_controls(self, path: str | Path, *, markups_index: int | None = None) -> list[str]:
         """Replace the controls with those of a control-point file (one undo step).
 
         Parameters
@@ -1270,9 +1444,13 @@ class Session:
             return path
         # Several organs from one label map: one file each, named by the label.
         for o in organs:
-            write_mesh(organ_path(path, o.slug), pts[o.vertex_start:o.vertex_stop],
-                       self._faces[o.face_start:o.face_stop] - o.vertex_start,
-                       protect=self._protected(), frame=self.export_frame)
+            write_mesh(
+                organ_path(path, o.slug),
+                pts[o.vertex_start : o.vertex_stop],
+                self._faces[o.face_start : o.face_stop] - o.vertex_start,
+                protect=self._protected(),
+                frame=self.export_frame,
+            )
         return organ_path(path, organs[0].slug)
 
     @property
@@ -1288,9 +1466,13 @@ class Session:
             return None
         return [(o.slug, o.vertex_start, o.vertex_stop, o.face_start, o.face_stop) for o in organs]
 
-    def export_series(self, directory: str | Path, fmt: str = "vtp",
-                      times: Iterable[float] | None = None,
-                      progress: Progress | None = None) -> list[Path]:
+    def export_series(
+        self,
+        directory: str | Path,
+        fmt: str = "vtp",
+        times: Iterable[float] | None = None,
+        progress: Progress | None = None,
+    ) -> list[Path]:
         """Write one mesh per frame time (+ a .pvd for vtp); returns the files written."""
         from medideform.io.series import write_frame_series
 
@@ -1302,10 +1484,18 @@ class Session:
         # A generator: the writer pulls one frame at a time, so memory stays flat.
         frames = (self.deformed_points(t=t) for t in times)
         try:
-            written = write_frame_series(directory, frames, self._faces, times, fmt=fmt,
-                                         progress=progress, protect=self._protected(),
-                                         file_frame=self.export_frame, rest=self._rest,
-                                         parts=self.series_parts())
+            written = write_frame_series(
+                directory,
+                frames,
+                self._faces,
+                times,
+                fmt=fmt,
+                progress=progress,
+                protect=self._protected(),
+                file_frame=self.export_frame,
+                rest=self._rest,
+                parts=self.series_parts(),
+            )
         except OSError as exc:
             raise ExportError(f"could not write the frame series to {directory}: {exc}") from exc
         return [Path(p) for p in (written or [])]
@@ -1333,7 +1523,7 @@ def organ_path(path: Path, slug: str) -> Path:
     name = path.name
     for suffix in (".mrk.json", ".nii.gz"):
         if name.lower().endswith(suffix):
-            return path.with_name(f"{name[: -len(suffix)]}_{slug}{name[-len(suffix):]}")
+            return path.with_name(f"{name[: -len(suffix)]}_{slug}{name[-len(suffix) :]}")
     return path.with_name(f"{path.stem}_{slug}{path.suffix}")
 
 
@@ -1344,9 +1534,11 @@ def format_value(v: float | None, digits: int = 6) -> str:
     return f"{float(v):.{digits}g}"
 
 
-def metrics_csv_text(rows: Sequence[dict],
-                     ejection: tuple[float | None, float | None] | None = None,
-                     controls_ef: float | None = None) -> str:
+def metrics_csv_text(
+    rows: Sequence[dict],
+    ejection: tuple[float | None, float | None] | None = None,
+    controls_ef: float | None = None,
+) -> str:
     """CSV text of metrics rows.
 
     ``ejection`` (produced, requested) as fractions adds three constant columns in percent:
@@ -1360,15 +1552,21 @@ def metrics_csv_text(rows: Sequence[dict],
     for row in rows:
         cells = [format_value(row.get(c)) for c in METRICS_COLUMNS]
         if ejection is not None:
-            cells += [format_value(None if v is None else 100.0 * v)
-                      for v in (*tuple(ejection)[:2], controls_ef)]
+            cells += [
+                format_value(None if v is None else 100.0 * v)
+                for v in (*tuple(ejection)[:2], controls_ef)
+            ]
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
 
 
-def write_metrics_csv(path: str | Path, rows: Sequence[dict],
-                      ejection: tuple[float | None, float | None] | None = None,
-                      protect: Sequence[Path] = (), controls_ef: float | None = None) -> Path:
+def write_metrics_csv(
+    path: str | Path,
+    rows: Sequence[dict],
+    ejection: tuple[float | None, float | None] | None = None,
+    protect: Sequence[Path] = (),
+    controls_ef: float | None = None,
+) -> Path:
     """Write metrics rows as CSV atomically, never over a protected (input) file."""
     from medideform.io.atomic import same_file, write_text_atomic
 

@@ -29,8 +29,9 @@ MAX_FORCED_TARGETS = 64
 def check_targets(value: int | None) -> int | None:
     """Validate a ``--targets`` count (``None``: choose automatically)."""
     if value is not None and not 1 <= value <= MAX_FORCED_TARGETS:
-        raise MedideformError(f"--targets {value}: give a number of morph targets from 1 to "
-                              f"{MAX_FORCED_TARGETS}")
+        raise MedideformError(
+            f"--targets {value}: give a number of morph targets from 1 to {MAX_FORCED_TARGETS}"
+        )
     return value
 
 
@@ -77,9 +78,11 @@ class MorphExport:
         """One line: the number of targets and the worst error."""
         how = "forced" if self.forced else f"tolerance {self.tolerance:.0e} of the diagonal"
         parts = f"{self.fit.modes} modes + 1 offset, " if self.fit.offset else ""
-        return (f"morph targets: {self.rank} ({parts}{how}), worst vertex error "
-                f"{self.relative_error:.2e} of the {self.diagonal_mm:.1f} mm bounding-box "
-                f"diagonal ({self.fit.error:.4f} mm) over {self.frames} frames")
+        return (
+            f"morph targets: {self.rank} ({parts}{how}), worst vertex error "
+            f"{self.relative_error:.2e} of the {self.diagonal_mm:.1f} mm bounding-box "
+            f"diagonal ({self.fit.error:.4f} mm) over {self.frames} frames"
+        )
 
     def animation(self, name: str = "organ", extras: dict | None = None):
         """The ``MorphAnimation`` (targets in mm, normals fitted over the frames)."""
@@ -101,17 +104,35 @@ class MorphExport:
         for k, t in enumerate(self.times):
             nk = vertex_normals(s.deformed_points(controls=s.controls_at(float(t))), faces)
             rhs += coef[k][:, None, None] * (nk - n0)[None]
-        tn = (np.linalg.lstsq(gram, rhs.reshape(r, -1), rcond=None)[0].reshape(r, -1, 3)
-              if r else np.zeros((0, len(rest), 3)))
-        return MorphAnimation(rest=rest, faces=faces, normals=n0, target_positions=targets,
-                              target_normals=tn, times=self.times, weights=coef, name=name,
-                              target_names=[f"mode{k + 1}" for k in range(self.fit.modes)]
-                              + (["offset"] if self.fit.offset else []),
-                              extras=extras or {})
+        tn = (
+            np.linalg.lstsq(gram, rhs.reshape(r, -1), rcond=None)[0].reshape(r, -1, 3)
+            if r
+            else np.zeros((0, len(rest), 3))
+        )
+        return MorphAnimation(
+            rest=rest,
+            faces=faces,
+            normals=n0,
+            target_positions=targets,
+            target_normals=tn,
+            times=self.times,
+            weights=coef,
+            name=name,
+            target_names=[f"mode{k + 1}" for k in range(self.fit.modes)]
+            + (["offset"] if self.fit.offset else []),
+            extras=extras or {},
+        )
 
-    def write(self, glb: Path | None = None, html: Path | None = None, *,
-              rows: Sequence[dict] = (), ejection: tuple | None = None, title: str = "",
-              protect: Sequence[Path] = ()) -> list[Path]:
+    def write(
+        self,
+        glb: Path | None = None,
+        html: Path | None = None,
+        *,
+        rows: Sequence[dict] = (),
+        ejection: tuple | None = None,
+        title: str = "",
+        protect: Sequence[Path] = (),
+    ) -> list[Path]:
         """Write the GLB and/or the page; returns the files written."""
         from medideform.io.atomic import same_file
         from medideform.io.gltf import glb_bytes, write_glb
@@ -123,11 +144,15 @@ class MorphExport:
         motion = s.motion.name if s.motion is not None else "none"
         name = Path(s.mesh_path).stem if getattr(s, "mesh_path", None) else "organ"
         extras = {
-            "source": name, "motion": motion, "motionParameters": dict(s.motion_params),
+            "source": name,
+            "motion": motion,
+            "motionParameters": dict(s.motion_params),
             "units": "metres; converted from LPS millimetres",
             "axes": "+X patient left, +Y superior, +Z anterior (proper rotation of LPS)",
-            "frames": self.frames, "period_s": float(s.period),
-            "morphTargets": self.rank, "worstErrorOfDiagonal": self.relative_error,
+            "frames": self.frames,
+            "period_s": float(s.period),
+            "morphTargets": self.rank,
+            "worstErrorOfDiagonal": self.relative_error,
         }
         anim = self.animation(name=name, extras=extras)
         written: list[Path] = []
@@ -137,19 +162,30 @@ class MorphExport:
             from medideform.io.page import write_page
 
             data = glb_bytes(anim)
-            written.append(write_page(
-                html, data, times=self.times[:-1], rows=rows, ejection=ejection,
-                title=title or f"{name}: {motion}", duration=float(self.times[-1]),
-                period=float(s.period),
-                subtitle=(f"{len(anim.rest)} vertices, {self.frames} frames over "
-                          f"{self.times[-1]:.3g} s, {self.rank} morph targets "
-                          f"(worst error {self.relative_error:.1e} of the diagonal) · "
-                          "made with medideform")))
+            written.append(
+                write_page(
+                    html,
+                    data,
+                    times=self.times[:-1],
+                    rows=rows,
+                    ejection=ejection,
+                    title=title or f"{name}: {motion}",
+                    duration=float(self.times[-1]),
+                    period=float(s.period),
+                    subtitle=(
+                        f"{len(anim.rest)} vertices, {self.frames} frames over "
+                        f"{self.times[-1]:.3g} s, {self.rank} morph targets "
+                        f"(worst error {self.relative_error:.1e} of the diagonal) · "
+                        "made with medideform"
+                    ),
+                )
+            )
         return written
 
 
-def plan_morph_export(session, times: ArrayLike, targets: int | None = None,
-                      tolerance: float = MORPH_TOLERANCE) -> MorphExport:
+def plan_morph_export(
+    session, times: ArrayLike, targets: int | None = None, tolerance: float = MORPH_TOLERANCE
+) -> MorphExport:
     """Fit the morph targets of the session's motion over ``times`` (weights must be ready).
 
     Raises
@@ -167,12 +203,20 @@ def plan_morph_export(session, times: ArrayLike, targets: int | None = None,
     diag = float(np.linalg.norm(rest.max(axis=0) - rest.min(axis=0))) if len(rest) else 0.0
     frame_controls = np.stack([session.controls_at(float(t)) for t in kt])
     try:
-        fit = fit_morph_targets(w, session.control_points, frame_controls,
-                                tolerance=tolerance * diag, forced=targets)
+        fit = fit_morph_targets(
+            w, session.control_points, frame_controls, tolerance=tolerance * diag, forced=targets
+        )
     except ValueError as exc:
         raise MedideformError(f"--targets {targets}: {exc}") from exc
-    exp = MorphExport(session=session, fit=fit, times=kt, frames=len(kt) - 1,
-                      diagonal_mm=diag, tolerance=tolerance, forced=targets is not None)
+    exp = MorphExport(
+        session=session,
+        fit=fit,
+        times=kt,
+        frames=len(kt) - 1,
+        diagonal_mm=diag,
+        tolerance=tolerance,
+        forced=targets is not None,
+    )
     if targets is None and fit.rank > MAX_TARGETS:
         # The most modes that fit in MAX_TARGETS targets, with the offset target beside them.
         worst = fit.errors[MAX_TARGETS - 1] / diag
@@ -180,7 +224,8 @@ def plan_morph_export(session, times: ArrayLike, targets: int | None = None,
             f"--gltf: {MAX_TARGETS} morph targets leave a worst vertex error of {worst:.1e} of "
             f"the bounding-box diagonal (tolerance {tolerance:.0e}); this motion needs "
             f"{fit.rank} targets: add --targets {fit.rank} to write them (some viewers blend "
-            f"only {MAX_TARGETS}), or --targets {MAX_TARGETS} to accept the error")
+            f"only {MAX_TARGETS}), or --targets {MAX_TARGETS} to accept the error"
+        )
     if not math.isfinite(exp.relative_error):
         raise ExportError("--gltf: the motion gave non-finite vertex positions")
     return exp
@@ -192,8 +237,9 @@ GLB_SUFFIXES = (".glb",)
 HTML_SUFFIXES = (".html", ".htm")
 
 
-def check_share_outputs(glb: str | None, html: str | None, targets: int | None,
-                        inputs: Sequence[Path]) -> tuple[Path | None, Path | None]:
+def check_share_outputs(
+    glb: str | None, html: str | None, targets: int | None, inputs: Sequence[Path]
+) -> tuple[Path | None, Path | None]:
     """Validate ``--gltf``/``--html``/``--targets`` before anything is written."""
     from medideform.io.atomic import same_file
 
@@ -201,8 +247,10 @@ def check_share_outputs(glb: str | None, html: str | None, targets: int | None,
     if targets is not None and glb is None and html is None:
         raise MedideformError("--targets needs --gltf OUT.glb or --html OUT.html")
     out: list[Path | None] = []
-    for flag, value, suffixes, what in (("--gltf", glb, GLB_SUFFIXES, "binary glTF"),
-                                        ("--html", html, HTML_SUFFIXES, "page")):
+    for flag, value, suffixes, what in (
+        ("--gltf", glb, GLB_SUFFIXES, "binary glTF"),
+        ("--html", html, HTML_SUFFIXES, "page"),
+    ):
         if value is None:
             out.append(None)
             continue
@@ -221,9 +269,15 @@ def check_share_outputs(glb: str | None, html: str | None, targets: int | None,
     return out[0], out[1]
 
 
-def export_animation(session, times: ArrayLike, *, glb: str | Path | None = None,
-                     html: str | Path | None = None, targets: int | None = None,
-                     progress=None) -> tuple[list[Path], MorphExport]:
+def export_animation(
+    session,
+    times: ArrayLike,
+    *,
+    glb: str | Path | None = None,
+    html: str | Path | None = None,
+    targets: int | None = None,
+    progress=None,
+) -> tuple[list[Path], MorphExport]:
     """Fit, measure and write in one call (the window's File > Export animation).
 
     Parameters
@@ -250,9 +304,17 @@ def export_animation(session, times: ArrayLike, *, glb: str | Path | None = None
             rows.append({"time_s": float(tk), **session.metrics(session.deformed_points(t=tk))})
             if progress is not None and progress(k + 1, len(t)) is False:
                 raise Cancelled("export cancelled")
-    ejection = session.ejection_fraction() if (
-        html is not None and session.requested_ejection_fraction() is not None) else None
+    ejection = (
+        session.ejection_fraction()
+        if (html is not None and session.requested_ejection_fraction() is not None)
+        else None
+    )
     protect = (Path(session.mesh_path),) if session.mesh_path is not None else ()
-    written = exp.write(Path(glb) if glb else None, Path(html) if html else None, rows=rows,
-                        ejection=ejection, protect=protect)
+    written = exp.write(
+        Path(glb) if glb else None,
+        Path(html) if html else None,
+        rows=rows,
+        ejection=ejection,
+        protect=protect,
+    )
     return written, exp

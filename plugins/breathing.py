@@ -29,20 +29,37 @@ _AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 PARAMETERS = [
     Parameter("rate", 15.0, 6.0, 40.0, "1/min", "Breaths per minute (quiet breathing 12-20)."),
     Parameter(
-        "excursion", 0.075, 0.0, 0.5, "",
+        "excursion",
+        0.075,
+        0.0,
+        0.5,
+        "",
         "Craniocaudal motion at end-inspiration as a fraction of the organ's largest size "
         "(0.075 = 15 mm for a 200 mm liver).",
     ),
     Parameter(
-        "anterior_ratio", 0.25, 0.0, 1.0, "",
+        "anterior_ratio",
+        0.25,
+        0.0,
+        1.0,
+        "",
         "Anterior motion as a fraction of the craniocaudal motion.",
     ),
     Parameter(
-        "pause", 2, 1, 4, "", "Exponent n of the cos^2n curve: larger = longer rest at end-expiration.",
+        "pause",
+        2,
+        1,
+        4,
+        "",
+        "Exponent n of the cos^2n curve: larger = longer rest at end-expiration.",
         kind="int",
     ),
-    Parameter("superior_axis", "+z", kind="choice", choices=_AXES, help="Direction toward the head."),
-    Parameter("anterior_axis", "-y", kind="choice", choices=_AXES, help="Direction toward the front."),
+    Parameter(
+        "superior_axis", "+z", kind="choice", choices=_AXES, help="Direction toward the head."
+    ),
+    Parameter(
+        "anterior_axis", "-y", kind="choice", choices=_AXES, help="Direction toward the front."
+    ),
 ]
 
 #: Controls suggested by default (farthest-point samples of the mesh).
@@ -104,9 +121,13 @@ def positions(rest_controls: np.ndarray, is_hull: np.ndarray, t: float, params: 
     """
     out = rest_controls.copy()
     depth = inspiration(cycle_phase(t, period(params)), int(params["pause"]))
-    shift = float(params["excursion"]) * organ_size(rest_controls, is_hull) * (
-        -axis_vector(params["superior_axis"])
-        + float(params["anterior_ratio"]) * axis_vector(params["anterior_axis"])
+    shift = (
+        float(params["excursion"])
+        * organ_size(rest_controls, is_hull)
+        * (
+            -axis_vector(params["superior_axis"])
+            + float(params["anterior_ratio"]) * axis_vector(params["anterior_axis"])
+        )
     )
     out[~is_hull] += depth * shift
     return out

@@ -35,28 +35,45 @@ DESCRIPTION = (
 PARAMETERS = [
     Parameter("rate", 72.0, 30.0, 200.0, "bpm", "Heart rate."),
     Parameter(
-        "ejection_fraction", 0.6, 0.0, 0.9, "",
+        "ejection_fraction",
+        0.6,
+        0.0,
+        0.9,
+        "",
         "Fraction of the end-diastolic volume ejected at end-systole (normal 0.52-0.72): by "
         "the mesh (ejection_basis mesh) or by the control points' configuration (controls).",
     ),
     Parameter(
-        "ejection_basis", "mesh", kind="choice", choices=("mesh", "controls"),
+        "ejection_basis",
+        "mesh",
+        kind="choice",
+        choices=("mesh", "controls"),
         help="mesh: medideform solves the controls' contraction so that the mesh ejects "
-             "ejection_fraction (a mesh without a volume falls back to the controls); controls: "
-             "the controls' configuration loses it and the mesh between them and the hull less. "
-             "This function always applies ejection_fraction to the controls.",
+        "ejection_fraction (a mesh without a volume falls back to the controls); controls: "
+        "the controls' configuration loses it and the mesh between them and the hull less. "
+        "This function always applies ejection_fraction to the controls.",
     ),
     Parameter(
-        "longitudinal_shortening", 0.15, 0.0, 0.4, "",
+        "longitudinal_shortening",
+        0.15,
+        0.0,
+        0.4,
+        "",
         "Base-to-apex shortening at end-systole as a fraction of the long axis (normal ~0.15); "
         "radial contraction makes up the rest of the ejection fraction.",
     ),
     Parameter(
-        "torsion", 15.0, 0.0, 40.0, "deg",
+        "torsion",
+        15.0,
+        0.0,
+        40.0,
+        "deg",
         "Net twist of apex against base at end-systole (normal ~10-20 deg).",
     ),
     Parameter(
-        "apex_direction", "auto", kind="choice",
+        "apex_direction",
+        "auto",
+        kind="choice",
         choices=("auto", "+x", "-x", "+y", "-y", "+z", "-z"),
         help="Direction from base to apex; auto takes the controls' long axis, narrower end apex.",
     ),
@@ -140,14 +157,23 @@ def _segments(rate: float) -> tuple[list[tuple[float, float, float, tuple]], lis
     diastasis_share = SHARE_DIASTASIS * min(1.0, d["diastasis"] / ref_diastasis)
     volume = [
         (starts["ejection"], frac["ejection"], 1.0, SHAPE_EJECTION),
-        (starts["rapid_filling"], frac["rapid_filling"],
-         -(SHARE_RAPID_FILL + SHARE_DIASTASIS - diastasis_share), SHAPE_RAPID_FILL),
+        (
+            starts["rapid_filling"],
+            frac["rapid_filling"],
+            -(SHARE_RAPID_FILL + SHARE_DIASTASIS - diastasis_share),
+            SHAPE_RAPID_FILL,
+        ),
         (starts["diastasis"], frac["diastasis"], -diastasis_share, SHAPE_BUMP),
         (starts["atrial_systole"], frac["atrial_systole"], -SHARE_ATRIAL, SHAPE_BUMP),
     ]
     twist = [
         (starts["ejection"], frac["ejection"], 1.0, SHAPE_BUMP),
-        (starts["isovolumic_relaxation"], frac["isovolumic_relaxation"], -UNTWIST_IN_IVR, SHAPE_BUMP),
+        (
+            starts["isovolumic_relaxation"],
+            frac["isovolumic_relaxation"],
+            -UNTWIST_IN_IVR,
+            SHAPE_BUMP,
+        ),
         (starts["rapid_filling"], frac["rapid_filling"], UNTWIST_IN_IVR - 1.0, SHAPE_BUMP),
     ]
     return volume, twist
@@ -298,8 +324,13 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
         origins.append(centre)
         margins.append(AXIS_MARGIN * length)
     hull = hull_points(mesh_points)
-    placed, clear = stand_off(np.asarray(controls), np.asarray(origins), mesh_points,
-                              np.asarray(margins), box=(hull.min(axis=0), hull.max(axis=0)))
+    placed, clear = stand_off(
+        np.asarray(controls),
+        np.asarray(origins),
+        mesh_points,
+        np.asarray(margins),
+        box=(hull.min(axis=0), hull.max(axis=0)),
+    )
     # A control the hull's box keeps too close to the surface would pull a dent: leave it out.
     return placed[clear]
 

@@ -25,7 +25,9 @@ DESCRIPTION = (
 PARAMETERS = [
     Parameter("period", 4.0, 0.1, 600.0, "s", "Length of the cycle."),
     Parameter(
-        "keyframes", [], kind="json",
+        "keyframes",
+        [],
+        kind="json",
         help='List of {"t": seconds, "positions": [[x, y, z], ...]}, one row per control.',
     ),
 ]
@@ -45,7 +47,9 @@ def _frames(params: dict) -> list[tuple[float, np.ndarray]]:
     if isinstance(data, dict) and "keyframes" in data:
         data = data["keyframes"]
     if not isinstance(data, list):
-        raise ValueError('keyframes must be a list of {"t": seconds, "positions": [[x, y, z], ...]}')
+        raise ValueError(
+            'keyframes must be a list of {"t": seconds, "positions": [[x, y, z], ...]}'
+        )
     period_s = float(params["period"])
     frames, rows = [], None
     for i, item in enumerate(data):
@@ -55,9 +59,13 @@ def _frames(params: dict) -> list[tuple[float, np.ndarray]]:
             t = float(item["t"])
             pose = np.asarray(item["positions"], dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"keyframe {i}: t must be a number and positions rows of 3 numbers") from None
+            raise ValueError(
+                f"keyframe {i}: t must be a number and positions rows of 3 numbers"
+            ) from None
         if not np.isfinite(t) or not 0 <= t < period_s:
-            raise ValueError(f"keyframe {i}: t = {item['t']} is outside 0..{period_s:g} s (the period)")
+            raise ValueError(
+                f"keyframe {i}: t = {item['t']} is outside 0..{period_s:g} s (the period)"
+            )
         if pose.ndim != 2 or pose.shape[1] != 3 or not np.isfinite(pose).all():
             raise ValueError(f"keyframe {i}: positions must be finite rows of [x, y, z]")
         if rows is not None and len(pose) != rows:
@@ -95,7 +103,9 @@ def positions(rest_controls: np.ndarray, is_hull: np.ndarray, t: float, params: 
         return rest_controls.copy()
     n = len(rest_controls)
     if len(frames[0][1]) != n:
-        raise ValueError(f"keyframes have {len(frames[0][1])} rows but there are {n} control points")
+        raise ValueError(
+            f"keyframes have {len(frames[0][1])} rows but there are {n} control points"
+        )
     period_s = float(params["period"])
     if frames[0][0] > TIME_TOL * period_s:
         frames.insert(0, (0.0, rest_controls))

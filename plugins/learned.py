@@ -24,10 +24,20 @@ DESCRIPTION = (
 )
 
 PARAMETERS = [
-    Parameter("file", {}, kind="json",
-              help="The learned motion (a MOTION.json written by `medideform learn`)."),
-    Parameter("rate", 0.0, 0.0, 300.0, "1/min",
-              "Cycles per minute; 0 plays at the rate stored in the file."),
+    Parameter(
+        "file",
+        {},
+        kind="json",
+        help="The learned motion (a MOTION.json written by `medideform learn`).",
+    ),
+    Parameter(
+        "rate",
+        0.0,
+        0.0,
+        300.0,
+        "1/min",
+        "Cycles per minute; 0 plays at the rate stored in the file.",
+    ),
 ]
 
 
@@ -69,7 +79,9 @@ def positions(rest_controls: np.ndarray, is_hull: np.ndarray, t: float, params: 
         return rest_controls.copy()
     n = len(rest_controls)
     if len(motion.controls) != n:
-        raise ValueError(f"the learned motion has {len(motion.controls)} controls but there are "
-                         f"{n}; use the controls stored in the file (--controls auto)")
+        raise ValueError(
+            f"the learned motion has {len(motion.controls)} controls but there are "
+            f"{n}; use the controls stored in the file (--controls auto)"
+        )
     pose = motion.at_phase(cycle_phase(t, period(params)))
     return rest_controls + (pose - motion.controls)

@@ -32,23 +32,41 @@ DESCRIPTION = (
 PARAMETERS = [
     Parameter("rate", 3.0, 1.0, 6.0, "1/min", "Peristaltic waves per minute (gastric slow wave)."),
     Parameter(
-        "waves", 2.0, 0.5, 4.0, "",
+        "waves",
+        2.0,
+        0.5,
+        4.0,
+        "",
         "Waves on the organ at once, between onset and pylorus (sets the wavelength).",
     ),
     Parameter(
-        "body_occlusion", 0.2, 0.0, 0.9, "",
+        "body_occlusion",
+        0.2,
+        0.0,
+        0.9,
+        "",
         "Fraction of the local radius lost at a wave crest where waves start, in the body.",
     ),
     Parameter(
-        "antrum_occlusion", 0.6, 0.0, 0.95, "",
+        "antrum_occlusion",
+        0.6,
+        0.0,
+        0.95,
+        "",
         "Fraction of the local radius lost at a wave crest at the pylorus (MRI: ~0.58).",
     ),
     Parameter(
-        "onset", 0.3, 0.0, 0.8, "",
+        "onset",
+        0.3,
+        0.0,
+        0.8,
+        "",
         "Where waves start along the centre line, fraction from the fundus (the pacemaker).",
     ),
     Parameter(
-        "pylorus_direction", "auto", kind="choice",
+        "pylorus_direction",
+        "auto",
+        kind="choice",
         choices=("auto", "+x", "-x", "+y", "-y", "+z", "-z"),
         help="Which end is the pylorus: auto = the narrower end, or the end farther this way.",
     ),
@@ -109,7 +127,9 @@ def period(params: dict) -> float:
     return 60.0 / float(params["rate"])
 
 
-def centre_line(points: np.ndarray, neighbours: int = GRAPH_NEIGHBOURS) -> tuple[np.ndarray, np.ndarray]:
+def centre_line(
+    points: np.ndarray, neighbours: int = GRAPH_NEIGHBOURS
+) -> tuple[np.ndarray, np.ndarray]:
     """Arc-length coordinate of each point along a smooth centre line, and the line itself.
 
     The points are ordered by graph distance from one extreme end (a double sweep), then a
@@ -179,7 +199,9 @@ def _graph_distance_from_end(points: np.ndarray, neighbours: int) -> np.ndarray:
         if m <= 400:
             # Few points (controls): join the pieces with the minimum spanning tree.
             full = np.linalg.norm(points[:, None] - points[None], axis=2)
-            graph = graph.maximum(minimum_spanning_tree(full).maximum(minimum_spanning_tree(full).T))
+            graph = graph.maximum(
+                minimum_spanning_tree(full).maximum(minimum_spanning_tree(full).T)
+            )
         else:
             # Many points (a mesh in pieces): trace the largest piece; the rest follows its
             # nearest traced point.
@@ -263,7 +285,9 @@ def ring_structure(points: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return centres, owner
 
 
-def _structured(points: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+def _structured(
+    points: np.ndarray, direction: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Coordinate, centre, tangent and is-centre flag per control, for a ring layout."""
     found = ring_structure(points)
     if found is None:
@@ -274,7 +298,9 @@ def _structured(points: np.ndarray, direction: str) -> tuple[np.ndarray, np.ndar
     chain, centres = chain[order], centres[order]
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(chain, axis=0), axis=1))])
     s_chain = arc / max(arc[-1], 1e-300)
-    radius = np.array([np.mean(np.linalg.norm(points[owner == c] - points[c], axis=1)) for c in centres])
+    radius = np.array(
+        [np.mean(np.linalg.norm(points[owner == c] - points[c], axis=1)) for c in centres]
+    )
     if direction == "auto":
         half = s_chain > 0.5
         flip = half.any() and (~half).any() and radius[half].mean() > radius[~half].mean()
@@ -321,7 +347,9 @@ def pulse(s: np.ndarray, t: float, params: dict) -> np.ndarray:
     (m,) float64
     """
     onset = float(params["onset"])
-    phase = cycle_phase(t, period(params)) - float(params["waves"]) * (np.asarray(s) - onset) / (1 - onset)
+    phase = cycle_phase(t, period(params)) - float(params["waves"]) * (np.asarray(s) - onset) / (
+        1 - onset
+    )
     return np.cos(math.pi * phase) ** (2 * PULSE_POWER)
 
 
@@ -401,9 +429,14 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
             margins.append(max(RING_MARGIN * wall, floor))
             groups.append(g)
     hull = hull_points(mesh_points)
-    rings, clear = stand_off(np.asarray(controls), np.asarray(origins), mesh_points,
-                             np.asarray(margins), groups=np.asarray(groups),
-                             box=(hull.min(axis=0), hull.max(axis=0)))
+    rings, clear = stand_off(
+        np.asarray(controls),
+        np.asarray(origins),
+        mesh_points,
+        np.asarray(margins),
+        groups=np.asarray(groups),
+        box=(hull.min(axis=0), hull.max(axis=0)),
+    )
     # Rings where the default waves never reach (the fundus) do not move, so they cannot
     # pull a dent wherever they stand.
     still = occlusion(np.asarray(RING_LEVELS), {p.name: p.default for p in PARAMETERS}) == 0
@@ -411,8 +444,8 @@ def suggest_controls(mesh_points: np.ndarray) -> np.ndarray:
     for g, c in enumerate(centres):
         # Members the hull's box keeps too close to the wall would pull dents: leave them out,
         # and the whole ring when too few are left to surround their centre.
-        keep = clear[g * RING_SIZE:(g + 1) * RING_SIZE] | still[g]
-        members = rings[g * RING_SIZE:(g + 1) * RING_SIZE][keep]
+        keep = clear[g * RING_SIZE : (g + 1) * RING_SIZE] | still[g]
+        members = rings[g * RING_SIZE : (g + 1) * RING_SIZE][keep]
         unit = members - c
         unit /= np.maximum(np.linalg.norm(unit, axis=1, keepdims=True), 1e-300)
         if len(members) >= RING_MIN and np.linalg.norm(unit.mean(axis=0)) <= RING_BALANCE:

@@ -193,8 +193,11 @@ def test_unknown_organ_one_line(monkeypatch, tmp_path):
 def _generate(name: str, out: Path) -> vtkPolyData:
     # A separate process, as a user runs it (pymeshlab cannot load into a process that has
     # already loaded PyQt5's Qt, as pytest-qt does here).
-    run = subprocess.run([sys.executable, str(REPO / "datasets_synthetic" / "generate.py"),
-                          name, "--out", str(out)], capture_output=True, timeout=600)
+    run = subprocess.run(
+        [sys.executable, str(REPO / "datasets_synthetic" / "generate.py"), name, "--out", str(out)],
+        capture_output=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stderr.decode(errors="replace")[-2000:]
     return _read(out / f"{name}.vtp")
 

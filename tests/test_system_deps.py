@@ -25,15 +25,20 @@ def test_every_apt_call_waits_for_the_dpkg_lock(tmp_path):
     shim(bin_dir, "dpkg-query", "exit 1\n")
     shim(bin_dir, "id", "echo 0\n")
     shim(bin_dir, "apt-get", f'echo "$@" >> {calls}\n')
-    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "DPKG_LOCK_WAIT_S": "42"}
+    env = {
+        **os.environ,
+        "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}",
+        "DPKG_LOCK_WAIT_S": "42",
+    }
     out = subprocess.run(["bash", str(SCRIPT)], capture_output=True, text=True, env=env, timeout=60)
     assert out.returncode == 0, out.stderr
     lines = calls.read_text().splitlines()
     # The program's own packages only: Blender and Chromium are for `make test` (`... test`).
     assert "blender" not in lines[-1] and "ffmpeg" in lines[-1]
     calls.unlink()
-    out = subprocess.run(["bash", str(SCRIPT), "test"], capture_output=True, text=True, env=env,
-                         timeout=60)
+    out = subprocess.run(
+        ["bash", str(SCRIPT), "test"], capture_output=True, text=True, env=env, timeout=60
+    )
     assert out.returncode == 0, out.stderr
     assert "blender" in calls.read_text() and "chromium" in calls.read_text()
     lines = calls.read_text().splitlines()
@@ -44,6 +49,10 @@ def test_every_apt_call_waits_for_the_dpkg_lock(tmp_path):
 
 def test_apt_accepts_the_lock_timeout_option():
     """The real apt-get understands the option (a simulated install needs no lock)."""
-    out = subprocess.run(["apt-get", "-o", "DPkg::Lock::Timeout=1", "-s", "install", "xauth"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        ["apt-get", "-o", "DPkg::Lock::Timeout=1", "-s", "install", "xauth"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr

@@ -73,8 +73,10 @@ def output_hashes(folder: Path) -> dict[str, dict]:
     out = {}
     for p in sorted(folder.rglob("*")):
         if p.is_file():
-            out[p.relative_to(folder).as_posix()] = {"sha256": _sha256(p),
-                                                     "bytes": p.stat().st_size}
+            out[p.relative_to(folder).as_posix()] = {
+                "sha256": _sha256(p),
+                "bytes": p.stat().st_size,
+            }
     return out
 
 
@@ -88,8 +90,11 @@ def complete_result(folder: Path, spec: CaseSpec) -> dict | None:
         manifest = json.loads((folder / CASE_MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
-    if not isinstance(manifest, dict) or manifest.get("format") != CASE_FORMAT \
-            or manifest.get("version") != CASE_FORMAT_VERSION:
+    if (
+        not isinstance(manifest, dict)
+        or manifest.get("format") != CASE_FORMAT
+        or manifest.get("version") != CASE_FORMAT_VERSION
+    ):
         return None
     if manifest.get("parameters") != json.loads(json.dumps(spec.parameters())):
         return None
@@ -98,7 +103,9 @@ def complete_result(folder: Path, spec: CaseSpec) -> dict | None:
     except MedideformError:
         return None
     recorded = manifest.get("input") or {}
-    if {k: v.get("sha256") for k, v in recorded.items()} != {k: v["sha256"] for k, v in now.items()}:
+    if {k: v.get("sha256") for k, v in recorded.items()} != {
+        k: v["sha256"] for k, v in now.items()
+    }:
         return None
     outputs = manifest.get("outputs")
     if not isinstance(outputs, dict) or not outputs:
@@ -150,7 +157,9 @@ class _Events(io.TextIOBase):
         if len(parts) == 2 and parts[0] == "phase":
             self.phase = parts[1]
             self.send("progress", phase=self.phase, done=0, total=1, force=True)
-        elif len(parts) == 3 and parts[0] == "progress" and parts[1].isdigit() and parts[2].isdigit():
+        elif (
+            len(parts) == 3 and parts[0] == "progress" and parts[1].isdigit() and parts[2].isdigit()
+        ):
             self.send("progress", phase=self.phase, done=int(parts[1]), total=int(parts[2]))
         else:
             self.log.write(line + "\n")
@@ -161,8 +170,9 @@ class _Events(io.TextIOBase):
         if self.worker is None or not (force or done or now - self._last >= EVENT_INTERVAL_S):
             return
         self._last = now
-        self.worker.log_event(EVENT_TOPIC, {"kind": kind, "case": self.case,
-                                            "attempt": self.attempt, **fields})
+        self.worker.log_event(
+            EVENT_TOPIC, {"kind": kind, "case": self.case, "attempt": self.attempt, **fields}
+        )
 
 
 # ------------------------------------------------------------------------------ the task
@@ -201,8 +211,7 @@ def _figures(outcome, spec: CaseSpec) -> dict:
         "ef_requested_pct": None if requested is None else 100.0 * requested,
         "seconds": seconds,
         "wall_s": round(float(outcome.wall), 4),
-        "curve": {"time_s": [float(t) for t in result.times],
-                  "volume_ml": vols if vols_ok else []},
+        "curve": {"time_s": [float(t) for t in result.times], "volume_ml": vols if vols_ok else []},
     }
 
 
@@ -222,8 +231,10 @@ def _publish(staging: Path, final: Path) -> None:
     """Rename the finished staging folder to ``final``, replacing an old (out-of-date) case;
     in between, no folder of that name exists, so none looks complete."""
     if is_foreign(final):
-        raise MedideformError(f"{final} exists and is not a medideform batch case; move it "
-                              "away or choose another --out")
+        raise MedideformError(
+            f"{final} exists and is not a medideform batch case; move it "
+            "away or choose another --out"
+        )
     old = None
     if final.exists():
         old = staging.with_name(staging.name + ".old")
@@ -274,20 +285,30 @@ def run_case(spec: CaseSpec, out_dir: str, cache_dir: str | None | bool = None) 
         figures = _figures(outcome, spec)
         (staging / CASE_LOG).write_text(log.getvalue(), encoding="utf-8")
         manifest = {
-            "format": CASE_FORMAT, "version": CASE_FORMAT_VERSION,
-            "case": spec.name, "origin": spec.origin,
-            "input": inputs, "parameters": spec.parameters(),
+            "format": CASE_FORMAT,
+            "version": CASE_FORMAT_VERSION,
+            "case": spec.name,
+            "origin": spec.origin,
+            "input": inputs,
+            "parameters": spec.parameters(),
             "outputs": output_hashes(staging),
             "result": figures,
-            "medideform": _version(), "worker": where,
+            "medideform": _version(),
+            "worker": where,
             "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         }
         from medideform.io.atomic import write_text_atomic
 
         write_text_atomic(staging / CASE_MANIFEST, json.dumps(manifest, indent=1) + "\n")
         _publish(staging, out / spec.name)
-        return {**base, "status": "ok", "reason": "", **figures,
-                "peak_rss_mb": _peak_rss_mb(), "total_s": time.perf_counter() - t0}
+        return {
+            **base,
+            "status": "ok",
+            "reason": "",
+            **figures,
+            "peak_rss_mb": _peak_rss_mb(),
+            "total_s": time.perf_counter() - t0,
+        }
     except Exception as exc:  # one case's failure must not stop the cohort
         if isinstance(exc, MedideformError):
             reason = _one_line(exc)
@@ -296,8 +317,13 @@ def run_case(spec: CaseSpec, out_dir: str, cache_dir: str | None | bool = None) 
             traceback.print_exc(file=sys.__stderr__)
             reason = _one_line(f"internal error: {type(exc).__name__}: {exc}")
         shutil.rmtree(staging, ignore_errors=True)
-        return {**base, "status": "failed", "reason": reason, "peak_rss_mb": _peak_rss_mb(),
-                "total_s": time.perf_counter() - t0}
+        return {
+            **base,
+            "status": "failed",
+            "reason": reason,
+            "peak_rss_mb": _peak_rss_mb(),
+            "total_s": time.perf_counter() - t0,
+        }
 
 
 def _version() -> str:

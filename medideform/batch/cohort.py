@@ -37,8 +37,20 @@ from medideform.errors import MedideformError
 #: takes a value (``fps``, ``frames``, ``decimate``, ...) or else a motion parameter.
 OWN_COLUMNS = ("path", "case", "motion", "controls", "format", "video", "metrics")
 #: ``animate`` options a case must not set itself (the batch chooses where outputs go).
-RESERVED_OPTIONS = ("mesh", "motion", "controls", "sets", "video", "export_dir", "format",
-                    "metrics", "cache_dir", "progress_lines", "help", "gltf")
+RESERVED_OPTIONS = (
+    "mesh",
+    "motion",
+    "controls",
+    "sets",
+    "video",
+    "export_dir",
+    "format",
+    "metrics",
+    "cache_dir",
+    "progress_lines",
+    "help",
+    "gltf",
+)
 #: Prefix that forces a manifest column to be a motion parameter (``set:rate``).
 SET_PREFIX = "set:"
 SESSION_SUFFIX = ".mdf.json"
@@ -67,8 +79,12 @@ def _value_options(parser: argparse.ArgumentParser) -> dict[str, str]:
     """``{dest: "--option"}`` of the animate options that take one value (manifest columns)."""
     out = {}
     for action in parser._actions:  # argparse has no public listing of its actions
-        if action.option_strings and action.nargs is None and action.const is None \
-                and action.dest not in RESERVED_OPTIONS:
+        if (
+            action.option_strings
+            and action.nargs is None
+            and action.const is None
+            and action.dest not in RESERVED_OPTIONS
+        ):
             out[action.dest] = max(action.option_strings, key=len)
     return out
 
@@ -115,8 +131,12 @@ class CaseSpec:
             "set": dict(self.sets),
             "controls": self.controls,
             "options": dict(self.options),
-            "outputs": {"format": self.fmt, "video": self.video, "metrics": self.metrics,
-                        "gltf": self.gltf},
+            "outputs": {
+                "format": self.fmt,
+                "video": self.video,
+                "metrics": self.metrics,
+                "gltf": self.gltf,
+            },
         }
 
     def input_files(self) -> dict[str, str]:
@@ -180,8 +200,11 @@ def _is_mesh(path: Path) -> bool:
     from medideform.io.labelmaps import is_labelmap
     from medideform.io.meshes import READ_SUFFIXES
 
-    return (path.suffix.lower() in READ_SUFFIXES or path.name.lower().endswith(SESSION_SUFFIX)
-            or is_labelmap(path))
+    return (
+        path.suffix.lower() in READ_SUFFIXES
+        or path.name.lower().endswith(SESSION_SUFFIX)
+        or is_labelmap(path)
+    )
 
 
 def _inside(path: Path, folder: Path) -> bool:
@@ -203,9 +226,14 @@ def _expand(inputs: Sequence[str], out_dir: Path) -> list[_Row]:
                 raise MedideformError(f"{text}: matches no mesh file")
             rows += [_Row(p, text) for p in found]
         elif path.is_dir():
-            found = sorted(p for p in path.rglob("*") if p.is_file() and _is_mesh(p)
-                           and not any(part.startswith(".") for part in p.relative_to(path).parts)
-                           and not _inside(p, out_dir))
+            found = sorted(
+                p
+                for p in path.rglob("*")
+                if p.is_file()
+                and _is_mesh(p)
+                and not any(part.startswith(".") for part in p.relative_to(path).parts)
+                and not _inside(p, out_dir)
+            )
             if not found:
                 raise MedideformError(f"{text}: a folder with no mesh file in it")
             rows += [_Row(p, text) for p in found]
@@ -227,8 +255,9 @@ def _read_manifest(path: Path) -> list[_Row]:
     reader = csv.DictReader(text.splitlines())
     header = [h.strip() for h in (reader.fieldnames or [])]
     if "path" not in header:
-        raise MedideformError(f"{path}: a manifest needs a 'path' column "
-                              f"(found: {', '.join(header) or 'no header'})")
+        raise MedideformError(
+            f"{path}: a manifest needs a 'path' column (found: {', '.join(header) or 'no header'})"
+        )
     rows = []
     for k, raw in enumerate(reader, start=2):  # row 1 is the header
         values = {str(key).strip(): (v or "").strip() for key, v in raw.items() if key is not None}
@@ -302,18 +331,28 @@ def _spec(row: _Row, d: Defaults, value_options: dict[str, str]) -> tuple[CaseSp
         if value == "":
             continue  # an empty cell keeps the default
         if column.startswith(SET_PREFIX):
-            sets[column[len(SET_PREFIX):]] = value
+            sets[column[len(SET_PREFIX) :]] = value
         elif column.replace("-", "_") in value_options:
             options[column.replace("-", "_")] = value
         else:
             sets[column] = value
     if not motion and not is_session:
-        raise MedideformError(f"{row.origin}: no motion for {row.path.name}; give --motion or "
-                              "a 'motion' column")
-    spec = CaseSpec(name="", source=str(row.path.absolute()), motion=motion or None,
-                    sets=tuple(sorted(sets.items())), controls=controls,
-                    options=tuple(sorted(options.items())), fmt=fmt, video=video,
-                    metrics=metrics, gltf=d.gltf, origin=row.origin)
+        raise MedideformError(
+            f"{row.origin}: no motion for {row.path.name}; give --motion or a 'motion' column"
+        )
+    spec = CaseSpec(
+        name="",
+        source=str(row.path.absolute()),
+        motion=motion or None,
+        sets=tuple(sorted(sets.items())),
+        controls=controls,
+        options=tuple(sorted(options.items())),
+        fmt=fmt,
+        video=video,
+        metrics=metrics,
+        gltf=d.gltf,
+        origin=row.origin,
+    )
     return spec, explicit
 
 
@@ -329,8 +368,9 @@ def _name_cases(specs: list[tuple[CaseSpec, str | None]]) -> list[CaseSpec]:
             continue
         safe = _safe_name(name)
         if safe in explicit:
-            raise MedideformError(f"{spec.origin}: case name {name!r} is also used by "
-                                  f"{explicit[safe]}")
+            raise MedideformError(
+                f"{spec.origin}: case name {name!r} is also used by {explicit[safe]}"
+            )
         explicit[safe] = spec.origin
     by_stem: dict[str, int] = {}
     for spec, name in specs:
@@ -349,8 +389,10 @@ def _name_cases(specs: list[tuple[CaseSpec, str | None]]) -> list[CaseSpec]:
         if final in seen:
             if seen[final].parameters() == spec.parameters() and seen[final].source == spec.source:
                 continue  # the same case listed twice (e.g. by a glob and by name): run it once
-            raise MedideformError(f"{spec.origin}: case {final!r} is also named by "
-                                  f"{seen[final].origin}; give one a 'case' name")
+            raise MedideformError(
+                f"{spec.origin}: case {final!r} is also named by "
+                f"{seen[final].origin}; give one a 'case' name"
+            )
         spec = dataclasses.replace(spec, name=final)
         seen[final] = spec
         out.append(spec)
@@ -396,8 +438,10 @@ def plan_cohort(inputs: Sequence[str], defaults: Defaults, out_dir: Path) -> lis
     for spec in specs:
         for what, f in spec.input_files().items():
             if _inside(Path(f), out_dir):
-                raise MedideformError(f"{spec.origin}: the {what} file {f} is inside --out "
-                                      f"{out_dir}; choose another output folder")
+                raise MedideformError(
+                    f"{spec.origin}: the {what} file {f} is inside --out "
+                    f"{out_dir}; choose another output folder"
+                )
         try:
             # The case's own arguments, parsed by animate's parser: a bad --frames or a
             # manifest cell 'fps=abc' is a usage error now, not a failure on a worker later.
@@ -408,5 +452,11 @@ def plan_cohort(inputs: Sequence[str], defaults: Defaults, out_dir: Path) -> lis
     return specs
 
 
-__all__ = ["CASE_MANIFEST", "CaseSpec", "Defaults", "animate_parser", "has_animate_option",
-           "plan_cohort"]
+__all__ = [
+    "CASE_MANIFEST",
+    "CaseSpec",
+    "Defaults",
+    "animate_parser",
+    "has_animate_option",
+    "plan_cohort",
+]

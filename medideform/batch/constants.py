@@ -37,15 +37,43 @@ SCHEDULER_WAIT_S = 60.0
 LOCAL_DASHBOARD = ":8787"
 #: Thread-count variables set to 1 in every local worker (one thread per process, so N
 #: workers use N cores and the BLAS/OpenMP/numba pools do not oversubscribe them).
-THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-              "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS")
+THREAD_ENV = (
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "NUMEXPR_NUM_THREADS",
+    "VECLIB_MAXIMUM_THREADS",
+    "NUMBA_NUM_THREADS",
+)
 
 #: Stages timed per case (the engine's, see ``medideform.animation.STAGES``) + the total.
-STAGE_COLUMNS = ("load", "weights", "setup", "deformation", "metrics", "rendering",
-                 "encoding", "export")
+STAGE_COLUMNS = (
+    "load",
+    "weights",
+    "setup",
+    "deformation",
+    "metrics",
+    "rendering",
+    "encoding",
+    "export",
+)
 #: Columns of summary.csv, in order.
 SUMMARY_COLUMNS = (
-    "case", "input", "status", "reason", "attempts", "motion", "vertices", "unit", "frames",
-    "volume_min_ml", "volume_max_ml", "ef_produced_pct", "ef_requested_pct",
-    *(f"{s}_s" for s in STAGE_COLUMNS), "total_s", "worker_peak_rss_mb", "worker",
+    "case",
+    "input",
+    "status",
+    "reason",
+    "attempts",
+    "motion",
+    "vertices",
+    "unit",
+    "frames",
+    "volume_min_ml",
+    "volume_max_ml",
+    "ef_produced_pct",
+    "ef_requested_pct",
+    *(f"{s}_s" for s in STAGE_COLUMNS),
+    "total_s",
+    "worker_peak_rss_mb",
+    "worker",
 )

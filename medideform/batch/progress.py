@@ -15,8 +15,7 @@ from typing import TextIO
 class Display:
     """Shows a batch's progress; ``total`` is the number of cases (skipped ones included)."""
 
-    def __init__(self, total: int, stream: TextIO | None = None,
-                 bars: bool | None = None) -> None:
+    def __init__(self, total: int, stream: TextIO | None = None, bars: bool | None = None) -> None:
         self.stream = stream or sys.stderr
         self.total = total
         self.done = 0
@@ -34,9 +33,14 @@ class Display:
                 TimeElapsedColumn,
             )
 
-            self._progress = Progress(TextColumn("{task.description:<32}"), BarColumn(),
-                                      MofNCompleteColumn(), TimeElapsedColumn(),
-                                      console=Console(file=self.stream), transient=False)
+            self._progress = Progress(
+                TextColumn("{task.description:<32}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=Console(file=self.stream),
+                transient=False,
+            )
             self._progress.start()
             self._overall = self._progress.add_task("all cases", total=total)
 
@@ -48,13 +52,13 @@ class Display:
 
     def header(self, where: str, dashboard: str) -> None:
         """``where`` the cases run; ``dashboard``: its address, or why there is none."""
-        self.line(f"running {self.total - self.done} case{'s' * (self.total - self.done != 1)} "
-                  f"{where}")
+        self.line(
+            f"running {self.total - self.done} case{'s' * (self.total - self.done != 1)} {where}"
+        )
         self.line(f"dashboard: {dashboard}")
 
     def started(self, case: str, worker: str, pid: int | None, attempt: int) -> None:
-        again = "" if attempt <= 1 else (f" again (attempt {attempt}: the worker running it "
-                                         "died)")
+        again = "" if attempt <= 1 else (f" again (attempt {attempt}: the worker running it died)")
         if self._progress is None or attempt > 1:  # a terminal shows running cases as bars
             self.line(f"case {case}: started{again} on {worker} (pid {pid})")
         if self._progress is not None:
@@ -64,8 +68,12 @@ class Display:
 
     def progress(self, case: str, phase: str, done: int, total: int) -> None:
         if self._progress is not None and case in self._cases:
-            self._progress.update(self._cases[case], description=f"  {case} {phase}"[:32],
-                                  completed=done, total=max(total, 1))
+            self._progress.update(
+                self._cases[case],
+                description=f"  {case} {phase}"[:32],
+                completed=done,
+                total=max(total, 1),
+            )
 
     def finished(self, rec) -> None:
         self.done += 1

@@ -37,12 +37,17 @@ def summary_rows(records: Sequence) -> list[dict]:
         res = rec.result or {}
         seconds = res.get("seconds") or {}
         row = {
-            "case": rec.spec.name, "input": rec.spec.source, "status": rec.status,
+            "case": rec.spec.name,
+            "input": rec.spec.source,
+            "status": rec.status,
             "reason": rec.reason if rec.status != "skipped" else "complete from an earlier run",
             "attempts": rec.attempts,
             "motion": res.get("motion") or rec.spec.motion or "",
-            "vertices": res.get("vertices"), "unit": res.get("unit"), "frames": res.get("frames"),
-            "volume_min_ml": res.get("volume_min_ml"), "volume_max_ml": res.get("volume_max_ml"),
+            "vertices": res.get("vertices"),
+            "unit": res.get("unit"),
+            "frames": res.get("frames"),
+            "volume_min_ml": res.get("volume_min_ml"),
+            "volume_max_ml": res.get("volume_max_ml"),
             "ef_produced_pct": res.get("ef_produced_pct"),
             "ef_requested_pct": res.get("ef_requested_pct"),
             **{f"{s}_s": seconds.get(s) for s in STAGE_COLUMNS},
@@ -70,7 +75,7 @@ def _svg(fig) -> str:
     with matplotlib.rc_context({"svg.fonttype": "none"}):
         fig.savefig(buf, format="svg", bbox_inches="tight")
     text = buf.getvalue()
-    return text[text.index("<svg"):]  # drop the XML prolog and DOCTYPE to inline it
+    return text[text.index("<svg") :]  # drop the XML prolog and DOCTYPE to inline it
 
 
 def volume_plot(records: Sequence) -> str | None:
@@ -83,8 +88,13 @@ def volume_plot(records: Sequence) -> str | None:
         vols = curve.get("volume_ml") or []
         if rec.status in ("ok", "skipped") and vols and vols[0] and None not in vols:
             n = len(vols)
-            curves.append((rec.spec.name, [k / n for k in range(n)],
-                           [100.0 * (v - vols[0]) / vols[0] for v in vols]))
+            curves.append(
+                (
+                    rec.spec.name,
+                    [k / n for k in range(n)],
+                    [100.0 * (v - vols[0]) / vols[0] for v in vols],
+                )
+            )
     if not curves:
         return None
     fig = Figure(figsize=PLOT_SIZE)
@@ -104,8 +114,11 @@ def time_plot(records: Sequence) -> str | None:
     """Inline SVG of the seconds per case, stacked by stage, or ``None`` with no timed case."""
     from matplotlib.figure import Figure
 
-    timed = [(r.spec.name, (r.result or {}).get("seconds") or {}) for r in records
-             if r.status in ("ok", "skipped") and (r.result or {}).get("seconds")]
+    timed = [
+        (r.spec.name, (r.result or {}).get("seconds") or {})
+        for r in records
+        if r.status in ("ok", "skipped") and (r.result or {}).get("seconds")
+    ]
     if not timed:
         return None
     height = max(PLOT_SIZE[1], 0.9 + 0.22 * len(timed))
@@ -145,15 +158,17 @@ def summary_html(rows: Sequence[dict], records: Sequence, title: str) -> str:
         body.append(f'<tr class="{html.escape(row["status"])}">{"".join(cells)}</tr>')
     plots = [p for p in (volume_plot(records), time_plot(records)) if p]
     return (
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>\n"
         f"<h1>{html.escape(title)}</h1>\n"
         f"<p>{len(rows)} cases: {counts['ok']} ok, {counts['skipped']} skipped (complete from "
         f"an earlier run), {counts['failed']} failed. Volumes in mL, times in seconds, "
         "ejection fractions in % (produced by the mesh; requested of the motion).</p>\n"
         + "\n".join(f"<figure>{p}</figure>" for p in plots)
-        + f"\n<table><thead><tr>{head}</tr></thead><tbody>\n" + "\n".join(body)
-        + "\n</tbody></table>\n</body></html>\n")
+        + f"\n<table><thead><tr>{head}</tr></thead><tbody>\n"
+        + "\n".join(body)
+        + "\n</tbody></table>\n</body></html>\n"
+    )
 
 
 def write_summary(out: Path, records: Sequence, title: str = "medideform batch") -> list[Path]:

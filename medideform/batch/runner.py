@@ -76,8 +76,10 @@ def _locked(out: Path) -> Iterator[None]:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise MedideformError(f"--out {out}: another medideform batch is writing there; "
-                                  "wait for it or choose another folder") from None
+            raise MedideformError(
+                f"--out {out}: another medideform batch is writing there; "
+                "wait for it or choose another folder"
+            ) from None
         yield
     finally:
         fh.close()
@@ -94,8 +96,9 @@ def _clear_staging(out: Path) -> None:
 
 
 @contextlib.contextmanager
-def _client(workers: int | None, scheduler: str | None, cache_dir: str | None,
-            display) -> Iterator[object]:
+def _client(
+    workers: int | None, scheduler: str | None, cache_dir: str | None, display
+) -> Iterator[object]:
     import dask
     from distributed import Client, LocalCluster
 
@@ -103,18 +106,24 @@ def _client(workers: int | None, scheduler: str | None, cache_dir: str | None,
         try:
             client = Client(scheduler, timeout=f"{SCHEDULER_WAIT_S}s")
         except (OSError, TimeoutError, ValueError) as exc:
-            raise MedideformError(f"--scheduler {scheduler}: cannot connect "
-                                  f"({' '.join(str(exc).split()) or type(exc).__name__})") from None
+            raise MedideformError(
+                f"--scheduler {scheduler}: cannot connect "
+                f"({' '.join(str(exc).split()) or type(exc).__name__})"
+            ) from None
         try:
             try:
                 client.wait_for_workers(1, timeout=SCHEDULER_WAIT_S)
             except TimeoutError:
-                raise MedideformError(f"--scheduler {scheduler}: no worker joined within "
-                                      f"{SCHEDULER_WAIT_S:g} s") from None
+                raise MedideformError(
+                    f"--scheduler {scheduler}: no worker joined within {SCHEDULER_WAIT_S:g} s"
+                ) from None
             info = client.scheduler_info()
             n = len(info.get("workers", {}))
-            dash = (client.dashboard_link if "dashboard" in info.get("services", {}) else
-                    "unavailable (the scheduler runs no dashboard)")
+            dash = (
+                client.dashboard_link
+                if "dashboard" in info.get("services", {})
+                else "unavailable (the scheduler runs no dashboard)"
+            )
             display.header(f"on the cluster at {scheduler} ({n} worker{'s' * (n != 1)})", dash)
             yield client
         finally:
@@ -128,15 +137,21 @@ def _client(workers: int | None, scheduler: str | None, cache_dir: str | None,
         env[CACHE_ENV] = cache_dir  # one weights cache for every worker
     dash = LOCAL_DASHBOARD if dashboard_available() else None
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_WORKER_DEATHS}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=dash, silence_logs=logging.CRITICAL,
-                               env=env)
+        cluster = LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=dash,
+            silence_logs=logging.CRITICAL,
+            env=env,
+        )
         try:
             client = Client(cluster)
             try:
-                display.header(f"on a local cluster of {n} worker process{'es' * (n != 1)} "
-                               "(one thread each)", client.dashboard_link if dash else
-                               "unavailable (it needs the bokeh package)")
+                display.header(
+                    f"on a local cluster of {n} worker process{'es' * (n != 1)} (one thread each)",
+                    client.dashboard_link if dash else "unavailable (it needs the bokeh package)",
+                )
                 yield client
             finally:
                 client.close()
@@ -151,15 +166,23 @@ def _failure_reason(fut) -> str:
         return "cancelled (the scheduler lost the case)"
     exc = fut.exception()
     if isinstance(exc, KilledWorker):
-        return ("the worker running this case died every time it was tried (a crash in native "
-                "code, out of memory, or killed)")
+        return (
+            "the worker running this case died every time it was tried (a crash in native "
+            "code, out of memory, or killed)"
+        )
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def run_batch(specs: Sequence[CaseSpec], out: Path, *, workers: int | None = None,
-              scheduler: str | None = None, cache_dir: str | None | bool = None,
-              display=None) -> list[Record]:
+def run_batch(
+    specs: Sequence[CaseSpec],
+    out: Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    cache_dir: str | None | bool = None,
+    display=None,
+) -> list[Record]:
     """Run every case not yet complete; return one record per case, in the order of ``specs``.
 
     Parameters
@@ -189,9 +212,11 @@ def run_batch(specs: Sequence[CaseSpec], out: Path, *, workers: int | None = Non
     foreign = [s.name for s in todo if is_foreign(out / s.name)]
     if foreign:
         display.close()
-        raise MedideformError(f"--out {out}: {', '.join(foreign[:3])}"
-                              f"{' ...' if len(foreign) > 3 else ''} exist there and are not "
-                              "medideform batch cases; move them away or choose another folder")
+        raise MedideformError(
+            f"--out {out}: {', '.join(foreign[:3])}"
+            f"{' ...' if len(foreign) > 3 else ''} exist there and are not "
+            "medideform batch cases; move them away or choose another folder"
+        )
     if not todo:
         display.close()
         return list(records.values())
@@ -216,8 +241,7 @@ def run_batch(specs: Sequence[CaseSpec], out: Path, *, workers: int | None = Non
     return list(records.values())
 
 
-def _run_on(client, todo: list[CaseSpec], out: Path, cache_dir, records: dict,
-            display) -> None:
+def _run_on(client, todo: list[CaseSpec], out: Path, cache_dir, records: dict, display) -> None:
     from distributed import as_completed
 
     events: queue.Queue = queue.Queue()
@@ -226,8 +250,14 @@ def _run_on(client, todo: list[CaseSpec], out: Path, cache_dir, records: dict,
     run_id = uuid.uuid4().hex[:8]
     futures = {}
     for spec in todo:
-        fut = client.submit(run_case, spec, str(out), cache_dir, pure=False,
-                            key=f"medideform-case-{spec.name}-{run_id}")
+        fut = client.submit(
+            run_case,
+            spec,
+            str(out),
+            cache_dir,
+            pure=False,
+            key=f"medideform-case-{spec.name}-{run_id}",
+        )
         futures[fut] = spec
 
     def drain() -> None:
@@ -243,8 +273,9 @@ def _run_on(client, todo: list[CaseSpec], out: Path, cache_dir, records: dict,
                 attempts[case].append(msg.get("attempt"))
                 display.started(case, msg.get("worker", "?"), msg.get("pid"), len(attempts[case]))
             elif msg.get("kind") == "progress":
-                display.progress(case, msg.get("phase", ""), msg.get("done", 0),
-                                 msg.get("total", 1))
+                display.progress(
+                    case, msg.get("phase", ""), msg.get("done", 0), msg.get("total", 1)
+                )
 
     try:
         ac = as_completed(list(futures))

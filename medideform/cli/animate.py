@@ -43,7 +43,8 @@ STARTS_AT_REST = ("breathing", "heartbeat", "keyframes", "learned")
 REST_POSE_NOTE = (
     "Frame 0 is the rest pose for breathing (end-expiration), heartbeat (end-diastole), "
     "keyframes (the keyframe at t = 0) and learned (the series' frame 0); not for stomach, whose "
-    "peristaltic waves are already travelling at t = 0 (no frame of its cycle is the rest pose).")
+    "peristaltic waves are already travelling at t = 0 (no frame of its cycle is the rest pose)."
+)
 #: Playback speeds --speed accepts (motion seconds per video second).
 SPEED_RANGE = (0.01, 100.0)
 
@@ -58,73 +59,138 @@ def register(subparsers) -> None:
             f"{REST_POSE_NOTE} "
             "A video lasts cycles x period / speed seconds whatever --frames says: --frames "
             "sets the samples and the frame rate follows; without --frames, --fps sets the "
-            "frame rate and the samples follow. The burned-in time is the motion's time."),
+            "frame rate and the samples follow. The burned-in time is the motion's time."
+        ),
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file, or a .mdf.json session")
-    p.add_argument("--motion", help="motion name (see `medideform motions`); "
-                                    "default: the session's motion")
-    p.add_argument("--controls", default=None, metavar="FILE.mrk.json|auto",
-                   help="control points file, or 'auto' (8 hull points + the motion's "
-                        "suggested controls; the default for a mesh)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="set a motion parameter (repeatable)")
-    p.add_argument("--fps", type=float, default=None,
-                   help=f"video frames per second when --frames is absent (default "
-                        f"{DEFAULT_FPS:g}; adjusted slightly so the video lasts exactly "
-                        "cycles x period / speed)")
+    p.add_argument(
+        "--motion", help="motion name (see `medideform motions`); default: the session's motion"
+    )
+    p.add_argument(
+        "--controls",
+        default=None,
+        metavar="FILE.mrk.json|auto",
+        help="control points file, or 'auto' (8 hull points + the motion's "
+        "suggested controls; the default for a mesh)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a motion parameter (repeatable)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=None,
+        help=f"video frames per second when --frames is absent (default "
+        f"{DEFAULT_FPS:g}; adjusted slightly so the video lasts exactly "
+        "cycles x period / speed)",
+    )
     p.add_argument("--cycles", type=float, default=1.0, help="motion cycles (default 1)")
-    p.add_argument("--frames", type=int, default=None,
-                   help="exact number of frames over the cycles; the video's frame rate "
-                        "follows (default: cycles x period / speed x fps)")
-    p.add_argument("--speed", type=float, default=1.0,
-                   help="playback speed: 1 = real time (default), 0.5 = slow motion, "
-                        "2 = twice as fast")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help="exact number of frames over the cycles; the video's frame rate "
+        "follows (default: cycles x period / speed x fps)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="playback speed: 1 = real time (default), 0.5 = slow motion, 2 = twice as fast",
+    )
     p.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a video")
     p.add_argument("--export-dir", metavar="DIR", help="write one mesh per frame here")
     p.add_argument("--format", default="vtp", help="frame series format: vtp (+ .pvd) or stl")
     p.add_argument("--metrics", metavar="OUT.csv", help="write per-frame metrics as CSV")
-    p.add_argument("--gltf", metavar="OUT.glb",
-                   help="write the animation as one binary glTF: the rest mesh (metres, glTF "
-                        "axes: +Y superior, +Z anterior, +X patient left) with morph targets "
-                        "and a looping clip, for Blender, PowerPoint, the web, AR viewers")
-    p.add_argument("--targets", type=int, default=None, metavar="R",
-                   help="--gltf/--html: use exactly R morph targets (default: the fewest that "
-                        "keep every vertex within 1e-3 of the bounding-box diagonal, at most 8)")
-    p.add_argument("--html", metavar="OUT.html",
-                   help="write one self-contained page that plays the animation offline "
-                        "(orbit, play/pause, speed, time slider, metrics curve)")
-    p.add_argument("--controls-out", metavar="OUT.mrk.json",
-                   help="save the control points used (auto ones included) as 3D Slicer "
-                        "markups (LPS mm; .fcsv and .csv also work)")
-    p.add_argument("--trajectory-out", metavar="OUT.csv",
-                   help="write every control point's position per frame as CSV: "
-                        "time_s,label,x_mm,y_mm,z_mm (LPS)")
-    p.add_argument("--markups-index", type=int, default=None, metavar="N",
-                   help="which markups list (0-based) of a --controls .mrk.json file "
-                        "holding several")
-    p.add_argument("--size", default=None, metavar="WxH",
-                   help=f"video frame size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})")
-    p.add_argument("--camera", default=None,
-                   help="anterior, posterior, left, right, superior or inferior (default: the "
-                        "session's camera, else anterior)")
+    p.add_argument(
+        "--gltf",
+        metavar="OUT.glb",
+        help="write the animation as one binary glTF: the rest mesh (metres, glTF "
+        "axes: +Y superior, +Z anterior, +X patient left) with morph targets "
+        "and a looping clip, for Blender, PowerPoint, the web, AR viewers",
+    )
+    p.add_argument(
+        "--targets",
+        type=int,
+        default=None,
+        metavar="R",
+        help="--gltf/--html: use exactly R morph targets (default: the fewest that "
+        "keep every vertex within 1e-3 of the bounding-box diagonal, at most 8)",
+    )
+    p.add_argument(
+        "--html",
+        metavar="OUT.html",
+        help="write one self-contained page that plays the animation offline "
+        "(orbit, play/pause, speed, time slider, metrics curve)",
+    )
+    p.add_argument(
+        "--controls-out",
+        metavar="OUT.mrk.json",
+        help="save the control points used (auto ones included) as 3D Slicer "
+        "markups (LPS mm; .fcsv and .csv also work)",
+    )
+    p.add_argument(
+        "--trajectory-out",
+        metavar="OUT.csv",
+        help="write every control point's position per frame as CSV: "
+        "time_s,label,x_mm,y_mm,z_mm (LPS)",
+    )
+    p.add_argument(
+        "--markups-index",
+        type=int,
+        default=None,
+        metavar="N",
+        help="which markups list (0-based) of a --controls .mrk.json file holding several",
+    )
+    p.add_argument(
+        "--size",
+        default=None,
+        metavar="WxH",
+        help=f"video frame size (default {DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]})",
+    )
+    p.add_argument(
+        "--camera",
+        default=None,
+        help="anterior, posterior, left, right, superior or inferior (default: the "
+        "session's camera, else anterior)",
+    )
     p.add_argument("--heatmap", action="store_true", help="colour by displacement (mm)")
     p.add_argument("--ghost", action="store_true", help="show the rest pose translucent")
     p.add_argument("--show-hull", action="store_true", help="show the 8 hull points")
-    p.add_argument("--parallel", action="store_true",
-                   help="parallel projection (no perspective), e.g. to compare sizes")
-    p.add_argument("--antialias", action="store_true",
-                   help="smoother edges (4x multisampling; slower in software OpenGL)")
+    p.add_argument(
+        "--parallel",
+        action="store_true",
+        help="parallel projection (no perspective), e.g. to compare sizes",
+    )
+    p.add_argument(
+        "--antialias",
+        action="store_true",
+        help="smoother edges (4x multisampling; slower in software OpenGL)",
+    )
     # Matching the mesh's ejection fraction is the default now (ejection_basis=mesh); the
     # flag stays accepted so older command lines still run.
     p.add_argument("--match-ef", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--decimate", type=int, default=None, metavar="N",
-                   help="decimate the mesh to about N vertices first")
+    p.add_argument(
+        "--decimate",
+        type=int,
+        default=None,
+        metavar="N",
+        help="decimate the mesh to about N vertices first",
+    )
     p.add_argument("--cache-dir", default=None, help="weights cache folder")
     add_unit_option(p)
     add_export_options(p)
     add_label_options(p)
-    p.add_argument("--progress-lines", action="store_true",
-                   help="print 'progress DONE TOTAL' lines on stdout (for the GUI)")
+    p.add_argument(
+        "--progress-lines",
+        action="store_true",
+        help="print 'progress DONE TOTAL' lines on stdout (for the GUI)",
+    )
     p.set_defaults(func=run)
 
 
@@ -177,15 +243,23 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
 
     size = parse_size(args.size)
     if args.fps is not None and (not args.fps > 0 or args.fps > MAX_FPS):
-        raise MedideformError(f"--fps {args.fps:g}: give a number of frames per second in (0, {MAX_FPS}]")
+        raise MedideformError(
+            f"--fps {args.fps:g}: give a number of frames per second in (0, {MAX_FPS}]"
+        )
     if args.fps is not None and args.frames is not None:
-        raise MedideformError("--fps and --frames: give one; with --frames the frame rate "
-                              "follows (frames / (cycles x period / speed))")
+        raise MedideformError(
+            "--fps and --frames: give one; with --frames the frame rate "
+            "follows (frames / (cycles x period / speed))"
+        )
     if not SPEED_RANGE[0] <= args.speed <= SPEED_RANGE[1]:
-        raise MedideformError(f"--speed {args.speed:g}: give a playback speed from "
-                              f"{SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g} (1 = real time)")
+        raise MedideformError(
+            f"--speed {args.speed:g}: give a playback speed from "
+            f"{SPEED_RANGE[0]:g} to {SPEED_RANGE[1]:g} (1 = real time)"
+        )
     if not args.cycles > 0 or args.cycles > 1000:
-        raise MedideformError(f"--cycles {args.cycles:g}: give a positive number of cycles (at most 1000)")
+        raise MedideformError(
+            f"--cycles {args.cycles:g}: give a positive number of cycles (at most 1000)"
+        )
     if args.frames is not None and not 1 <= args.frames <= 100000:
         raise MedideformError(f"--frames {args.frames}: give a number of frames from 1 to 100000")
     fmt = args.format.lower().lstrip(".")
@@ -200,33 +274,47 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
         from medideform.io.video import MAX_GIF_FPS, check_video_backend
 
         if video.suffix.lower() == ".gif" and args.fps is not None and args.fps > MAX_GIF_FPS:
-            raise MedideformError(f"--fps {args.fps:g}: a GIF plays at most {MAX_GIF_FPS} "
-                                  "frames per second; lower --fps or record an .mp4")
+            raise MedideformError(
+                f"--fps {args.fps:g}: a GIF plays at most {MAX_GIF_FPS} "
+                "frames per second; lower --fps or record an .mp4"
+            )
         check_video_backend(video.suffix.lower().lstrip("."))
-    controls_out, trajectory_out = check_point_outputs(args, input_paths,
-                                                       [p for p in (video, metrics) if p])
-    return Plan(video=video, export_dir=export_dir, fmt=fmt, metrics=metrics, size=size,
-                controls_out=controls_out, trajectory_out=trajectory_out)
+    controls_out, trajectory_out = check_point_outputs(
+        args, input_paths, [p for p in (video, metrics) if p]
+    )
+    return Plan(
+        video=video,
+        export_dir=export_dir,
+        fmt=fmt,
+        metrics=metrics,
+        size=size,
+        controls_out=controls_out,
+        trajectory_out=trajectory_out,
+    )
 
 
-def check_point_outputs(args, input_paths: list[Path],
-                        others: list[Path]) -> tuple[Path | None, Path | None]:
+def check_point_outputs(
+    args, input_paths: list[Path], others: list[Path]
+) -> tuple[Path | None, Path | None]:
     """Validate --controls-out and --trajectory-out (and --markups-index) before any writing."""
     from medideform.io.atomic import same_file
     from medideform.io.controls import file_kind
 
-    if args.markups_index is not None and (args.controls in (None, "auto", "keep")
-                                           or file_kind(args.controls) != "json"):
-        raise MedideformError("--markups-index picks a list of a --controls FILE.mrk.json; "
-                              "give that file too")
+    if args.markups_index is not None and (
+        args.controls in (None, "auto", "keep") or file_kind(args.controls) != "json"
+    ):
+        raise MedideformError(
+            "--markups-index picks a list of a --controls FILE.mrk.json; give that file too"
+        )
     outs: list[tuple[str, Path]] = []
     if args.controls_out:
         path = Path(args.controls_out)
         try:
             file_kind(path)
         except MedideformError:
-            raise MedideformError(f"--controls-out {path}: use a .mrk.json (or .fcsv, .csv) "
-                                  "file name") from None
+            raise MedideformError(
+                f"--controls-out {path}: use a .mrk.json (or .fcsv, .csv) file name"
+            ) from None
         outs.append(("--controls-out", path))
     if args.trajectory_out:
         path = Path(args.trajectory_out)
@@ -239,8 +327,7 @@ def check_point_outputs(args, input_paths: list[Path],
         if any(same_file(path, p) for p in input_paths):
             raise MedideformError(f"{flag} {path}: is an input file; choose another name")
         if any(_same_target(path, p) for p in [*others, *(q for _, q in outs[:k])]):
-            raise MedideformError(f"{flag} {path}: another output has this name; "
-                                  "choose another")
+            raise MedideformError(f"{flag} {path}: another output has this name; choose another")
     found = dict(outs)
     return found.get("--controls-out"), found.get("--trajectory-out")
 
@@ -257,8 +344,15 @@ def plan_clock(args, session, plan: Plan):
     from medideform.io.video import video_clock
 
     fmt = plan.video.suffix.lower().lstrip(".") if plan.video is not None else "mp4"
-    return video_clock(session.period, args.cycles, fps=args.fps, frames=args.frames,
-                       speed=args.speed, fmt=fmt, default_fps=DEFAULT_FPS)
+    return video_clock(
+        session.period,
+        args.cycles,
+        fps=args.fps,
+        frames=args.frames,
+        speed=args.speed,
+        fmt=fmt,
+        default_fps=DEFAULT_FPS,
+    )
 
 
 def input_files(session, args, inputs: list[Path]) -> list[tuple[str, Path]]:
@@ -277,8 +371,14 @@ def input_files(session, args, inputs: list[Path]) -> list[tuple[str, Path]]:
     return files
 
 
-def plan_outputs(session, args, plan: Plan, frames: int, inputs: list[tuple[str, Path]],
-                 shared: tuple[Path | None, Path | None] | None = None):
+def plan_outputs(
+    session,
+    args,
+    plan: Plan,
+    frames: int,
+    inputs: list[tuple[str, Path]],
+    shared: tuple[Path | None, Path | None] | None = None,
+):
     """Check every output together (see :mod:`medideform.io.outputs`); one line on conflict.
 
     A new output is one ``op.output(flag, path, kind, bytes=...)`` line here.
@@ -290,10 +390,17 @@ def plan_outputs(session, args, plan: Plan, frames: int, inputs: list[tuple[str,
         op.input(label, path)
     n_points, n_faces = len(session.rest_points), len(session.faces)
     if plan.video is not None:
-        op.output("--video", plan.video,
-                  bytes=video_bytes(plan.size, frames, plan.video.suffix.lower().lstrip(".")))
-    op.output("--export-dir", plan.export_dir, "series",
-              bytes=series_bytes(n_points, n_faces, frames, plan.fmt))
+        op.output(
+            "--video",
+            plan.video,
+            bytes=video_bytes(plan.size, frames, plan.video.suffix.lower().lstrip(".")),
+        )
+    op.output(
+        "--export-dir",
+        plan.export_dir,
+        "series",
+        bytes=series_bytes(n_points, n_faces, frames, plan.fmt),
+    )
     op.output("--metrics", plan.metrics, bytes=csv_bytes(frames))
     n_controls = len(session.labels)
     op.output("--controls-out", plan.controls_out, bytes=csv_bytes(n_controls))
@@ -357,8 +464,13 @@ def _open(session, args) -> list[Path]:
         for w in session.open_session(path):
             print(f"medideform: warning: {w}", file=sys.stderr)
         return [path, session.mesh_path]
-    session.open_mesh(path, decimate=args.decimate, labels=args.labels,
-                      target_vertices=args.target_vertices, label_table=args.label_names)
+    session.open_mesh(
+        path,
+        decimate=args.decimate,
+        labels=args.labels,
+        target_vertices=args.target_vertices,
+        label_table=args.label_names,
+    )
     return [path]
 
 
@@ -408,8 +520,15 @@ def _fmt_ef(v: float | None) -> str:
 
 def run(args: argparse.Namespace) -> int:
     outcome = animate(args)
-    _summary(outcome.session, args, outcome.result, outcome.written, outcome.wall,
-             outcome.clock, outcome.controls_ef)
+    _summary(
+        outcome.session,
+        args,
+        outcome.result,
+        outcome.written,
+        outcome.wall,
+        outcome.clock,
+        outcome.controls_ef,
+    )
     return 0
 
 
@@ -440,15 +559,20 @@ def animate(args: argparse.Namespace) -> Outcome:
     t_start = time.perf_counter()
     tm = Timings()
     with tm.measure("load"):
-        session = Session(cache_dir=args.cache_dir, unit=args.unit,
-                          export_unit=args.export_unit, export_space=args.export_space)
+        session = Session(
+            cache_dir=args.cache_dir,
+            unit=args.unit,
+            export_unit=args.export_unit,
+            export_space=args.export_space,
+        )
         inputs = _open(session, args)
         print_unit_notice(session.report, session.mesh_path.name)
         from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
         _apply_motion(session, args)
         plan = check_outputs(args, [p for p in inputs if p is not None])
-        shared = check_share_outputs(args.gltf, args.html, args.targets,
-                                     [p for p in inputs if p is not None])
+        shared = check_share_outputs(
+            args.gltf, args.html, args.targets, [p for p in inputs if p is not None]
+        )
         clock = plan_clock(args, session, plan)
         _apply_controls(session, args, from_session)
         times = clock.frame_times()
@@ -482,23 +606,37 @@ def animate(args: argparse.Namespace) -> Outcome:
             from medideform.render.record import prepare_scene, scene_renderer
 
             camera = args.camera or session.camera or "anterior"
-            opts = SceneOptions(size=plan.size, heatmap=args.heatmap, ghost=args.ghost,
-                                show_hull=args.show_hull, camera=camera,
-                                parallel=args.parallel,
-                                multi_samples=4 if args.antialias else 0,
-                                speed=clock.speed)
+            opts = SceneOptions(
+                size=plan.size,
+                heatmap=args.heatmap,
+                ghost=args.ghost,
+                show_hull=args.show_hull,
+                camera=camera,
+                parallel=args.parallel,
+                multi_samples=4 if args.antialias else 0,
+                speed=clock.speed,
+            )
             with tm.measure("setup"):
                 scene = prepare_scene(session, opts, times)
             render = scene_renderer(scene)
-            writer_cm = VideoWriter(plan.video, clock.fps, plan.size, protect=tuple(protect),
-                                    frames=clock.frames)
+            writer_cm = VideoWriter(
+                plan.video, clock.fps, plan.size, protect=tuple(protect), frames=clock.frames
+            )
             writer = writer_cm.__enter__()
             encode = writer.append
         if plan.export_dir is not None:
             series = SeriesTarget(plan.export_dir, plan.fmt, protect=protect)
         progress.phase("frames")
-        result = run_animation(session, times, metrics=True, render=render, encode=encode,
-                               series=series, progress=progress, timings=tm)
+        result = run_animation(
+            session,
+            times,
+            metrics=True,
+            render=render,
+            encode=encode,
+            series=series,
+            progress=progress,
+            timings=tm,
+        )
         progress.end()
         if writer_cm is not None:
             with tm.measure("encoding"):
@@ -506,16 +644,17 @@ def animate(args: argparse.Namespace) -> Outcome:
                 cm.__exit__(None, None, None)
             written.append(plan.video)
         written += result.files
-        controls_ef = (session.controls_ejection_fraction() if result.ejection is not None
-                       else None)
+        controls_ef = session.controls_ejection_fraction() if result.ejection is not None else None
         if plan.metrics is not None:
-            write_metrics_csv(plan.metrics, result.rows, result.ejection, protect=protect,
-                              controls_ef=controls_ef)
+            write_metrics_csv(
+                plan.metrics, result.rows, result.ejection, protect=protect, controls_ef=controls_ef
+            )
             written.append(plan.metrics)
         written += _write_point_outputs(session, plan, result.times)
         if morph is not None:
-            written += morph.write(*shared, rows=result.rows, ejection=result.ejection,
-                                   protect=protect)
+            written += morph.write(
+                *shared, rows=result.rows, ejection=result.ejection, protect=protect
+            )
     except BaseException as exc:
         progress.end()
         if writer_cm is not None:
@@ -529,33 +668,43 @@ def animate(args: argparse.Namespace) -> Outcome:
     return Outcome(session, result, written, time.perf_counter() - t_start, clock, controls_ef)
 
 
-def _summary(session, args, result, written: list[Path], wall: float, clock,
-             controls_ef: float | None = None) -> None:
+def _summary(
+    session, args, result, written: list[Path], wall: float, clock, controls_ef: float | None = None
+) -> None:
     out = sys.stdout if not args.progress_lines else sys.stderr
     n = result.frames
     motion = session.motion.name if session.motion else "none"
     speed = "" if clock.speed == 1 else f" at {clock.speed:g}x speed"
-    print(f"animated {n} frames of {motion} over {clock.motion_s:.4g} s of motion "
-          f"({len(session.controls.labels)} controls, {len(session.rest_points)} vertices); "
-          f"video {clock.duration_s:.4g} s at {float(clock.fps):.4g} fps{speed}",
-          file=out)
+    print(
+        f"animated {n} frames of {motion} over {clock.motion_s:.4g} s of motion "
+        f"({len(session.controls.labels)} controls, {len(session.rest_points)} vertices); "
+        f"video {clock.duration_s:.4g} s at {float(clock.fps):.4g} fps{speed}",
+        file=out,
+    )
     if result.ejection is not None:
         produced, requested = result.ejection
         if produced is None:
-            print(f"ejection fraction: requested {_fmt_ef(requested)}, produced n/a "
-                  "(open mesh whose holes cannot be capped: no volume)", file=out)
+            print(
+                f"ejection fraction: requested {_fmt_ef(requested)}, produced n/a "
+                "(open mesh whose holes cannot be capped: no volume)",
+                file=out,
+            )
         else:
             basis = session.ejection_fraction_basis
             note = f" (mesh volume, {basis})" if basis != "closed surface" else ""
-            print(f"ejection fraction: produced {_fmt_ef(produced)} vs requested "
-                  f"{_fmt_ef(requested)}{note}; the controls' own {_fmt_ef(controls_ef)}",
-                  file=out)
+            print(
+                f"ejection fraction: produced {_fmt_ef(produced)} vs requested "
+                f"{_fmt_ef(requested)}{note}; the controls' own {_fmt_ef(controls_ef)}",
+                file=out,
+            )
     if result.rows and result.rows[0]["volume_ml"] is not None:
         vols = [r["volume_ml"] for r in result.rows]
         print(f"volume: {min(vols):.2f} .. {max(vols):.2f} ml", file=out)
     if result.rows:
-        print(f"max displacement: {max(r['max_displacement_mm'] for r in result.rows):.2f} mm",
-              file=out)
+        print(
+            f"max displacement: {max(r['max_displacement_mm'] for r in result.rows):.2f} mm",
+            file=out,
+        )
     shown = [p for p in written if p.suffix != "" and p.suffix.lower() != f".{args.format}"]
     series = [p for p in written if p not in shown]
     for p in shown:

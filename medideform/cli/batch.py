@@ -40,39 +40,68 @@ def register(subparsers) -> None:
         "batch",
         help="animate a cohort of meshes (local Dask cluster, or an existing one)",
         description="Animate every INPUT with a motion, one task per organ, resumably.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("inputs", nargs="+", metavar="INPUT",
-                   help="mesh files, globs, folders or CSV manifests")
+    p.add_argument(
+        "inputs", nargs="+", metavar="INPUT", help="mesh files, globs, folders or CSV manifests"
+    )
     p.add_argument("--motion", help="motion name (see `medideform motions`)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="set a motion parameter for every case (repeatable)")
-    p.add_argument("--controls", default=None, metavar="auto|FILE",
-                   help="control points: 'auto' (hull + the motion's suggestions; default) "
-                        "or a .mrk.json file for every case")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a motion parameter for every case (repeatable)",
+    )
+    p.add_argument(
+        "--controls",
+        default=None,
+        metavar="auto|FILE",
+        help="control points: 'auto' (hull + the motion's suggestions; default) "
+        "or a .mrk.json file for every case",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--video", action="store_true", help="write DIR/<case>/<case>.mp4")
-    p.add_argument("--format", default="vtp",
-                   help="frame series in DIR/<case>/frames: vtp (+ .pvd), stl, or none")
+    p.add_argument(
+        "--format",
+        default="vtp",
+        help="frame series in DIR/<case>/frames: vtp (+ .pvd), stl, or none",
+    )
     p.add_argument("--gltf", action="store_true", help="write DIR/<case>/<case>.glb")
     p.add_argument("--metrics", action="store_true", help="write DIR/<case>/metrics.csv")
     p.add_argument("--fps", default=None, help="frames per second (animate's default: 30)")
     p.add_argument("--cycles", default=None, help="motion cycles (default 1)")
     p.add_argument("--frames", default=None, help="exact number of frames per case")
-    p.add_argument("--decimate", default=None, metavar="N",
-                   help="decimate each mesh to about N vertices first")
+    p.add_argument(
+        "--decimate", default=None, metavar="N", help="decimate each mesh to about N vertices first"
+    )
     p.add_argument("--size", default=None, metavar="WxH", help="video frame size")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None, metavar="N",
-                       help="local worker processes (default: the cores)")
-    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                       help="an existing Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local worker processes (default: the cores)",
+    )
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, e.g. tcp://host:8786",
+    )
     cache = p.add_mutually_exclusive_group()
-    cache.add_argument("--cache-dir", default=None,
-                       help="weights cache shared by the workers (default: "
-                            "$MEDIDEFORM_CACHE_DIR or the user's cache)")
-    cache.add_argument("--no-cache", action="store_true",
-                       help="compute every case's weights (no cache)")
+    cache.add_argument(
+        "--cache-dir",
+        default=None,
+        help="weights cache shared by the workers (default: "
+        "$MEDIDEFORM_CACHE_DIR or the user's cache)",
+    )
+    cache.add_argument(
+        "--no-cache", action="store_true", help="compute every case's weights (no cache)"
+    )
     p.set_defaults(func=run)
 
 
@@ -85,14 +114,24 @@ def _defaults(args: argparse.Namespace) -> Defaults:
     if fmt not in FORMATS:
         raise MedideformError(f"--format {args.format!r}: allowed: {', '.join(FORMATS)}")
     sets = parse_sets(args.sets)
-    options = {k: getattr(args, k) for k in ("fps", "cycles", "frames", "decimate", "size")
-               if getattr(args, k) is not None}
+    options = {
+        k: getattr(args, k)
+        for k in ("fps", "cycles", "frames", "decimate", "size")
+        if getattr(args, k) is not None
+    }
     controls = args.controls
     if controls not in (None, "auto"):
         controls = str(Path(controls).expanduser().absolute())
-    return Defaults(motion=args.motion, sets=tuple(sorted(sets.items())), controls=controls,
-                    options=tuple(sorted(options.items())), fmt=fmt, video=args.video,
-                    metrics=args.metrics, gltf=args.gltf)
+    return Defaults(
+        motion=args.motion,
+        sets=tuple(sorted(sets.items())),
+        controls=controls,
+        options=tuple(sorted(options.items())),
+        fmt=fmt,
+        video=args.video,
+        metrics=args.metrics,
+        gltf=args.gltf,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,12 +149,20 @@ def run(args: argparse.Namespace) -> int:
     cache = False if args.no_cache else args.cache_dir
     if isinstance(cache, str):
         cache = str(Path(cache).expanduser().absolute())
-    records = run_batch(specs, out, workers=args.workers, scheduler=args.scheduler,
-                        cache_dir=cache, display=Display(total=len(specs)))
+    records = run_batch(
+        specs,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        cache_dir=cache,
+        display=Display(total=len(specs)),
+    )
     written = write_summary(out, records)
     counts = {s: sum(r.status == s for r in records) for s in ("ok", "skipped", "failed")}
-    print(f"{len(records)} case{'s' * (len(records) != 1)}: {counts['ok']} ok, {counts['skipped']} skipped (complete "
-          f"from an earlier run), {counts['failed']} failed")
+    print(
+        f"{len(records)} case{'s' * (len(records) != 1)}: {counts['ok']} ok, {counts['skipped']} skipped (complete "
+        f"from an earlier run), {counts['failed']} failed"
+    )
     for rec in records:
         if rec.status == "failed":
             print(f"failed: {rec.spec.name}: {rec.reason}")

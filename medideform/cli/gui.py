@@ -44,8 +44,10 @@ def parse_window_size(text: str | None) -> tuple[int, int] | None:
         raise MedideformError(f"--size {text[:40]!r}: use WIDTHxHEIGHT in pixels, e.g. 1400x860")
     w, h = int(m.group(1)), int(m.group(2))
     if not (MIN_WINDOW_SIDE <= w <= MAX_WINDOW_SIDE and MIN_WINDOW_SIDE <= h <= MAX_WINDOW_SIDE):
-        raise MedideformError(f"--size {w}x{h}: width and height must be from {MIN_WINDOW_SIDE} "
-                              f"to {MAX_WINDOW_SIDE} pixels")
+        raise MedideformError(
+            f"--size {w}x{h}: width and height must be from {MIN_WINDOW_SIDE} "
+            f"to {MAX_WINDOW_SIDE} pixels"
+        )
     return w, h
 
 
@@ -102,26 +104,45 @@ def _xcb_connects(display: str) -> bool:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "gui", help="open the desktop application",
+        "gui",
+        help="open the desktop application",
         description="Open the window. Without a file it shows the synthetic heart beating. "
-                    "Without a display, run it under a virtual one: xvfb-run -a medideform gui ...")
-    p.add_argument("file", nargs="?", metavar="MESH|SESSION.mdf.json",
-                   help="a surface mesh or a saved session (default: the synthetic heart)")
+        "Without a display, run it under a virtual one: xvfb-run -a medideform gui ...",
+    )
+    p.add_argument(
+        "file",
+        nargs="?",
+        metavar="MESH|SESSION.mdf.json",
+        help="a surface mesh or a saved session (default: the synthetic heart)",
+    )
     p.add_argument("--motion", metavar="NAME", help="choose this motion once the mesh is open")
     p.add_argument("--play", action="store_true", help="start playing once the mesh is open")
-    p.add_argument("--screenshot", metavar="OUT.png",
-                   help="save a picture of the whole window, then quit (needs --quit-after)")
-    p.add_argument("--quit-after", type=float, metavar="SECONDS",
-                   help=f"close the window after this many seconds (at most {MAX_SECONDS:g})")
-    p.add_argument("--size", metavar="WxH",
-                   help=f"window size in pixels, e.g. 1400x860 ({MIN_WINDOW_SIDE} to "
-                        f"{MAX_WINDOW_SIDE} each)")
+    p.add_argument(
+        "--screenshot",
+        metavar="OUT.png",
+        help="save a picture of the whole window, then quit (needs --quit-after)",
+    )
+    p.add_argument(
+        "--quit-after",
+        type=float,
+        metavar="SECONDS",
+        help=f"close the window after this many seconds (at most {MAX_SECONDS:g})",
+    )
+    p.add_argument(
+        "--size",
+        metavar="WxH",
+        help=f"window size in pixels, e.g. 1400x860 ({MIN_WINDOW_SIDE} to {MAX_WINDOW_SIDE} each)",
+    )
     p.add_argument("--camera", choices=CAMERAS, help="camera preset once the mesh is open")
     p.add_argument("--heatmap", action="store_true", help="colour the organ by displacement")
     p.add_argument("--ghost", action="store_true", help="show the rest pose translucent")
     p.add_argument("--hide-hull", action="store_true", help="hide the 8 hull points")
-    p.add_argument("--time", type=float, metavar="SECONDS",
-                   help="show this moment of the motion's cycle, paused (e.g. end-systole)")
+    p.add_argument(
+        "--time",
+        type=float,
+        metavar="SECONDS",
+        help="show this moment of the motion's cycle, paused (e.g. end-systole)",
+    )
     add_unit_option(p)
     add_export_options(p)
     add_label_options(p)
@@ -146,9 +167,11 @@ def check_display() -> None:
     """Qt aborts (signal 6) without a display: say how to get one instead."""
     problem = display_problem()
     if problem is not None:
-        raise MedideformError(f"cannot open a window: {problem}; run it under a virtual display: "
-                              "xvfb-run -a medideform gui ... (needs the xvfb package; "
-                              "see scripts/system-deps.sh)")
+        raise MedideformError(
+            f"cannot open a window: {problem}; run it under a virtual display: "
+            "xvfb-run -a medideform gui ... (needs the xvfb package; "
+            "see scripts/system-deps.sh)"
+        )
 
 
 def check_motion(name: str | None) -> None:
@@ -171,13 +194,32 @@ def run(args: argparse.Namespace) -> int:
 
     check_motion(args.motion)  # still before any window exists
     check_display()
-    return run_gui(args.file, motion=args.motion, screenshot=args.screenshot,
-                   quit_after=args.quit_after, size=size,
-                   play=True if args.play else None,
-                   session_options={"unit": args.unit, "export_unit": args.export_unit,
-                                    "export_space": args.export_space},
-                   load_options={k: v for k, v in (("labels", args.labels),
-                                                   ("target_vertices", args.target_vertices),
-                                                   ("label_table", args.label_names)) if v},
-                   look={"camera": args.camera, "heatmap": args.heatmap, "ghost": args.ghost,
-                         "hull": not args.hide_hull, "time": args.time})
+    return run_gui(
+        args.file,
+        motion=args.motion,
+        screenshot=args.screenshot,
+        quit_after=args.quit_after,
+        size=size,
+        play=True if args.play else None,
+        session_options={
+            "unit": args.unit,
+            "export_unit": args.export_unit,
+            "export_space": args.export_space,
+        },
+        load_options={
+            k: v
+            for k, v in (
+                ("labels", args.labels),
+                ("target_vertices", args.target_vertices),
+                ("label_table", args.label_names),
+            )
+            if v
+        },
+        look={
+            "camera": args.camera,
+            "heatmap": args.heatmap,
+            "ghost": args.ghost,
+            "hull": not args.hide_hull,
+            "time": args.time,
+        },
+    )

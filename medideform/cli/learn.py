@@ -26,26 +26,53 @@ def register(subparsers) -> None:
             "measured frame (hull fixed). SERIES is a folder of frames, a .pvd, or the frame "
             "files in order; every frame needs the same vertices in the same order, and the "
             "frames sample one cycle uniformly. Frame 0 is the rest mesh. Errors are fractions "
-            "of frame 0's bounding-box diagonal."),
+            "of frame 0's bounding-box diagonal."
+        ),
     )
-    p.add_argument("series", nargs="+", metavar="SERIES",
-                   help="a folder of frames, a .pvd, or the frame files in time order")
+    p.add_argument(
+        "series",
+        nargs="+",
+        metavar="SERIES",
+        help="a folder of frames, a .pvd, or the frame files in time order",
+    )
     p.add_argument("--out", required=True, metavar="MOTION.json", help="the learned motion file")
-    p.add_argument("--controls", default="auto", metavar="auto|FILE",
-                   help="'auto' (choose how many free controls reach --target-error, spread on "
-                        "the surface inflated outwards; default) or a control-point file "
-                        "(.mrk.json, .fcsv, .csv; 8 hull points are added if it has none)")
-    p.add_argument("--period", type=float, default=None, metavar="S",
-                   help=f"seconds per cycle (default {DEFAULT_PERIOD_S:g}; the series does not say)")
-    p.add_argument("--smooth", type=float, default=DEFAULT_SMOOTH, metavar="L",
-                   help="weight of smoothness in time (periodic second difference; 0 = none; "
-                        f"default {DEFAULT_SMOOTH:g}); large values lose amplitude")
-    p.add_argument("--target-error", type=float, default=DEFAULT_TARGET_ERROR, metavar="E",
-                   help="with --controls auto: the worst frame's mean error to reach, as a "
-                        f"fraction of the diagonal (default {DEFAULT_TARGET_ERROR:g}); the worst "
-                        f"vertex must also be within {MAX_ERROR_FACTOR:g} x E")
-    p.add_argument("--progress-lines", action="store_true",
-                   help="print 'progress DONE TOTAL' lines on stdout (for the GUI)")
+    p.add_argument(
+        "--controls",
+        default="auto",
+        metavar="auto|FILE",
+        help="'auto' (choose how many free controls reach --target-error, spread on "
+        "the surface inflated outwards; default) or a control-point file "
+        "(.mrk.json, .fcsv, .csv; 8 hull points are added if it has none)",
+    )
+    p.add_argument(
+        "--period",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"seconds per cycle (default {DEFAULT_PERIOD_S:g}; the series does not say)",
+    )
+    p.add_argument(
+        "--smooth",
+        type=float,
+        default=DEFAULT_SMOOTH,
+        metavar="L",
+        help="weight of smoothness in time (periodic second difference; 0 = none; "
+        f"default {DEFAULT_SMOOTH:g}); large values lose amplitude",
+    )
+    p.add_argument(
+        "--target-error",
+        type=float,
+        default=DEFAULT_TARGET_ERROR,
+        metavar="E",
+        help="with --controls auto: the worst frame's mean error to reach, as a "
+        f"fraction of the diagonal (default {DEFAULT_TARGET_ERROR:g}); the worst "
+        f"vertex must also be within {MAX_ERROR_FACTOR:g} x E",
+    )
+    p.add_argument(
+        "--progress-lines",
+        action="store_true",
+        help="print 'progress DONE TOTAL' lines on stdout (for the GUI)",
+    )
     p.set_defaults(func=run)
 
 
@@ -92,9 +119,14 @@ def run(args: argparse.Namespace) -> int:
     # A log (not a terminal) gets no progress lines unless asked: an error stays one line.
     show = args.progress_lines or sys.stderr.isatty()
     try:
-        result = learn(args.series, controls=args.controls, period=args.period,
-                       smooth=args.smooth, target=args.target_error,
-                       progress=progress if show else None)
+        result = learn(
+            args.series,
+            controls=args.controls,
+            period=args.period,
+            smooth=args.smooth,
+            target=args.target_error,
+            progress=progress if show else None,
+        )
     finally:
         reporter.end()
     write_text_atomic(out, dumps(result.document))
@@ -106,33 +138,50 @@ def _report(result, out: Path, stream) -> None:
     fit = result.fit
     diag = fit.diagonal
     n = len(result.series.paths)
-    print(f"learned {n} frames of {fit.controls.shape[0] - fit.n_free} hull + {fit.n_free} free "
-          f"controls, {result.series.frames.shape[1]} vertices, diagonal {diag:.1f} mm, "
-          f"smooth {fit.smooth:g}", file=stream)
+    print(
+        f"learned {n} frames of {fit.controls.shape[0] - fit.n_free} hull + {fit.n_free} free "
+        f"controls, {result.series.frames.shape[1]} vertices, diagonal {diag:.1f} mm, "
+        f"smooth {fit.smooth:g}",
+        file=stream,
+    )
     print("controls  worst-frame mean  worst max   (fractions of the diagonal)", file=stream)
     for row in fit.sweep:
-        print(f"{row['free_controls']:8d}  {_pct(row['mean_error']):>16}  "
-              f"{_pct(row['max_error']):>9}", file=stream)
+        print(
+            f"{row['free_controls']:8d}  {_pct(row['mean_error']):>16}  "
+            f"{_pct(row['max_error']):>9}",
+            file=stream,
+        )
     vols = result.measured_ml is not None
     head = "frame  mean error        max error" + ("        measured  replayed" if vols else "")
     print(head, file=stream)
     for k in range(n):
-        line = (f"{k:5d}  {_pct(fit.mean_error[k]):>7} {fit.mean_error[k] * diag:5.2f} mm  "
-                f"{_pct(fit.max_error[k]):>7} {fit.max_error[k] * diag:5.2f} mm")
+        line = (
+            f"{k:5d}  {_pct(fit.mean_error[k]):>7} {fit.mean_error[k] * diag:5.2f} mm  "
+            f"{_pct(fit.max_error[k]):>7} {fit.max_error[k] * diag:5.2f} mm"
+        )
         if vols:
             line += f"  {result.measured_ml[k]:7.2f} ml {result.replayed_ml[k]:7.2f} ml"
         print(line, file=stream)
     mean, mx = fit.worst()
-    print(f"worst frame: mean {_pct(mean)} ({mean * diag:.2f} mm), max {_pct(mx)} "
-          f"({mx * diag:.2f} mm)", file=stream)
+    print(
+        f"worst frame: mean {_pct(mean)} ({mean * diag:.2f} mm), max {_pct(mx)} "
+        f"({mx * diag:.2f} mm)",
+        file=stream,
+    )
     if vols:
         import numpy as np
 
         ef_m, ef_r = result.ef(result.measured_ml), result.ef(result.replayed_ml)
         corr = float(np.corrcoef(result.measured_ml, result.replayed_ml)[0, 1])
-        print(f"ejection fraction (holes capped): measured {ef_m:.1f} %, replayed {ef_r:.1f} %; "
-              f"volume curves correlate r = {corr:.4f}", file=stream)
-    print(f"timings: reading {result.read_seconds:.2f} s, choosing controls "
-          f"{fit.sweep_seconds:.2f} s, weights {fit.weights_seconds:.2f} s, least squares "
-          f"{1000 * fit.solve_seconds / n:.2f} ms per frame", file=stream)
+        print(
+            f"ejection fraction (holes capped): measured {ef_m:.1f} %, replayed {ef_r:.1f} %; "
+            f"volume curves correlate r = {corr:.4f}",
+            file=stream,
+        )
+    print(
+        f"timings: reading {result.read_seconds:.2f} s, choosing controls "
+        f"{fit.sweep_seconds:.2f} s, weights {fit.weights_seconds:.2f} s, least squares "
+        f"{1000 * fit.solve_seconds / n:.2f} ms per frame",
+        file=stream,
+    )
     print(f"wrote {out}", file=stream)

@@ -21,7 +21,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "`medideform animate ... --set name=value`.",
     )
     parser.add_argument(
-        "--plugin-dir", action="append", default=[], metavar="DIR",
+        "--plugin-dir",
+        action="append",
+        default=[],
+        metavar="DIR",
         help="also load motion plugins from DIR (repeatable)",
     )
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
@@ -86,9 +89,14 @@ def _as_json(motions: dict, problems: list) -> dict:
                 "source": m.source,
                 "parameters": [
                     {
-                        "name": p.name, "kind": p.kind, "default": p.default,
-                        "minimum": p.minimum, "maximum": p.maximum, "unit": p.unit,
-                        "choices": list(p.choices), "help": p.help,
+                        "name": p.name,
+                        "kind": p.kind,
+                        "default": p.default,
+                        "minimum": p.minimum,
+                        "maximum": p.maximum,
+                        "unit": p.unit,
+                        "choices": list(p.choices),
+                        "help": p.help,
                     }
                     for p in m.parameters
                 ],

@@ -28,25 +28,49 @@ def register(subparsers) -> None:
             "Map the control trajectory of a learned motion onto MESH. Landmark pairs come "
             "from --source-landmarks and --target-landmarks (.mrk.json, .fcsv or .csv, paired "
             "by label, else by order), or automatically from both shapes: "
-            f"{', '.join(AUTO_LANDMARKS)} (long axis: narrower end = apex)."),
+            f"{', '.join(AUTO_LANDMARKS)} (long axis: narrower end = apex)."
+        ),
     )
     p.add_argument("motion", metavar="MOTION.json", help="a motion written by `medideform learn`")
     p.add_argument("mesh", metavar="MESH", help="the target organ's mesh")
     p.add_argument("--out", required=True, metavar="NEW.json", help="the transferred motion file")
-    p.add_argument("--source-landmarks", metavar="FILE", default=None,
-                   help="landmarks on the motion's source (frame 0), in its coordinates")
-    p.add_argument("--target-landmarks", metavar="FILE", default=None,
-                   help="the same landmarks on MESH")
-    p.add_argument("--map", choices=MAPS, default="similarity",
-                   help="similarity (rotation, uniform scale, shift; default) or affine")
-    p.add_argument("--method", choices=METHODS, default="refit",
-                   help="refit: learn the mapped deformation field again with MESH's own "
-                        "controls (default; no control ends up hugging MESH's surface); "
-                        "controls: map the source's controls themselves")
-    p.add_argument("--smooth", type=float, default=DEFAULT_SMOOTH, metavar="L",
-                   help=f"refit: smoothness in time (default {DEFAULT_SMOOTH:g})")
-    p.add_argument("--target-error", type=float, default=DEFAULT_TARGET_ERROR, metavar="E",
-                   help=f"refit: error to reach (default {DEFAULT_TARGET_ERROR:g} of the diagonal)")
+    p.add_argument(
+        "--source-landmarks",
+        metavar="FILE",
+        default=None,
+        help="landmarks on the motion's source (frame 0), in its coordinates",
+    )
+    p.add_argument(
+        "--target-landmarks", metavar="FILE", default=None, help="the same landmarks on MESH"
+    )
+    p.add_argument(
+        "--map",
+        choices=MAPS,
+        default="similarity",
+        help="similarity (rotation, uniform scale, shift; default) or affine",
+    )
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="refit",
+        help="refit: learn the mapped deformation field again with MESH's own "
+        "controls (default; no control ends up hugging MESH's surface); "
+        "controls: map the source's controls themselves",
+    )
+    p.add_argument(
+        "--smooth",
+        type=float,
+        default=DEFAULT_SMOOTH,
+        metavar="L",
+        help=f"refit: smoothness in time (default {DEFAULT_SMOOTH:g})",
+    )
+    p.add_argument(
+        "--target-error",
+        type=float,
+        default=DEFAULT_TARGET_ERROR,
+        metavar="E",
+        help=f"refit: error to reach (default {DEFAULT_TARGET_ERROR:g} of the diagonal)",
+    )
     p.set_defaults(func=run)
 
 
@@ -61,10 +85,12 @@ def run(args: argparse.Namespace) -> int:
         if not p.is_file():
             raise MedideformError(f"{p}: no such file")
     if (args.source_landmarks is None) != (args.target_landmarks is None):
-        raise MedideformError("give both --source-landmarks and --target-landmarks, or neither "
-                              "(automatic landmarks)")
-    inputs = [src_path, mesh_path] + [Path(p) for p in (args.source_landmarks,
-                                                        args.target_landmarks) if p]
+        raise MedideformError(
+            "give both --source-landmarks and --target-landmarks, or neither (automatic landmarks)"
+        )
+    inputs = [src_path, mesh_path] + [
+        Path(p) for p in (args.source_landmarks, args.target_landmarks) if p
+    ]
     check_out(out, inputs)
     if args.method == "refit":
         from medideform.learn.run import check_options
@@ -87,11 +113,16 @@ def run(args: argparse.Namespace) -> int:
             how = f"{len(src)} landmark pairs from files"
         else:
             source_marks = doc.get("source", {}).get("landmarks")
-            if not isinstance(source_marks, dict) or not all(k in source_marks
-                                                             for k in transfer.AUTO_LANDMARKS):
-                raise MedideformError(f"{src_path}: carries no automatic landmarks of its "
-                                      "source; give --source-landmarks and --target-landmarks")
-            src, dst = transfer.landmark_arrays(source_marks, transfer.auto_landmarks(target.points))
+            if not isinstance(source_marks, dict) or not all(
+                k in source_marks for k in transfer.AUTO_LANDMARKS
+            ):
+                raise MedideformError(
+                    f"{src_path}: carries no automatic landmarks of its "
+                    "source; give --source-landmarks and --target-landmarks"
+                )
+            src, dst = transfer.landmark_arrays(
+                source_marks, transfer.auto_landmarks(target.points)
+            )
             how = "automatic landmarks (" + ", ".join(transfer.AUTO_LANDMARKS) + ")"
         mapping = transfer.fit_map(src, dst, args.map)
     except ValueError as exc:
@@ -101,38 +132,62 @@ def run(args: argparse.Namespace) -> int:
         from medideform.learn.fit import auto_fit
         from medideform.learn.run import volume_curves
 
-        frames = transfer.resampled_frames(motion.controls, motion.is_hull, motion.trajectory,
-                                           target.points, mapping)
+        frames = transfer.resampled_frames(
+            motion.controls, motion.is_hull, motion.trajectory, target.points, mapping
+        )
         fit = auto_fit(frames, target.faces, target=args.target_error, smooth=args.smooth)
         rest, hull, traj = fit.controls, fit.is_hull, fit.trajectory
         expected, replayed = volume_curves(target.faces, frames, fit.replay())
         mean, mx = fit.worst()
-        fit_info = {"source_fit": doc.get("fit", {}), "free_controls": fit.n_free,
-                    "smooth": fit.smooth, "target_error": args.target_error,
-                    "worst_mean_error": mean, "worst_max_error": mx,
-                    "errors_are": "fractions of the target's diagonal, against the mapped field",
-                    "mean_error": fit.mean_error.tolist(), "max_error": fit.max_error.tolist(),
-                    "sweep": fit.sweep, "mapped_volume_ml": expected,
-                    "replayed_volume_ml": replayed}
-        refit = (f"; refitted with {fit.n_free} free controls: worst frame mean "
-                 f"{100 * mean:.2f} %, max {100 * mx:.2f} % of the diagonal")
+        fit_info = {
+            "source_fit": doc.get("fit", {}),
+            "free_controls": fit.n_free,
+            "smooth": fit.smooth,
+            "target_error": args.target_error,
+            "worst_mean_error": mean,
+            "worst_max_error": mx,
+            "errors_are": "fractions of the target's diagonal, against the mapped field",
+            "mean_error": fit.mean_error.tolist(),
+            "max_error": fit.max_error.tolist(),
+            "sweep": fit.sweep,
+            "mapped_volume_ml": expected,
+            "replayed_volume_ml": replayed,
+        }
+        refit = (
+            f"; refitted with {fit.n_free} free controls: worst frame mean "
+            f"{100 * mean:.2f} %, max {100 * mx:.2f} % of the diagonal"
+        )
     else:
-        rest, hull, traj = transfer.transfer_trajectory(motion.controls, motion.is_hull,
-                                                        motion.trajectory, target.points,
-                                                        mapping)
+        rest, hull, traj = transfer.transfer_trajectory(
+            motion.controls, motion.is_hull, motion.trajectory, target.points, mapping
+        )
         refit = ""
     labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(len(rest) - 8)]
     new = motionfile.document(
-        rest, hull, labels, traj, motion.period_s,
-        source={**doc.get("source", {}), "transferred_to": mesh_path.name,
-                "landmarks": transfer.auto_landmarks(target.points),
-                "map": {"kind": mapping.kind, "linear": mapping.linear.tolist(),
-                        "offset": mapping.offset.tolist(), "landmark_rms_mm": mapping.rms}},
-        fit=fit_info)
+        rest,
+        hull,
+        labels,
+        traj,
+        motion.period_s,
+        source={
+            **doc.get("source", {}),
+            "transferred_to": mesh_path.name,
+            "landmarks": transfer.auto_landmarks(target.points),
+            "map": {
+                "kind": mapping.kind,
+                "linear": mapping.linear.tolist(),
+                "offset": mapping.offset.tolist(),
+                "landmark_rms_mm": mapping.rms,
+            },
+        },
+        fit=fit_info,
+    )
     write_text_atomic(out, motionfile.dumps(new))
     article = "an" if mapping.kind == "affine" else "a"
-    print(f"mapped {len(motion.controls) - int(motion.is_hull.sum())} free controls onto {mesh_path.name} by {article} {mapping.kind} "
-          f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm{refit}",
-          file=sys.stdout)
+    print(
+        f"mapped {len(motion.controls) - int(motion.is_hull.sum())} free controls onto {mesh_path.name} by {article} {mapping.kind} "
+        f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm{refit}",
+        file=sys.stdout,
+    )
     print(f"wrote {out}", file=sys.stdout)
     return 0

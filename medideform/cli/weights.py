@@ -21,12 +21,16 @@ def register(subparsers) -> None:
         "weights",
         help="compute a mesh's S-Celestial weights into the cache (optionally save them)",
         description="Compute the weight matrix of MESH (or a .mdf.json session) for its "
-                    "control points, using and filling the weights cache.",
+        "control points, using and filling the weights cache.",
     )
     p.add_argument("mesh", metavar="MESH", help="mesh file, or a .mdf.json session")
-    p.add_argument("--controls", default=None, metavar="FILE.mrk.json|auto|hull",
-                   help="control points: a file, 'auto' (hull + the motion's suggestion; "
-                        "needs --motion) or 'hull' (the 8 hull points; default for a mesh)")
+    p.add_argument(
+        "--controls",
+        default=None,
+        metavar="FILE.mrk.json|auto|hull",
+        help="control points: a file, 'auto' (hull + the motion's suggestion; "
+        "needs --motion) or 'hull' (the 8 hull points; default for a mesh)",
+    )
     p.add_argument("--motion", default=None, help="motion whose suggested controls 'auto' uses")
     p.add_argument("--out", default=None, metavar="W.npy", help="also save the matrix (N x n)")
     p.add_argument("--cache-dir", default=None, help="weights cache folder")
@@ -81,9 +85,11 @@ def run(args: argparse.Namespace) -> int:
 
     residual = float(np.abs(w @ session.control_points - session.rest_points).max())
     n, k = w.shape
-    print(f"weights {n} vertices x {k} controls in {seconds:.2f} s "
-          f"(min {w.min():.3g}, max |row sum - 1| {np.abs(w.sum(1) - 1).max():.2g}, "
-          f"max |W @ controls - points| {residual:.2g} mm)")
+    print(
+        f"weights {n} vertices x {k} controls in {seconds:.2f} s "
+        f"(min {w.min():.3g}, max |row sum - 1| {np.abs(w.sum(1) - 1).max():.2g}, "
+        f"max |W @ controls - points| {residual:.2g} mm)"
+    )
     if out is not None:
         try:
             with atomic_path(out) as tmp:

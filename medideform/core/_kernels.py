@@ -41,8 +41,17 @@ def _solve3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2):
     c01 = a12 * a20 - a10 * a22
     c02 = a10 * a21 - a11 * a20
     det = a00 * c00 + a01 * c01 + a02 * c02
-    scale = (abs(a00) + abs(a01) + abs(a02) + abs(a10) + abs(a11) + abs(a12)
-             + abs(a20) + abs(a21) + abs(a22))
+    scale = (
+        abs(a00)
+        + abs(a01)
+        + abs(a02)
+        + abs(a10)
+        + abs(a11)
+        + abs(a12)
+        + abs(a20)
+        + abs(a21)
+        + abs(a22)
+    )
     if not (abs(det) > 1e-300 and abs(det) > 1e-15 * scale * scale * scale):
         return 0.0, 0.0, 0.0, False
     inv = 1.0 / det
@@ -208,8 +217,21 @@ def _s_residual_sens(y0, y1, y2, qx, qy, qz, inv_d, t, sens):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, chord=False,
-              sens=None, max_step=3.0):
+def _s_newton(
+    y,
+    qx,
+    qy,
+    qz,
+    inv_d,
+    t,
+    kbuf,
+    tol,
+    max_iter,
+    max_backtrack,
+    chord=False,
+    sens=None,
+    max_step=3.0,
+):
     """Newton with backtracking in y from y (updated in place). Returns (converged, iterations).
 
     A full Newton step is evaluated with the fused pass, so an accepted full step already has
@@ -249,8 +271,9 @@ def _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, chord
             have_jac = True
             t_at_y = True
         k = kbuf[cur]
-        d0, d1, d2, ok = _solve3(k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8],
-                                 -g0, -g1, -g2)
+        d0, d1, d2, ok = _solve3(
+            k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], -g0, -g1, -g2
+        )
         accepted = False
         if ok:
             # A trust radius in y: |G| alone can keep falling while the iterate runs off to the
@@ -358,7 +381,9 @@ def _moments(qx, qy, qz):
 def _cold_start(qx, qy, qz, y):
     """Linearization of G at z = 0: G ~ S + 2 M z, so z0 = -M^-1 S / 2, shrunk to |z0| <= 0.9."""
     s0, s1, s2, m00, m01, m02, m11, m12, m22 = _moments(qx, qy, qz)
-    z0, z1, z2, ok = _solve3(m00, m01, m02, m01, m11, m12, m02, m12, m22, -0.5 * s0, -0.5 * s1, -0.5 * s2)
+    z0, z1, z2, ok = _solve3(
+        m00, m01, m02, m01, m11, m12, m02, m12, m22, -0.5 * s0, -0.5 * s1, -0.5 * s2
+    )
     if not ok:
         z0 = z1 = z2 = 0.0
     zn = np.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
@@ -373,8 +398,26 @@ def _cold_start(qx, qy, qz, y):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _s_continuation(px, py, pz, cx, cy, cz, controls, coincident, qx, qy, qz, inv_d, t,
-                    kbuf, y, tol, max_iter, max_backtrack):
+def _s_continuation(
+    px,
+    py,
+    pz,
+    cx,
+    cy,
+    cz,
+    controls,
+    coincident,
+    qx,
+    qy,
+    qz,
+    inv_d,
+    t,
+    kbuf,
+    y,
+    tol,
+    max_iter,
+    max_backtrack,
+):
     """Fallback for a point whose direct solve failed: follow the solution along the segment
     from ``c`` (a well-centred interior point) to ``p``. The hull is convex, so every point of
     the segment is inside, and each step is a short warm-started Newton solve; the step length
@@ -395,12 +438,31 @@ def _s_continuation(px, py, pz, cx, cy, cz, controls, coincident, qx, qy, qz, in
     while tau < 1.0 and steps < 400:
         steps += 1
         nt = min(1.0, tau + h)
-        _directions(cx + nt * (px - cx), cy + nt * (py - cy), cz + nt * (pz - cz), controls,
-                    coincident, qx, qy, qz, inv_d)
+        _directions(
+            cx + nt * (px - cx),
+            cy + nt * (py - cy),
+            cz + nt * (pz - cz),
+            controls,
+            coincident,
+            qx,
+            qy,
+            qz,
+            inv_d,
+        )
         y[0], y[1], y[2] = yb0, yb1, yb2
         # Intermediate points need only a rough solution to seed the next; p needs the tolerance.
-        ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol if nt == 1.0 else 1e3 * tol,
-                             12 if nt < 1.0 else max_iter, max_backtrack)
+        ok, used = _s_newton(
+            y,
+            qx,
+            qy,
+            qz,
+            inv_d,
+            t,
+            kbuf,
+            tol if nt == 1.0 else 1e3 * tol,
+            12 if nt < 1.0 else max_iter,
+            max_backtrack,
+        )
         total += used
         if ok:
             tau = nt
@@ -479,8 +541,12 @@ def prepare(points, facets, hull_tol):
     for k in prange(m):
         worst = -np.inf
         for f in range(nf):
-            v = (facets[f, 0] * points[k, 0] + facets[f, 1] * points[k, 1]
-                 + facets[f, 2] * points[k, 2] + facets[f, 3])
+            v = (
+                facets[f, 0] * points[k, 0]
+                + facets[f, 1] * points[k, 1]
+                + facets[f, 2] * points[k, 2]
+                + facets[f, 3]
+            )
             worst = max(worst, v)
         outside[k] = not (worst < -hull_tol)
         c0 = int((points[k, 0] - lo0) * scale)
@@ -533,9 +599,27 @@ def _store_row(k, w, n, controls, px, py, pz, out, err):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def s_celestial_rows(points, order, start, stop, controls, tol, coincident, block, warm,
-                     y_init, use_init, y_out, warm_max_iter, max_iter, max_backtrack, out,
-                     status, iters, err):
+def s_celestial_rows(
+    points,
+    order,
+    start,
+    stop,
+    controls,
+    tol,
+    coincident,
+    block,
+    warm,
+    y_init,
+    use_init,
+    y_out,
+    warm_max_iter,
+    max_iter,
+    max_backtrack,
+    out,
+    status,
+    iters,
+    err,
+):
     """S-Celestial rows for points[order[start:stop]], written to out[order[k]].
 
     Points are processed in blocks of ``block`` consecutive entries of ``order``, in parallel
@@ -582,8 +666,9 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
             if use_init:
                 y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
                 if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
-                    ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
-                                         max_backtrack)
+                    ok, used = _s_newton(
+                        y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
+                    )
             elif warm and have_warm:
                 if sens[9] == 1.0:
                     # First-order prediction from the neighbour: dy = -K^-1 (dG/dp) dp, with
@@ -593,23 +678,42 @@ def s_celestial_rows(points, order, start, stop, controls, tol, coincident, bloc
                     v1 = sens[3] * dp0 + sens[4] * dp1 + sens[5] * dp2
                     v2 = sens[6] * dp0 + sens[7] * dp1 + sens[8] * dp2
                     kk = kbuf[0]
-                    e0, e1, e2, okp = _solve3(kk[0], kk[1], kk[2], kk[3], kk[4], kk[5], kk[6],
-                                              kk[7], kk[8], -v0, -v1, -v2)
+                    e0, e1, e2, okp = _solve3(
+                        kk[0], kk[1], kk[2], kk[3], kk[4], kk[5], kk[6], kk[7], kk[8], -v0, -v1, -v2
+                    )
                     en = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                     if okp and en < 1.0:
                         y[0] += e0
                         y[1] += e1
                         y[2] += e2
-                ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter,
-                                     max_backtrack, True, sens)
+                ok, used = _s_newton(
+                    y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack, True, sens
+                )
             if not ok:
                 _cold_start(qx, qy, qz, y)
                 ok, more = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
                 used += more
             if not ok:
-                ok, more = _s_continuation(px, py, pz, cx, cy, cz, controls, coincident,
-                                           qx, qy, qz, inv_d, t, kbuf, y, tol, max_iter,
-                                           max_backtrack)
+                ok, more = _s_continuation(
+                    px,
+                    py,
+                    pz,
+                    cx,
+                    cy,
+                    cz,
+                    controls,
+                    coincident,
+                    qx,
+                    qy,
+                    qz,
+                    inv_d,
+                    t,
+                    kbuf,
+                    y,
+                    tol,
+                    max_iter,
+                    max_backtrack,
+                )
                 used += more
             have_warm = ok
             ppx, ppy, ppz = px, py, pz
@@ -636,8 +740,23 @@ def _t_objective(p0, p1, p2, qx, qy, qz, r0, r1, r2, e):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
-def t_celestial_rows(points, order, start, stop, controls, s, tol, coincident, block, max_iter,
-                     max_backtrack, out, status, iters, err):
+def t_celestial_rows(
+    points,
+    order,
+    start,
+    stop,
+    controls,
+    s,
+    tol,
+    coincident,
+    block,
+    max_iter,
+    max_backtrack,
+    out,
+    status,
+    iters,
+    err,
+):
     """T-Celestial rows (paper eq. 8-9): beta_i = s_i + exp(psi . q_i), sum beta_i q_i = 0.
 
     Solved as the convex problem it is: minimize sum exp(psi . q_i) - r . psi with
@@ -668,8 +787,9 @@ def t_celestial_rows(points, order, start, stop, controls, s, tol, coincident, b
                 r2 -= s[i] * qz[i]
             c0, c1, c2, m00, m01, m02, m11, m12, m22 = _moments(qx, qy, qz)
             # Linearized start (paper 4.2): sum (1 + psi . q_i) q_i = r  =>  M psi = r - S.
-            p0, p1, p2, ok = _solve3(m00, m01, m02, m01, m11, m12, m02, m12, m22,
-                                     r0 - c0, r1 - c1, r2 - c2)
+            p0, p1, p2, ok = _solve3(
+                m00, m01, m02, m01, m11, m12, m02, m12, m22, r0 - c0, r1 - c1, r2 - c2
+            )
             if not ok:
                 p0 = p1 = p2 = 0.0
             f = _t_objective(p0, p1, p2, qx, qy, qz, r0, r1, r2, e)
@@ -748,7 +868,27 @@ def compile_all() -> None:
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
         ys = np.zeros((2, 3))
-        s_celestial_rows(pts, order, 0, 2, ctl, 1e-13, 1e-12, 64, True, ys, False, ys, 12, 200,
-                         40, out, status, iters, err)
-        t_celestial_rows(pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40,
-                         out, status, iters, err)
+        s_celestial_rows(
+            pts,
+            order,
+            0,
+            2,
+            ctl,
+            1e-13,
+            1e-12,
+            64,
+            True,
+            ys,
+            False,
+            ys,
+            12,
+            200,
+            40,
+            out,
+            status,
+            iters,
+            err,
+        )
+        t_celestial_rows(
+            pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40, out, status, iters, err
+        )

@@ -74,8 +74,9 @@ def signed_volumes_kernel(points, faces, component, n_components):  # pragma: no
         x0, y0, z0 = points[a, 0] - cx, points[a, 1] - cy, points[a, 2] - cz
         x1, y1, z1 = points[b, 0] - cx, points[b, 1] - cy, points[b, 2] - cz
         x2, y2, z2 = points[c, 0] - cx, points[c, 1] - cy, points[c, 2] - cz
-        out[component[f]] += (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
-                              + z0 * (x1 * y2 - y1 * x2))
+        out[component[f]] += (
+            x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2) + z0 * (x1 * y2 - y1 * x2)
+        )
     return out
 
 
@@ -106,8 +107,9 @@ def signed_volumes_frames_kernel(points, faces, component, n_components):  # pra
             x2 = points[c, f, 0] - centre[f, 0]
             y2 = points[c, f, 1] - centre[f, 1]
             z2 = points[c, f, 2] - centre[f, 2]
-            out[f, part] += (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2)
-                             + z0 * (x1 * y2 - y1 * x2))
+            out[f, part] += (
+                x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2) + z0 * (x1 * y2 - y1 * x2)
+            )
     return out
 
 
@@ -137,6 +139,7 @@ def compile_all() -> None:
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
     vertex_normals_kernel(points, faces, np.zeros((4, 3)), np.empty((4, 3), dtype=np.float32))
     signed_volumes_kernel(points, faces, np.zeros(4, dtype=np.int64), 1)
-    signed_volumes_frames_kernel(np.ascontiguousarray(points[:, None, :]), faces,
-                                 np.zeros(4, dtype=np.int64), 1)
+    signed_volumes_frames_kernel(
+        np.ascontiguousarray(points[:, None, :]), faces, np.zeros(4, dtype=np.int64), 1
+    )
     displacement_stats_kernel(points, points)

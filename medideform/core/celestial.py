@@ -112,8 +112,9 @@ def _usable_start(start: SolverState | None, p: NDArray, v: NDArray) -> NDArray 
     if start is None:
         return None
     if not isinstance(start, SolverState):
-        raise TypeError("start must be the state returned by s_celestial_weights(..., "
-                        "return_state=True)")
+        raise TypeError(
+            "start must be the state returned by s_celestial_weights(..., return_state=True)"
+        )
     if start.points.shape != p.shape or not np.array_equal(start.points, p):
         return None
     if not _one_row_apart(start.controls, v):
@@ -180,15 +181,45 @@ def _solve(
     for start in range(0, n_pts, chunk):
         stop = min(n_pts, start + chunk)
         if scheme == "s":
-            _kernels.s_celestial_rows(p_rel, order, start, stop, v_rel, tol, coincident,
-                                      C.WARM_BLOCK, warm_start,
-                                      y_out if y_init is None else y_init, y_init is not None,
-                                      y_out, C.WARM_MAX_ITER, C.MAX_ITER, C.MAX_BACKTRACK, out,
-                                      status, iters, err)
+            _kernels.s_celestial_rows(
+                p_rel,
+                order,
+                start,
+                stop,
+                v_rel,
+                tol,
+                coincident,
+                C.WARM_BLOCK,
+                warm_start,
+                y_out if y_init is None else y_init,
+                y_init is not None,
+                y_out,
+                C.WARM_MAX_ITER,
+                C.MAX_ITER,
+                C.MAX_BACKTRACK,
+                out,
+                status,
+                iters,
+                err,
+            )
         else:
-            _kernels.t_celestial_rows(p_rel, order, start, stop, v_rel, s, tol, coincident,
-                                      C.WARM_BLOCK, C.MAX_ITER, C.MAX_BACKTRACK, out, status,
-                                      iters, err)
+            _kernels.t_celestial_rows(
+                p_rel,
+                order,
+                start,
+                stop,
+                v_rel,
+                s,
+                tol,
+                coincident,
+                C.WARM_BLOCK,
+                C.MAX_ITER,
+                C.MAX_BACKTRACK,
+                out,
+                status,
+                iters,
+                err,
+            )
         if progress is not None and progress(stop, n_pts) is False:
             raise CancelledError("weight computation cancelled")
     # Every row is verified from the row itself (the kernel recomputes |W @ V - p| from the
@@ -196,8 +227,12 @@ def _solve(
     bad = (status == 0) | ~(err <= C.REPRODUCTION_TOL * extent)
     worst = float(err[~bad].max(initial=0.0)) / extent
     last_stats.clear()
-    last_stats.update(mean_iter=float(iters.mean()), max_iter=int(iters.max()),
-                      worst_residual=worst, incremental=float(y_init is not None))
+    last_stats.update(
+        mean_iter=float(iters.mean()),
+        max_iter=int(iters.max()),
+        worst_residual=worst,
+        incremental=float(y_init is not None),
+    )
     if bad.any():
         bad = np.flatnonzero(bad)
         raise ConvergenceError(
@@ -264,8 +299,9 @@ def s_celestial_weights(
     CancelledError
         The progress callback returned ``False``.
     """
-    return _solve("s", points, controls, None, progress, dtype, chunk_size, warm_start,
-                  start, return_state)
+    return _solve(
+        "s", points, controls, None, progress, dtype, chunk_size, warm_start, start, return_state
+    )
 
 
 def t_celestial_weights(

@@ -13,7 +13,9 @@ def main() -> None:
     """Compile (or load) every kernel and say which it was and how long it took."""
     cached = kernels_cached()
     secs = warmup()
-    print(f"medideform: kernels {'loaded from the cache' if cached else 'compiled'} in {secs:.1f} s")
+    print(
+        f"medideform: kernels {'loaded from the cache' if cached else 'compiled'} in {secs:.1f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -14,8 +14,12 @@ def printable(text: object, limit: int = MAX_MESSAGE_CHARS) -> str:
     characters escaped (``\\x1b``, ``\\udc8f``), cut to ``limit`` characters with an ellipsis."""
     line = " ".join(str(text).split())
     if not line.isprintable():
-        line = "".join(ch if ch.isprintable() else ch.encode("unicode_escape", "backslashreplace")
-                       .decode("ascii") for ch in line)
+        line = "".join(
+            ch
+            if ch.isprintable()
+            else ch.encode("unicode_escape", "backslashreplace").decode("ascii")
+            for ch in line
+        )
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 

@@ -36,7 +36,11 @@ def hull_points(points: ArrayLike, margin: float = HULL_MARGIN) -> NDArray[np.fl
     lo, hi = lo - pad, hi + pad
     corners = np.empty((8, 3))
     for k in range(8):
-        corners[k] = [hi[0] if k & 1 else lo[0], hi[1] if k & 2 else lo[1], hi[2] if k & 4 else lo[2]]
+        corners[k] = [
+            hi[0] if k & 1 else lo[0],
+            hi[1] if k & 2 else lo[1],
+            hi[2] if k & 4 else lo[2],
+        ]
     return corners
 
 
@@ -59,8 +63,7 @@ def hull_facets(controls: ArrayLike) -> NDArray[np.float64]:
         return np.ascontiguousarray(ConvexHull(v).equations)
     except QhullError as exc:
         raise ValueError(
-            "the control points are flat or too few to enclose a volume; "
-            "add points off their plane"
+            "the control points are flat or too few to enclose a volume; add points off their plane"
         ) from exc
 
 

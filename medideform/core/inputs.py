@@ -42,8 +42,9 @@ def irregular(path: str | os.PathLike) -> str | None:
     return None if stat.S_ISREG(mode) else _kind(mode)
 
 
-def check_regular_file(path: str | os.PathLike, what: str = "file",
-                       max_bytes: int | None = None) -> Path:
+def check_regular_file(
+    path: str | os.PathLike, what: str = "file", max_bytes: int | None = None
+) -> Path:
     """``path`` if it is an existing, readable regular file (of at most ``max_bytes``).
 
     Only ``stat`` is called: nothing is opened, so a FIFO cannot block.
@@ -65,13 +66,15 @@ def check_regular_file(path: str | os.PathLike, what: str = "file",
     if not os.access(p, os.R_OK):
         raise InputFileError(f"{what} {p} is not readable (permission denied)")
     if max_bytes is not None and st.st_size > max_bytes:
-        raise InputFileError(f"{what} {p} is {st.st_size / 2**20:.0f} MiB; "
-                             f"the limit is {max_bytes / 2**20:.0f} MiB")
+        raise InputFileError(
+            f"{what} {p} is {st.st_size / 2**20:.0f} MiB; the limit is {max_bytes / 2**20:.0f} MiB"
+        )
     return p
 
 
-def read_text_limited(path: str | os.PathLike, what: str = "file",
-                      max_bytes: int = MAX_JSON_BYTES) -> str:
+def read_text_limited(
+    path: str | os.PathLike, what: str = "file", max_bytes: int = MAX_JSON_BYTES
+) -> str:
     """The UTF-8 text of a regular file of at most ``max_bytes`` (checked before and while reading).
 
     Raises

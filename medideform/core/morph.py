@@ -63,8 +63,9 @@ class MorphFit:
         return float(self.errors[self.modes])
 
 
-def _nonnegative(basis: NDArray[np.float64], coef: NDArray[np.float64]
-                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+def _nonnegative(
+    basis: NDArray[np.float64], coef: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """Re-parameterize ``sum_k coef[:, k] basis[k]`` with weights in [0, 1] (see MorphFit)."""
     m = coef.shape[1]
     if m == 0:
@@ -84,12 +85,16 @@ def _nonnegative(basis: NDArray[np.float64], coef: NDArray[np.float64]
     if not (lo < 0).any():
         return targets, w, False
     offset = np.einsum("k,kic->ic", lo, b)
-    return (np.concatenate([targets, offset[None]]),
-            np.concatenate([w, np.ones((len(w), 1))], axis=1), True)
+    return (
+        np.concatenate([targets, offset[None]]),
+        np.concatenate([w, np.ones((len(w), 1))], axis=1),
+        True,
+    )
 
 
-def _svd(weights: NDArray[np.float64], disp: NDArray[np.float64]
-         ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def _svd(
+    weights: NDArray[np.float64], disp: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """SVD of the displacements in vertex space: ``(U, S, B)`` with ``B`` in control space."""
     F, n, _ = disp.shape
     # |W @ D|_F = |R @ D|_F for W = Q R, so the SVD of R @ D_f is the SVD of the vertex motion,
@@ -105,9 +110,15 @@ def _svd(weights: NDArray[np.float64], disp: NDArray[np.float64]
     return u, s, basis
 
 
-def _worst_errors(weights: NDArray[np.float64], disp: NDArray[np.float64],
-                  basis: NDArray[np.float64], coef: NDArray[np.float64], *, r_max: int,
-                  stop_below: float | None) -> NDArray[np.float64]:
+def _worst_errors(
+    weights: NDArray[np.float64],
+    disp: NDArray[np.float64],
+    basis: NDArray[np.float64],
+    coef: NDArray[np.float64],
+    *,
+    r_max: int,
+    stop_below: float | None,
+) -> NDArray[np.float64]:
     """``out[r]``: worst vertex distance over frames of the rank-r reconstruction, for r from 0
     up to ``r_max`` or to the first r whose error is at most ``stop_below``."""
     F, n, _ = disp.shape
@@ -124,8 +135,14 @@ def _worst_errors(weights: NDArray[np.float64], disp: NDArray[np.float64],
     return np.array(out)
 
 
-def fit_morph_targets(weights: ArrayLike, rest_controls: ArrayLike, frame_controls: ArrayLike,
-                      *, tolerance: float, forced: int | None = None) -> MorphFit:
+def fit_morph_targets(
+    weights: ArrayLike,
+    rest_controls: ArrayLike,
+    frame_controls: ArrayLike,
+    *,
+    tolerance: float,
+    forced: int | None = None,
+) -> MorphFit:
     """The fewest morph targets keeping every vertex of every frame within ``tolerance``.
 
     Parameters
@@ -153,8 +170,10 @@ def fit_morph_targets(weights: ArrayLike, rest_controls: ArrayLike, frame_contro
         ``forced`` is 1 and the first mode's weight changes sign (it needs the offset too).
     """
     w = np.asarray(weights, dtype=np.float64)
-    disp = (np.asarray(frame_controls, dtype=np.float64)
-            - np.asarray(rest_controls, dtype=np.float64)[None])
+    disp = (
+        np.asarray(frame_controls, dtype=np.float64)
+        - np.asarray(rest_controls, dtype=np.float64)[None]
+    )
     u, s, basis = _svd(w, disp)
     coef = u * s
     full = basis.shape[0]
@@ -167,12 +186,19 @@ def fit_morph_targets(weights: ArrayLike, rest_controls: ArrayLike, frame_contro
     targets, weights01, offset = _nonnegative(basis[:modes], coef[:, :modes])
     if forced is not None and len(targets) > forced:
         if modes <= 1:
-            raise ValueError("the weight of this motion's first mode changes sign, so it needs "
-                             "an offset target beside it: 2 targets at least")
+            raise ValueError(
+                "the weight of this motion's first mode changes sign, so it needs "
+                "an offset target beside it: 2 targets at least"
+            )
         modes -= 1
         targets, weights01, offset = _nonnegative(basis[:modes], coef[:, :modes])
-    return MorphFit(basis=targets, coefficients=weights01, errors=errors[:modes + 1],
-                    modes=modes, offset=offset)
+    return MorphFit(
+        basis=targets,
+        coefficients=weights01,
+        errors=errors[: modes + 1],
+        modes=modes,
+        offset=offset,
+    )
 
 
 def vertex_normals(points: ArrayLike, faces: ArrayLike) -> NDArray[np.float64]:

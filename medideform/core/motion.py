@@ -104,7 +104,9 @@ class Parameter:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not NAME_PATTERN.match(self.name):
-            raise MotionContractError(f"parameter name {self.name!r} is not a lower-case identifier")
+            raise MotionContractError(
+                f"parameter name {self.name!r} is not a lower-case identifier"
+            )
         if self.kind not in PARAMETER_KINDS:
             raise MotionContractError(
                 f"parameter {self.name!r}: kind {self.kind!r} is not one of {', '.join(PARAMETER_KINDS)}"
@@ -121,7 +123,9 @@ class Parameter:
         try:
             self.coerce(self.default, motion="")
         except MotionParameterError as exc:
-            raise MotionContractError(f"parameter {self.name!r}: its default is invalid ({exc})") from exc
+            raise MotionContractError(
+                f"parameter {self.name!r}: its default is invalid ({exc})"
+            ) from exc
 
     @classmethod
     def from_spec(cls, spec: Parameter | Mapping[str, Any]) -> Parameter:
@@ -133,7 +137,9 @@ class Parameter:
                 return cls(**dict(spec))
             except TypeError as exc:
                 raise MotionContractError(f"parameter {dict(spec).get('name')!r}: {exc}") from exc
-        raise MotionContractError(f"a parameter must be a Parameter or a dict, got {type(spec).__name__}")
+        raise MotionContractError(
+            f"a parameter must be a Parameter or a dict, got {type(spec).__name__}"
+        )
 
     def range_text(self) -> str:
         """The allowed values, as shown in error messages and in ``medideform motions``."""
@@ -292,7 +298,9 @@ class Motion:
             try:
                 value = float(period)
             except (TypeError, ValueError):
-                raise MotionContractError("PERIOD must be a number of seconds or period(params)") from None
+                raise MotionContractError(
+                    "PERIOD must be a number of seconds or period(params)"
+                ) from None
             if not (math.isfinite(value) and value > 0):
                 raise MotionContractError(f"PERIOD must be positive seconds, got {period!r}")
         if isinstance(parameters, str | bytes | Mapping) or not isinstance(parameters, Sequence):
@@ -328,7 +336,9 @@ class Motion:
         MotionContractError
             The module lacks a required attribute or declares it wrongly.
         """
-        missing = [a for a in ("NAME", "TITLE", "DESCRIPTION", "positions") if not hasattr(module, a)]
+        missing = [
+            a for a in ("NAME", "TITLE", "DESCRIPTION", "positions") if not hasattr(module, a)
+        ]
         if not (hasattr(module, "PERIOD") or hasattr(module, "period")):
             missing.append("PERIOD or period()")
         if missing:
@@ -381,7 +391,9 @@ class Motion:
             if key not in known:
                 raise MotionParameterError(self._unknown(key))
         out = {
-            p.name: p.coerce(given[p.name], self.name) if p.name in given else p.coerce(p.default, "")
+            p.name: p.coerce(given[p.name], self.name)
+            if p.name in given
+            else p.coerce(p.default, "")
             for p in self.parameters
         }
         if self._check is not None:
@@ -391,7 +403,9 @@ class Motion:
                 # Parameters come from files (sessions, --set): a number of 400 digits
                 # (OverflowError) or a list where a number belongs is the user's error too.
                 if isinstance(exc.__cause__, (TypeError, ArithmeticError)):
-                    raise MotionParameterError(f"motion '{self.name}': {one_line(exc.__cause__)}") from exc
+                    raise MotionParameterError(
+                        f"motion '{self.name}': {one_line(exc.__cause__)}"
+                    ) from exc
                 raise
         return out
 
@@ -410,9 +424,13 @@ class Motion:
         try:
             seconds = float(value)
         except (TypeError, ValueError):
-            raise MotionContractError(f"motion '{self.name}': period() returned {value!r}") from None
+            raise MotionContractError(
+                f"motion '{self.name}': period() returned {value!r}"
+            ) from None
         if not (math.isfinite(seconds) and seconds > 0):
-            raise MotionContractError(f"motion '{self.name}': period() returned {value!r}, not positive")
+            raise MotionContractError(
+                f"motion '{self.name}': period() returned {value!r}, not positive"
+            )
         return seconds
 
     def positions(
@@ -465,7 +483,9 @@ class Motion:
                 f"motion '{self.name}': positions() returned shape {moved.shape}, expected {rest.shape}"
             )
         if not np.isfinite(moved).all():
-            raise MotionContractError(f"motion '{self.name}': positions() returned non-finite values")
+            raise MotionContractError(
+                f"motion '{self.name}': positions() returned non-finite values"
+            )
         if not self._plugin_amplitude:
             moved = rest + p["amplitude"] * (moved - rest)
         moved[hull] = rest[hull]
@@ -487,7 +507,9 @@ class Motion:
             return None
         pts = np.asarray(mesh_points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0 or not np.isfinite(pts).all():
-            raise ValueError(f"mesh_points must be a finite non-empty (N, 3) array, got {pts.shape}")
+            raise ValueError(
+                f"mesh_points must be a finite non-empty (N, 3) array, got {pts.shape}"
+            )
         raw = self._call("suggest_controls", self._suggest, pts.copy())
         if raw is None:
             return None
@@ -498,8 +520,9 @@ class Motion:
             )
         return out
 
-    def own_controls(self, params: Mapping[str, Any] | None = None
-                     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[str]] | None:
+    def own_controls(
+        self, params: Mapping[str, Any] | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[str]] | None:
         """The motion's own rest controls for ``params`` (points, is_hull, labels), or None.
 
         A learned motion carries the controls it was fitted with, so replaying it needs no
@@ -516,10 +539,17 @@ class Motion:
             hull = np.array(raw["is_hull"], dtype=bool)
         except (KeyError, TypeError, ValueError):
             raise MotionContractError(
-                f"motion '{self.name}': own_controls() must return points and is_hull") from None
-        if pts.ndim != 2 or pts.shape[1] != 3 or hull.shape != (len(pts),) or not np.isfinite(pts).all():
+                f"motion '{self.name}': own_controls() must return points and is_hull"
+            ) from None
+        if (
+            pts.ndim != 2
+            or pts.shape[1] != 3
+            or hull.shape != (len(pts),)
+            or not np.isfinite(pts).all()
+        ):
             raise MotionContractError(
-                f"motion '{self.name}': own_controls() returned points {pts.shape}, is_hull {hull.shape}")
+                f"motion '{self.name}': own_controls() returned points {pts.shape}, is_hull {hull.shape}"
+            )
         labels = raw.get("labels") if isinstance(raw, Mapping) else None
         if not isinstance(labels, list) or len(labels) != len(pts):
             labels = [None] * len(pts)
@@ -533,8 +563,10 @@ class Motion:
             with time_limit(limit):
                 return func(*args)
         except TimeLimitExceeded:
-            self.stopped = (f"motion '{self.name}': {what}() ran longer than {limit:g} s (the time "
-                            f"limit) and was stopped; fix the plugin ({self.source or self.name})")
+            self.stopped = (
+                f"motion '{self.name}': {what}() ran longer than {limit:g} s (the time "
+                f"limit) and was stopped; fix the plugin ({self.source or self.name})"
+            )
             raise MotionTimeoutError(self.stopped) from None
         except MedideformError:
             raise
@@ -545,7 +577,10 @@ class Motion:
             # A KeyboardInterrupt on the main thread may be the user's Ctrl-C: let it cancel.
             # Anywhere else (SystemExit, or an interrupt on a worker, which never receives
             # Ctrl-C) it is the plugin's own doing.
-            if isinstance(exc, KeyboardInterrupt) and threading.current_thread() is threading.main_thread():
+            if (
+                isinstance(exc, KeyboardInterrupt)
+                and threading.current_thread() is threading.main_thread()
+            ):
                 raise
             if isinstance(exc, GeneratorExit):
                 raise
@@ -595,14 +630,18 @@ def _probe_points(n: int = 400) -> NDArray[np.float64]:
 
 
 def _probe_controls() -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    hull = np.array([[x, y, z] for z in (-60, 60) for y in (-40, 40) for x in (-45, 45)], dtype=float)
+    hull = np.array(
+        [[x, y, z] for z in (-60, 60) for y in (-40, 40) for x in (-45, 45)], dtype=float
+    )
     return hull, np.ones(8, dtype=bool)
 
 
 # --- helpers for plugin authors ------------------------------------------------------------
 
 
-def principal_frame(points: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+def principal_frame(
+    points: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Centroid and principal axes of a point set, with deterministic signs.
 
     Parameters

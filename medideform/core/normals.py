@@ -28,8 +28,9 @@ class NormalsMaker:
         self._n_points = int(n_points)
         self._scratch = np.zeros((self._n_points, 3))
 
-    def __call__(self, points: ArrayLike, out: NDArray[np.float32] | None = None,
-                 dtype: type = np.float32) -> NDArray:
+    def __call__(
+        self, points: ArrayLike, out: NDArray[np.float32] | None = None, dtype: type = np.float32
+    ) -> NDArray:
         """(N, 3) unit normals (float32, or ``dtype``) for vertex positions ``points`` (N, 3); a
         vertex on no or only degenerate triangles gets (0, 0, 0).
 

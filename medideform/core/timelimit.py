@@ -47,7 +47,12 @@ def time_limit(seconds: float | None) -> Iterator[None]:
     TimeLimitExceeded
         The body ran longer than ``seconds``.
     """
-    if seconds is None or not math.isfinite(seconds) or seconds <= 0 or getattr(_local, "armed", False):
+    if (
+        seconds is None
+        or not math.isfinite(seconds)
+        or seconds <= 0
+        or getattr(_local, "armed", False)
+    ):
         yield
         return
     _local.armed = True
@@ -108,8 +113,9 @@ class _Watchdog:
     def arm(self, seconds: float) -> int:
         with self._cond:
             if self._thread is None or not self._thread.is_alive():
-                self._thread = threading.Thread(target=self._run, name="medideform-watchdog",
-                                                daemon=True)
+                self._thread = threading.Thread(
+                    target=self._run, name="medideform-watchdog", daemon=True
+                )
                 self._thread.start()
             token = next(self._tokens)
             self._armed[token] = [threading.get_ident(), time.monotonic() + seconds, False]
@@ -139,8 +145,9 @@ class _Watchdog:
 
 
 def _async_raise(thread_id: int, exc: type[BaseException] | None) -> None:
-    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id),
-                                               ctypes.py_object(exc) if exc else None)
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(
+        ctypes.c_ulong(thread_id), ctypes.py_object(exc) if exc else None
+    )
 
 
 _watchdog = _Watchdog()

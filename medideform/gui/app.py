@@ -84,7 +84,9 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.autosave_enabled = state_warning is None
         self.state_warnings: list[str] = [state_warning] if state_warning else []
         self.log_path = setup_logging(self.state)
-        self.settings = QtCore.QSettings(str(self.state / "settings.ini"), QtCore.QSettings.IniFormat)
+        self.settings = QtCore.QSettings(
+            str(self.state / "settings.ini"), QtCore.QSettings.IniFormat
+        )
         self.errors = ErrorReporter(self, interactive=interactive)
         self.errors.shown.connect(lambda m: self.statusBar().showMessage(m, 10000))
         self.setWindowTitle("medideform")
@@ -154,7 +156,9 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             for problem in skipped:
                 log.warning("motion plugin skipped: %s", problem)
             self.statusBar().showMessage(
-                f"{len(skipped)} motion plugin(s) skipped: {skipped[0].name}: {skipped[0].reason}", 15000)
+                f"{len(skipped)} motion plugin(s) skipped: {skipped[0].name}: {skipped[0].reason}",
+                15000,
+            )
 
     # ------------------------------------------------------------------ construction
     def _build_status(self) -> None:
@@ -181,8 +185,9 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             self.progress.setFormat("")
         self.cancel_button.setEnabled(on and cancel)
 
-    def _action(self, text: str, slot: Any, shortcut: Any = None, tip: str = "",
-                checkable: bool = False) -> QtWidgets.QAction:
+    def _action(
+        self, text: str, slot: Any, shortcut: Any = None, tip: str = "", checkable: bool = False
+    ) -> QtWidgets.QAction:
         a = QtWidgets.QAction(text, self)
         if shortcut is not None:
             if isinstance(shortcut, (list, tuple)):
@@ -200,29 +205,53 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
     def _build_actions(self) -> None:
         st = self.style()
         A = self._action
-        self.act_open = A("&Open mesh or session…", self.open_dialog, QtGui.QKeySequence.Open,
-                          "Open a surface mesh (STL, VTP, VTK, OBJ, PLY, OFF) or a .mdf.json session")
+        self.act_open = A(
+            "&Open mesh or session…",
+            self.open_dialog,
+            QtGui.QKeySequence.Open,
+            "Open a surface mesh (STL, VTP, VTK, OBJ, PLY, OFF) or a .mdf.json session",
+        )
         self.act_open.setIcon(st.standardIcon(QtWidgets.QStyle.SP_DialogOpenButton))
-        self.act_save = A("&Save session", self.save, QtGui.QKeySequence.Save,
-                          "Save mesh reference, controls, motion and camera (.mdf.json)")
+        self.act_save = A(
+            "&Save session",
+            self.save,
+            QtGui.QKeySequence.Save,
+            "Save mesh reference, controls, motion and camera (.mdf.json)",
+        )
         self.act_save.setIcon(st.standardIcon(QtWidgets.QStyle.SP_DialogSaveButton))
         self.act_save_as = A("Save session &as…", self.save_as, "Ctrl+Shift+S")
         self.act_import = A("&Import control points…", self.import_controls_dialog)
         self.act_export_controls = A("E&xport control points…", self.export_controls_dialog)
-        self.act_export_frame = A("Export current &frame…", self.export_frame_dialog, "Ctrl+E",
-                                  "Write the mesh as shown (deformed) to STL/VTP/PLY/OBJ")
-        self.act_export_series = A("Export frame &series…", self.export_series_dialog,
-                                   "Ctrl+Shift+E", "One mesh per frame (+ .pvd for ParaView)")
+        self.act_export_frame = A(
+            "Export current &frame…",
+            self.export_frame_dialog,
+            "Ctrl+E",
+            "Write the mesh as shown (deformed) to STL/VTP/PLY/OBJ",
+        )
+        self.act_export_series = A(
+            "Export frame &series…",
+            self.export_series_dialog,
+            "Ctrl+Shift+E",
+            "One mesh per frame (+ .pvd for ParaView)",
+        )
         self.act_export_animation = A(
-            "Export &animation (glTF, web page)…", self.export_animation_dialog, None,
+            "Export &animation (glTF, web page)…",
+            self.export_animation_dialog,
+            None,
             "The motion as one .glb with morph targets (Blender, PowerPoint, AR) or one "
-            "self-contained .html page that plays offline")
-        self.act_record = A("&Record video…", self.show_record_dialog, "Ctrl+R",
-                            "Record the motion as MP4 or GIF")
+            "self-contained .html page that plays offline",
+        )
+        self.act_record = A(
+            "&Record video…", self.show_record_dialog, "Ctrl+R", "Record the motion as MP4 or GIF"
+        )
         self.act_record.setIcon(st.standardIcon(QtWidgets.QStyle.SP_DialogYesButton))
-        self.act_learn = A("&Learn motion from series…", self.learn_motion_dialog, None,
-                           "Fit a motion to a measured series of meshes (one cycle of cine MRI "
-                           "or 4D CT surfaces) and play it on frame 0")
+        self.act_learn = A(
+            "&Learn motion from series…",
+            self.learn_motion_dialog,
+            None,
+            "Fit a motion to a measured series of meshes (one cycle of cine MRI "
+            "or 4D CT surfaces) and play it on frame 0",
+        )
         self.act_restore = A("Restore &autosave", self.restore_autosave)
         self.act_quit = A("&Quit", self.close, QtGui.QKeySequence.Quit)
         self.act_undo = A("&Undo", self.undo, "Ctrl+Z", "Undo the last edit")
@@ -230,10 +259,18 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.act_redo = A("&Redo", self.redo, ["Ctrl+Shift+Z", "Ctrl+Y"], "Redo")
         self.act_redo.setIcon(st.standardIcon(QtWidgets.QStyle.SP_ArrowForward))
         self.act_escape = A("Cancel drag / drop view line", self.escape, "Esc")
-        self.act_delete = A("&Delete point", self.points_dock.delete_selected, None,
-                            "Remove the selected free control point")
-        self.act_reset = A("Reset to hull points", self.reset_controls, None,
-                           "Remove all free points; put the hull points back (undoable)")
+        self.act_delete = A(
+            "&Delete point",
+            self.points_dock.delete_selected,
+            None,
+            "Remove the selected free control point",
+        )
+        self.act_reset = A(
+            "Reset to hull points",
+            self.reset_controls,
+            None,
+            "Remove all free points; put the hull points back (undoable)",
+        )
         self.act_compute = A("&Compute weights now", self.weights.start_now, "F5")
         self.act_cancel = A("Cancel computation", self.cancel_work)
         self.act_play = A("&Play / pause", self.timeline.toggle, "Space")
@@ -242,8 +279,18 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.mode_actions: dict[str, QtWidgets.QAction] = {}
         for mode, text, key, tip in (
             ("select", "Select", "S", "Click a point to select; drag its handle to move it"),
-            ("surface", "Surface", "A", "Click the organ to place a point, offset along the normal"),
-            ("viewline", "View line", "L", "Click: view ray becomes a line; rotate; click the line"),
+            (
+                "surface",
+                "Surface",
+                "A",
+                "Click the organ to place a point, offset along the normal",
+            ),
+            (
+                "viewline",
+                "View line",
+                "L",
+                "Click: view ray becomes a line; rotate; click the line",
+            ),
             ("deform", "Deform", "D", "Drag a point: the organ follows live"),
         ):
             a = A(text, lambda _c=False, m=mode: self.set_mode(m), key, tip, checkable=True)
@@ -251,18 +298,36 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             self.mode_actions[mode] = a
         self.mode_actions["select"].setChecked(True)
 
-        self.act_hull = A("Hull", self.viewport.set_show_hull, "H",
-                          "Show the 8 hull points and their box", checkable=True)
+        self.act_hull = A(
+            "Hull",
+            self.viewport.set_show_hull,
+            "H",
+            "Show the 8 hull points and their box",
+            checkable=True,
+        )
         self.act_hull.setChecked(True)
-        self.act_heat = A("Heat map", self.viewport.set_heatmap, None,
-                          "Colour the organ by its displacement from rest (mm)", checkable=True)
-        self.act_ghost = A("Ghost", self.viewport.set_ghost, None,
-                           "Show the rest shape as a translucent surface", checkable=True)
+        self.act_heat = A(
+            "Heat map",
+            self.viewport.set_heatmap,
+            None,
+            "Colour the organ by its displacement from rest (mm)",
+            checkable=True,
+        )
+        self.act_ghost = A(
+            "Ghost",
+            self.viewport.set_ghost,
+            None,
+            "Show the rest shape as a translucent surface",
+            checkable=True,
+        )
         self.camera_actions = {}
         for k, name in enumerate(CAMERA_PRESETS, start=1):
-            self.camera_actions[name] = A(name.capitalize(), lambda _c=False, n=name:
-                                          self.viewport.camera_preset(n), f"Ctrl+{k}",
-                                          f"Look at the organ from {name}")
+            self.camera_actions[name] = A(
+                name.capitalize(),
+                lambda _c=False, n=name: self.viewport.camera_preset(n),
+                f"Ctrl+{k}",
+                f"Look at the organ from {name}",
+            )
 
         mb = self.menuBar()
         m = mb.addMenu("&File")
@@ -316,8 +381,9 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.offset_box.setRange(-1000.0, 1000.0)
         self.offset_box.setDecimals(1)
         self.offset_box.setSuffix(" mm")
-        self.offset_box.setToolTip("Surface placement: distance along the outward normal "
-                                   "(negative = inside the organ)")
+        self.offset_box.setToolTip(
+            "Surface placement: distance along the outward normal (negative = inside the organ)"
+        )
         self.offset_box.valueChanged.connect(lambda v: setattr(self.viewport, "surface_offset", v))
         tb.addWidget(self.offset_box)
         tb.addSeparator()
@@ -327,7 +393,8 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.camera_box.addItems([n.capitalize() for n in CAMERA_PRESETS])
         self.camera_box.setToolTip("Camera preset (LPS: left = +x, posterior = +y, superior = +z)")
         self.camera_box.activated.connect(
-            lambda i: self.viewport.camera_preset(list(CAMERA_PRESETS)[i]))
+            lambda i: self.viewport.camera_preset(list(CAMERA_PRESETS)[i])
+        )
         tb.addWidget(self.camera_box)
         tb.addSeparator()
         tb.addAction(self.act_record)
@@ -413,7 +480,8 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
                 f"Loaded {name}: {report.vertices:,} vertices, {report.faces:,} triangles, "
                 f"{'closed' if report.closed else f'{report.holes} holes'}"
                 + (" (normals flipped outward)" if getattr(report, "flipped", False) else ""),
-                10000)
+                10000,
+            )
         self.dirty = False
         self._update_enabled()
 
@@ -507,8 +575,9 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         secs = self.weights.last_seconds
         log.info("weights ready (%s s computing)", None if secs is None else f"{secs:.2f}")
         n = len(self.session.controls.points)
-        self.weights_label.setText(f"Weights: ready ({n} controls, {secs:.1f} s)"
-                                   if secs is not None else "Weights: ready")
+        self.weights_label.setText(
+            f"Weights: ready ({n} controls, {secs:.1f} s)" if secs is not None else "Weights: ready"
+        )
         self.plot.note = ""
         self._start_curve()
         self.show_time(self.timeline.t)
@@ -553,7 +622,11 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             self._curve = worker
             worker.start()
             return
-        key = s.weights_key() + json.dumps(s.motion_params, sort_keys=True, default=str) + str(s.motion)
+        key = (
+            s.weights_key()
+            + json.dumps(s.motion_params, sort_keys=True, default=str)
+            + str(s.motion)
+        )
         if key == self._curve_key:
             return
         self._curve_key = key
@@ -563,10 +636,17 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
 
         def fn(progress: Any) -> tuple:
             rows = s.metrics_rows(times, progress)
-            vals = [r["volume_change_pct"] if r["volume_change_pct"] is not None
-                    else r["mean_displacement_mm"] for r in rows]
-            ef = ((*s.ejection_fraction(), s.controls_ejection_fraction(), s.calibration)
-                  if heartbeat else (None, None, None, None))
+            vals = [
+                r["volume_change_pct"]
+                if r["volume_change_pct"] is not None
+                else r["mean_displacement_mm"]
+                for r in rows
+            ]
+            ef = (
+                (*s.ejection_fraction(), s.controls_ejection_fraction(), s.calibration)
+                if heartbeat
+                else (None, None, None, None)
+            )
             heat_max = max((r["max_displacement_mm"] or 0.0) for r in rows) if rows else 0.0
             return key, period, np.asarray(vals, dtype=float), ef, heat_max
 
@@ -591,10 +671,15 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         produced, requested, controls, calibration = ef
         if produced is not None:
             own = "" if controls is None else f", controls {100 * controls:.0f} %"
-            reach = ("" if calibration is None or not calibration.limit
-                     else f"; the {'most' if calibration.limit == 'max' else 'least'} this mesh ejects")
-            self.plot.note = (f"ejection fraction {100 * produced:.0f} % "
-                              f"(asked {100 * requested:.0f} %{own}{reach})")
+            reach = (
+                ""
+                if calibration is None or not calibration.limit
+                else f"; the {'most' if calibration.limit == 'max' else 'least'} this mesh ejects"
+            )
+            self.plot.note = (
+                f"ejection fraction {100 * produced:.0f} % "
+                f"(asked {100 * requested:.0f} %{own}{reach})"
+            )
         self.plot.update()
 
     def _curve_finished(self) -> None:
@@ -656,16 +741,31 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
     # ------------------------------------------------------------------ misc
     def _update_enabled(self) -> None:
         has = self.session.has_mesh and self._loading is None
-        for a in (self.act_save, self.act_save_as, self.act_import, self.act_export_controls,
-                  self.act_export_frame, self.act_export_series, self.act_export_animation,
-                  self.act_record, self.act_reset,
-                  self.act_compute, *self.mode_actions.values()):
+        for a in (
+            self.act_save,
+            self.act_save_as,
+            self.act_import,
+            self.act_export_controls,
+            self.act_export_frame,
+            self.act_export_series,
+            self.act_export_animation,
+            self.act_record,
+            self.act_reset,
+            self.act_compute,
+            *self.mode_actions.values(),
+        ):
             a.setEnabled(has)
         self.act_undo.setEnabled(has and self.session.can_undo)
         self.act_redo.setEnabled(has and self.session.can_redo)
 
-    def set_look(self, camera: str | None = None, heatmap: bool = False, ghost: bool = False,
-                 hull: bool = True, time: float | None = None) -> None:
+    def set_look(
+        self,
+        camera: str | None = None,
+        heatmap: bool = False,
+        ghost: bool = False,
+        hull: bool = True,
+        time: float | None = None,
+    ) -> None:
         """View options (the command line's --camera/--heatmap/--ghost/--hide-hull/--time)."""
         if time is not None:
             self._time_after_load = float(time)
@@ -678,11 +778,16 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
                 self.viewport.camera_preset(camera)
 
     def show_help(self) -> None:
-        QtWidgets.QMessageBox.information(self, "medideform", (
-            "Open a mesh (Ctrl+O or drop a file). The 8 grey cubes are hull points.\n"
-            "Place points: On surface (A), View line (L) or type them in the table.\n"
-            "Drag the selected point's blue handle; Esc cancels, Ctrl+Z undoes.\n"
-            "Choose a motion, press Space to play, Ctrl+R to record a video."))
+        QtWidgets.QMessageBox.information(
+            self,
+            "medideform",
+            (
+                "Open a mesh (Ctrl+O or drop a file). The 8 grey cubes are hull points.\n"
+                "Place points: On surface (A), View line (L) or type them in the table.\n"
+                "Drag the selected point's blue handle; Esc cancels, Ctrl+Z undoes.\n"
+                "Choose a motion, press Space to play, Ctrl+R to record a video."
+            ),
+        )
 
     def grab_window(self) -> QtGui.QPixmap:
         """The whole window as a pixmap, with the 3D view composited in (GL can grab black).
@@ -706,9 +811,11 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
             ratio = pix.devicePixelRatio() or 1.0
             target = QtCore.QRect(pos, self.viewport.size())
             painter = QtGui.QPainter(pix)
-            painter.drawImage(QtCore.QRectF(target.x(), target.y(), target.width(),
-                                            target.height()), qimg,
-                              QtCore.QRectF(0, 0, w, h))
+            painter.drawImage(
+                QtCore.QRectF(target.x(), target.y(), target.width(), target.height()),
+                qimg,
+                QtCore.QRectF(0, 0, w, h),
+            )
             painter.end()
             del ratio
         return pix
@@ -723,24 +830,31 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         # The 3D view gets most of the width; the docks what their forms need.
         width = max(DOCK_MIN_WIDTH, int(self.width() * DOCK_WIDTH_FRACTION))
         self.resizeDocks([self.motion_dock], [width], QtCore.Qt.Horizontal)
-        self.resizeDocks([self.motion_dock, self.points_dock, self.plot_dock],
-                         [int(self.height() * f) for f in (0.48, 0.30, 0.22)],
-                         QtCore.Qt.Vertical)
+        self.resizeDocks(
+            [self.motion_dock, self.points_dock, self.plot_dock],
+            [int(self.height() * f) for f in (0.48, 0.30, 0.22)],
+            QtCore.Qt.Vertical,
+        )
 
     def closeEvent(self, e: QtGui.QCloseEvent) -> None:  # noqa: N802 - Qt API
         if self.record_dialog is not None and self.record_dialog.running:
             if self.interactive:
                 r = QtWidgets.QMessageBox.question(
-                    self, "Recording", "A video is being recorded. Stop it and quit?")
+                    self, "Recording", "A video is being recorded. Stop it and quit?"
+                )
                 if r != QtWidgets.QMessageBox.Yes:
                     e.ignore()
                     return
             self.record_dialog.cancel()
         if self.interactive and self.dirty and self.session.has_mesh:
             r = QtWidgets.QMessageBox.question(
-                self, "Unsaved changes", "Save the session before quitting?",
-                QtWidgets.QMessageBox.Save | QtWidgets.QMessageBox.Discard
-                | QtWidgets.QMessageBox.Cancel)
+                self,
+                "Unsaved changes",
+                "Save the session before quitting?",
+                QtWidgets.QMessageBox.Save
+                | QtWidgets.QMessageBox.Discard
+                | QtWidgets.QMessageBox.Cancel,
+            )
             if r == QtWidgets.QMessageBox.Cancel:
                 e.ignore()
                 return
@@ -826,10 +940,18 @@ def default_mesh() -> Path:
         return Path(medideform.__file__).resolve().parents[1] / "datasets_synthetic" / "heart.vtp"
 
 
-def run(path: str | None = None, *, motion: str | None = None, screenshot: str | None = None,
-        quit_after: float | None = None, size: tuple[int, int] | None = None,
-        play: bool | None = None, look: dict | None = None,
-        session_options: dict | None = None, load_options: dict | None = None) -> int:
+def run(
+    path: str | None = None,
+    *,
+    motion: str | None = None,
+    screenshot: str | None = None,
+    quit_after: float | None = None,
+    size: tuple[int, int] | None = None,
+    play: bool | None = None,
+    look: dict | None = None,
+    session_options: dict | None = None,
+    load_options: dict | None = None,
+) -> int:
     """Open the window (the ``medideform gui`` command); returns the exit code.
 
     Without ``path`` the synthetic heart opens with its suggested controls and the heartbeat
@@ -857,6 +979,7 @@ def run(path: str | None = None, *, motion: str | None = None, screenshot: str |
         play = True if play is None else play
     status = {"code": 0}
     if not interactive:
+
         def failed(msg: str) -> None:
             # A scripted run (--screenshot/--quit-after) that cannot open its file stops at once.
             if not win.session.has_mesh:
@@ -868,10 +991,13 @@ def run(path: str | None = None, *, motion: str | None = None, screenshot: str |
         win.openFailed.connect(failed)
 
     def first_open() -> None:
-        if not win.open_path(path, motion=motion, suggested=suggested, play=bool(play),
-                             load_options=load_options):
+        if not win.open_path(
+            path, motion=motion, suggested=suggested, play=bool(play), load_options=load_options
+        ):
             if not interactive and win.open_error is None:
-                win.openFailed.emit(win.errors.messages[-1] if win.errors.messages else "cannot open")
+                win.openFailed.emit(
+                    win.errors.messages[-1] if win.errors.messages else "cannot open"
+                )
 
     QtCore.QTimer.singleShot(0, first_open)
     QtCore.QTimer.singleShot(0, win.offer_restore)

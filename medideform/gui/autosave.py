@@ -65,7 +65,7 @@ def process_start(pid: int) -> int | None:
     except OSError:
         return None
     # The command name (field 2) may hold spaces and ')': fields count from the last ')'.
-    fields = text[text.rfind(")") + 2:].split()
+    fields = text[text.rfind(")") + 2 :].split()
     try:
         return int(fields[19])  # field 22 of stat(5)
     except (IndexError, ValueError):
@@ -109,7 +109,9 @@ def _lock(path: Path) -> int | None:
     OSError
         The lock file cannot be opened or locking is not supported there.
     """
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)  # O_CLOEXEC by default: children never hold it
+    fd = os.open(
+        path, os.O_RDWR | os.O_CREAT, 0o600
+    )  # O_CLOEXEC by default: children never hold it
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as exc:
@@ -158,10 +160,17 @@ class Slot:
 
     def write_record(self, origin: Path | None, mesh: Path | None) -> None:
         pid = os.getpid()
-        _write_json(self.path / RUNNING_MARKER, {
-            "pid": pid, "start": process_start(pid) or 0, "boot": boot_id(),
-            "origin": None if origin is None else str(Path(origin).resolve()),
-            "mesh": None if mesh is None else str(mesh), "saved": time.time()})
+        _write_json(
+            self.path / RUNNING_MARKER,
+            {
+                "pid": pid,
+                "start": process_start(pid) or 0,
+                "boot": boot_id(),
+                "origin": None if origin is None else str(Path(origin).resolve()),
+                "mesh": None if mesh is None else str(mesh),
+                "saved": time.time(),
+            },
+        )
 
     def release(self, remove: bool = True) -> None:
         """Delete the slot (a clean exit, or its session was taken over) and drop the lock."""
@@ -223,8 +232,8 @@ class AutosaveMixin:
         except OSError as exc:
             self.autosave_enabled = False
             self.state_warnings.append(
-                f"Autosave is off for this window: {root} is unusable "
-                f"({exc.strerror or exc}).")
+                f"Autosave is off for this window: {root} is unusable ({exc.strerror or exc})."
+            )
             return
         self.state_warnings += warnings
 
@@ -235,7 +244,9 @@ class AutosaveMixin:
         for w in self.state_warnings:
             log.warning("%s", w)
         more = len(self.state_warnings) - 1
-        self.errors.report(self.state_warnings[0] + (f" ({more} more in the log)" if more > 0 else ""))
+        self.errors.report(
+            self.state_warnings[0] + (f" ({more} more in the log)" if more > 0 else "")
+        )
         self.state_warnings = []
 
     @property
@@ -250,8 +261,12 @@ class AutosaveMixin:
 
     def autosave(self) -> Path | None:
         """Save to this window's slot if something changed (timer-driven)."""
-        if (self.slot is None or not self.dirty or not self.session.has_mesh
-                or self._loading is not None):
+        if (
+            self.slot is None
+            or not self.dirty
+            or not self.session.has_mesh
+            or self._loading is not None
+        ):
             return None
         path = self.slot.session
         try:
@@ -279,24 +294,37 @@ class AutosaveMixin:
         if not self.interactive:
             self.statusBar().showMessage(
                 f"{what} ended unexpectedly: File > Restore autosave brings "
-                f"{'it' if n == 1 else 'them'} back.", 15000)
+                f"{'it' if n == 1 else 'them'} back.",
+                15000,
+            )
             return
         slot = self.orphans[0]
         box = QtWidgets.QMessageBox(
-            QtWidgets.QMessageBox.Question, "Restore session",
+            QtWidgets.QMessageBox.Question,
+            "Restore session",
             f"{what} did not close properly. Restore {self._describe(slot)}?"
             + ("" if n == 1 else " (File > Restore autosave lists the others.)"),
-            QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No, self)
+            QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No,
+            self,
+        )
         box.setWindowModality(QtCore.Qt.WindowModal)
-        box.finished.connect(lambda r: self.restore_autosave(slot.session)
-                             if r == QtWidgets.QMessageBox.Yes else self.discard_autosave(slot.session))
+        box.finished.connect(
+            lambda r: (
+                self.restore_autosave(slot.session)
+                if r == QtWidgets.QMessageBox.Yes
+                else self.discard_autosave(slot.session)
+            )
+        )
         box.open()
 
     @staticmethod
     def _describe(slot: Slot) -> str:
         rec = slot.record()
-        name = Path(rec["origin"]).name if rec.get("origin") else (
-            Path(rec["mesh"]).name if rec.get("mesh") else "the autosaved session")
+        name = (
+            Path(rec["origin"]).name
+            if rec.get("origin")
+            else (Path(rec["mesh"]).name if rec.get("mesh") else "the autosaved session")
+        )
         try:
             when = time.strftime("%H:%M", time.localtime(slot.session.stat().st_mtime))
         except OSError:
@@ -327,9 +355,9 @@ class AutosaveMixin:
         """
         if path is None and len(self.orphans) > 1 and self.interactive:
             names = [self._describe(s) for s in self.orphans]
-            choice, ok = QtWidgets.QInputDialog.getItem(self, "Restore autosave",
-                                                        "Sessions that did not close properly:",
-                                                        names, 0, False)
+            choice, ok = QtWidgets.QInputDialog.getItem(
+                self, "Restore autosave", "Sessions that did not close properly:", names, 0, False
+            )
             if not ok:
                 return False
             path = self.orphans[names.index(choice)].session
@@ -349,8 +377,9 @@ class AutosaveMixin:
         self.dirty = True
         self._adopted.append(slot)
         where = origin.name if origin is not None else "a new file (Save asks where)"
-        self.statusBar().showMessage(f"Restored the autosaved session; Save writes to {where}.",
-                                     10000)
+        self.statusBar().showMessage(
+            f"Restored the autosaved session; Save writes to {where}.", 10000
+        )
 
     def _stop_autosave(self) -> None:
         """A clean exit: delete this window's slot and the adopted ones; let go of the others."""

@@ -68,8 +68,10 @@ def usable_state_dir() -> tuple[Path, str | None]:
         fallback = Path(tempfile.mkdtemp(prefix="medideform-state-"))
     except OSError:
         fallback = Path(tempfile.gettempdir())
-    return fallback, (f"The state folder {base} is unusable ({reason}): autosave is off for this "
-                      f"window; settings and the log go to {fallback}.")
+    return fallback, (
+        f"The state folder {base} is unusable ({reason}): autosave is off for this "
+        f"window; settings and the log go to {fallback}."
+    )
 
 
 #: The log file of this process once :func:`setup_logging` opened one.
@@ -148,8 +150,10 @@ class ErrorReporter(QtCore.QObject):
         """Show ``exc`` as one line; log the traceback of anything that is not a user error."""
         msg = one_line(exc)
         if isinstance(exc, BaseException) and not isinstance(exc, MedideformError):
-            log.error("unexpected error: %s", "".join(
-                traceback.format_exception(type(exc), exc, exc.__traceback__)))
+            log.error(
+                "unexpected error: %s",
+                "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)),
+            )
         else:
             log.info("user error: %s", msg)
         self.messages.append(msg)
@@ -163,8 +167,9 @@ class ErrorReporter(QtCore.QObject):
                 if msg not in lines:
                     box.setText("\n".join([*lines, msg][-MAX_DIALOG_LINES:]))
                 return msg
-            box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, title, msg,
-                                        QtWidgets.QMessageBox.Ok, self._parent)
+            box = QtWidgets.QMessageBox(
+                QtWidgets.QMessageBox.Warning, title, msg, QtWidgets.QMessageBox.Ok, self._parent
+            )
             box.setWindowModality(QtCore.Qt.WindowModal)
             box.setAttribute(QtCore.Qt.WA_DeleteOnClose)
             box.destroyed.connect(self._forget_box)
@@ -184,8 +189,9 @@ class ErrorReporter(QtCore.QObject):
         """Route uncaught exceptions (e.g. raised inside a slot) to :meth:`report`."""
         previous = sys.excepthook
 
-        def hook(etype: type[BaseException], value: BaseException,
-                 tb: TracebackType | None) -> None:
+        def hook(
+            etype: type[BaseException], value: BaseException, tb: TracebackType | None
+        ) -> None:
             if issubclass(etype, KeyboardInterrupt):
                 previous(etype, value, tb)
                 return

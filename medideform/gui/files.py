@@ -23,9 +23,11 @@ from medideform.gui.workers import TaskWorker
 log = logging.getLogger("medideform.gui")
 
 MAX_RECENT = 8
-MESH_FILTER = ("Meshes (*.stl *.STL *.vtp *.vtk *.obj *.ply *.off);;"
-               "Label maps (*.nii *.nii.gz *.nrrd *.seg.nrrd *.mha *.mhd);;Sessions (*.mdf.json);;"
-               "All files (*)")
+MESH_FILTER = (
+    "Meshes (*.stl *.STL *.vtp *.vtk *.obj *.ply *.off);;"
+    "Label maps (*.nii *.nii.gz *.nrrd *.seg.nrrd *.mha *.mhd);;Sessions (*.mdf.json);;"
+    "All files (*)"
+)
 SESSION_SUFFIX = ".mdf.json"
 CONTROLS_SUFFIX = ".mrk.json"
 
@@ -33,11 +35,17 @@ CONTROLS_SUFFIX = ".mrk.json"
 class FileActions:
     """Open / save / import / export / record, for the main window."""
 
-    def open_path(self, path: str | os.PathLike, *, motion: str | None = None,
-                  suggested: bool = False, play: bool = False,
-                  motion_params: dict | None = None,
-                  restored: tuple[Any, Path | None] | None = None,
-                  load_options: dict | None = None) -> bool:
+    def open_path(
+        self,
+        path: str | os.PathLike,
+        *,
+        motion: str | None = None,
+        suggested: bool = False,
+        play: bool = False,
+        motion_params: dict | None = None,
+        restored: tuple[Any, Path | None] | None = None,
+        load_options: dict | None = None,
+    ) -> bool:
         """Open a mesh, a session (.mdf.json) or control points (.mrk.json) in the background.
 
         Returns False if another load is still running or the path is not a readable regular
@@ -65,9 +73,16 @@ class FileActions:
         from medideform.io.labelmaps import is_labelmap
 
         if is_labelmap(path) and not (load_options or {}).get("labels") and self.interactive:
-            return self._choose_labels(path, dict(motion=motion, suggested=suggested, play=play,
-                                                  motion_params=motion_params,
-                                                  load_options=load_options))
+            return self._choose_labels(
+                path,
+                dict(
+                    motion=motion,
+                    suggested=suggested,
+                    play=play,
+                    motion_params=motion_params,
+                    load_options=load_options,
+                ),
+            )
         self.timeline.set_playing(False)
         self.weights.cancel()
         self.viewport.set_mode("select")
@@ -131,8 +146,14 @@ class FileActions:
         self._label_reader = worker  # kept alive until it finishes
         return True
 
-    def _opened(self, path: Path, is_session: bool, warnings: list[str], play: bool,
-                restored: tuple[Any, Path | None] | None = None) -> None:
+    def _opened(
+        self,
+        path: Path,
+        is_session: bool,
+        warnings: list[str],
+        play: bool,
+        restored: tuple[Any, Path | None] | None = None,
+    ) -> None:
         self.warnings = warnings
         self.session_path = path if is_session else None
         self.last_loaded = str(path)
@@ -188,14 +209,17 @@ class FileActions:
 
     def open_dialog(self) -> None:
         start = str(self.settings.value("last_dir", str(Path.home())))
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open mesh or session", start,
-                                                        MESH_FILTER)
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(
+            self, "Open mesh or session", start, MESH_FILTER
+        )
         if path:
             self.settings.setValue("last_dir", str(Path(path).parent))
             self.open_path(path)
 
     def _add_recent(self, path: Path) -> None:
-        recent = [str(path.resolve())] + [p for p in self.recent_files() if p != str(path.resolve())]
+        recent = [str(path.resolve())] + [
+            p for p in self.recent_files() if p != str(path.resolve())
+        ]
         self.settings.setValue("recent", recent[:MAX_RECENT])
         self._fill_recent()
 
@@ -249,24 +273,34 @@ class FileActions:
     def save_as(self) -> None:
         if not self.session.has_mesh:
             return
-        start = self.session_path or (self.session.mesh_path.with_suffix("").with_suffix(SESSION_SUFFIX))
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save session", str(start),
-                                                        "Sessions (*.mdf.json)")
+        start = self.session_path or (
+            self.session.mesh_path.with_suffix("").with_suffix(SESSION_SUFFIX)
+        )
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(
+            self, "Save session", str(start), "Sessions (*.mdf.json)"
+        )
         if path:
             self.save_session_to(path)
 
     def import_controls_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(
-            self, "Import control points", str(self._default_dir()),
-            "3D Slicer markups (*.mrk.json);;CSV (*.csv);;All files (*)")
+            self,
+            "Import control points",
+            str(self._default_dir()),
+            "3D Slicer markups (*.mrk.json);;CSV (*.csv);;All files (*)",
+        )
         if path:
-            self.open_path(path) if path.lower().endswith(CONTROLS_SUFFIX) else \
-                self._guard(self.session.import_controls, path)
+            self.open_path(path) if path.lower().endswith(CONTROLS_SUFFIX) else self._guard(
+                self.session.import_controls, path
+            )
 
     def export_controls_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getSaveFileName(
-            self, "Export control points", str(self._default_dir() / "controls.mrk.json"),
-            "3D Slicer markups (*.mrk.json)")
+            self,
+            "Export control points",
+            str(self._default_dir() / "controls.mrk.json"),
+            "3D Slicer markups (*.mrk.json)",
+        )
         if path and self._guard(self.session.export_controls, path) is not False:
             self.statusBar().showMessage(f"Wrote {path}", 5000)
 
@@ -288,13 +322,17 @@ class FileActions:
 
     def export_frame_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getSaveFileName(
-            self, "Export current frame", str(self._default_dir() / "frame.stl"),
-            "STL (*.stl);;VTP (*.vtp);;PLY (*.ply);;OBJ (*.obj)")
+            self,
+            "Export current frame",
+            str(self._default_dir() / "frame.stl"),
+            "STL (*.stl);;VTP (*.vtp);;PLY (*.ply);;OBJ (*.obj)",
+        )
         if path:
             self.export_frame_to(path)
 
-    def export_series_to(self, directory: str | os.PathLike, fmt: str = "vtp", fps: float = 30,
-                         cycles: float = 1.0) -> TaskWorker | None:
+    def export_series_to(
+        self, directory: str | os.PathLike, fmt: str = "vtp", fps: float = 30, cycles: float = 1.0
+    ) -> TaskWorker | None:
         """Write one mesh per frame on a worker with progress; returns the worker."""
         s = self.session
         if self._task is not None:
@@ -308,8 +346,11 @@ class FileActions:
             self.errors.report(exc)
             return None
         return self._start_export(
-            lambda progress: s.export_series(Path(directory), fmt, times, progress), len(times),
-            lambda files: f"Wrote {len(files)} files to {directory}", 8000)
+            lambda progress: s.export_series(Path(directory), fmt, times, progress),
+            len(times),
+            lambda files: f"Wrote {len(files)} files to {directory}",
+            8000,
+        )
 
     def _start_export(self, fn, total: int, done_text, shown_ms: int) -> TaskWorker:
         """Run an export ``fn(progress)`` on a worker with the status bar's progress and Cancel;
@@ -341,18 +382,25 @@ class FileActions:
             self._busy(False)
 
     def export_series_dialog(self) -> None:
-        d = QtWidgets.QFileDialog.getExistingDirectory(self, "Export frame series into folder",
-                                                       str(self._default_dir()))
+        d = QtWidgets.QFileDialog.getExistingDirectory(
+            self, "Export frame series into folder", str(self._default_dir())
+        )
         if not d:
             return
         fmt, ok = QtWidgets.QInputDialog.getItem(
-            self, "Frame series", "Format (VTP comes with a .pvd for ParaView):",
-            ["vtp", "stl"], 0, False)
+            self,
+            "Frame series",
+            "Format (VTP comes with a .pvd for ParaView):",
+            ["vtp", "stl"],
+            0,
+            False,
+        )
         if ok:
             self.export_series_to(d, fmt)
 
-    def export_animation_to(self, path: str | os.PathLike, fps: float = 30,
-                            cycles: float = 1.0) -> TaskWorker | None:
+    def export_animation_to(
+        self, path: str | os.PathLike, fps: float = 30, cycles: float = 1.0
+    ) -> TaskWorker | None:
         """Write the motion as a .glb (morph targets) or an offline .html page, on a worker."""
         from medideform.share import GLB_SUFFIXES, export_animation
 
@@ -372,14 +420,25 @@ class FileActions:
             return None
         as_glb = path.suffix.lower() in GLB_SUFFIXES
         return self._start_export(
-            lambda progress: export_animation(s, times, glb=path if as_glb else None,
-                                              html=None if as_glb else path, progress=progress),
-            len(times), lambda res: f"Wrote {path} ({res[1].summary()})", 15000)
+            lambda progress: export_animation(
+                s,
+                times,
+                glb=path if as_glb else None,
+                html=None if as_glb else path,
+                progress=progress,
+            ),
+            len(times),
+            lambda res: f"Wrote {path} ({res[1].summary()})",
+            15000,
+        )
 
     def export_animation_dialog(self) -> None:
         path, chosen = QtWidgets.QFileDialog.getSaveFileName(
-            self, "Export animation", str(self._default_dir() / "animation.glb"),
-            "glTF binary with morph targets (*.glb);;Web page that plays offline (*.html)")
+            self,
+            "Export animation",
+            str(self._default_dir() / "animation.glb"),
+            "glTF binary with morph targets (*.glb);;Web page that plays offline (*.html)",
+        )
         if not path:
             return
         if Path(path).suffix.lower() not in (".glb", ".html", ".htm"):
@@ -392,11 +451,13 @@ class FileActions:
             return None
         if self.record_dialog is None:
             cache = self.session.cache_dir
-            self.record_dialog = RecordDialog(self._save_to, self._default_dir(), self,
-                                              work_dir=self.state, cache_dir=cache)
+            self.record_dialog = RecordDialog(
+                self._save_to, self._default_dir(), self, work_dir=self.state, cache_dir=cache
+            )
             self.record_dialog.failed.connect(self.errors.report)
             self.record_dialog.recorded.connect(
-                lambda p: self.statusBar().showMessage(f"Recorded {p}", 10000))
+                lambda p: self.statusBar().showMessage(f"Recorded {p}", 10000)
+            )
         self.record_dialog.heatmap.setChecked(self.viewport.heatmap)
         self.record_dialog.ghost.setChecked(self.viewport.ghost)
         self.record_dialog.show()

@@ -22,15 +22,19 @@ class LabelDialog(QtWidgets.QDialog):
         self.setWindowTitle(f"Organs of {labelmap.path.name}")
         self.labelmap = labelmap
         layout = QtWidgets.QVBoxLayout(self)
-        layout.addWidget(QtWidgets.QLabel(
-            "Tick the labels to make surfaces of. Several organs share one set of control "
-            "points and move with one motion."))
+        layout.addWidget(
+            QtWidgets.QLabel(
+                "Tick the labels to make surfaces of. Several organs share one set of control "
+                "points and move with one motion."
+            )
+        )
         self.list = QtWidgets.QListWidget()
         biggest = sorted(labelmap.segments, key=lambda s: -s.voxels)[:PRESELECT]
         for seg in labelmap.segments:
             layer = f" (layer {seg.layer})" if labelmap.layers > 1 else ""
             item = QtWidgets.QListWidgetItem(
-                f"{seg.value:>4}  {seg.label}{layer}   {seg.volume_ml:,.1f} mL, {seg.voxels:,} voxels")
+                f"{seg.value:>4}  {seg.label}{layer}   {seg.volume_ml:,.1f} mL, {seg.voxels:,} voxels"
+            )
             item.setFlags(item.flags() | QtCore.Qt.ItemIsUserCheckable)
             item.setCheckState(QtCore.Qt.Checked if seg in biggest else QtCore.Qt.Unchecked)
             item.setData(QtCore.Qt.UserRole, seg.label)
@@ -40,8 +44,9 @@ class LabelDialog(QtWidgets.QDialog):
                 item.setIcon(QtGui.QIcon(pix))
             self.list.addItem(item)
         layout.addWidget(self.list)
-        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.Ok
-                                             | QtWidgets.QDialogButtonBox.Cancel)
+        buttons = QtWidgets.QDialogButtonBox(
+            QtWidgets.QDialogButtonBox.Ok | QtWidgets.QDialogButtonBox.Cancel
+        )
         buttons.accepted.connect(self.accept)
         buttons.rejected.connect(self.reject)
         self.ok = buttons.button(QtWidgets.QDialogButtonBox.Ok)
@@ -62,5 +67,6 @@ class LabelDialog(QtWidgets.QDialog):
         """Tick exactly ``names`` (for scripted use and tests)."""
         for k in range(self.list.count()):
             item = self.list.item(k)
-            item.setCheckState(QtCore.Qt.Checked if item.data(QtCore.Qt.UserRole) in names
-                               else QtCore.Qt.Unchecked)
+            item.setCheckState(
+                QtCore.Qt.Checked if item.data(QtCore.Qt.UserRole) in names else QtCore.Qt.Unchecked
+            )

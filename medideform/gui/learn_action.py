@@ -24,18 +24,23 @@ class LearnActions:
     def learn_motion_dialog(self) -> None:
         start = str(self.settings.value("last_dir", str(Path.home())))
         paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Learn motion: choose the frames of one cycle (or a .pvd)", start, SERIES_FILTER)
+            self, "Learn motion: choose the frames of one cycle (or a .pvd)", start, SERIES_FILTER
+        )
         if not paths:
             return
         first = Path(paths[0])
         out, _ = QtWidgets.QFileDialog.getSaveFileName(
-            self, "Save the learned motion", str(first.parent / f"{first.stem}_motion.json"),
-            "Learned motion (*.json)")
+            self,
+            "Save the learned motion",
+            str(first.parent / f"{first.stem}_motion.json"),
+            "Learned motion (*.json)",
+        )
         if out:
             self.learn_motion_from(paths, out)
 
-    def learn_motion_from(self, paths: list[str | os.PathLike],
-                          out: str | os.PathLike) -> TaskWorker | None:
+    def learn_motion_from(
+        self, paths: list[str | os.PathLike], out: str | os.PathLike
+    ) -> TaskWorker | None:
         """Fit the series ``paths`` on a worker, write ``out``, then open frame 0 with it."""
         from medideform.cli.learn import check_out
         from medideform.io.atomic import write_text_atomic
@@ -77,7 +82,10 @@ class LearnActions:
         self.statusBar().showMessage(
             f"Learned {len(result.series.paths)} frames with {result.fit.n_free} free controls: "
             f"worst frame mean error {100 * mean:.2f} %, max {100 * mx:.2f} % of the diagonal; "
-            f"wrote {out.name}", 15000)
+            f"wrote {out.name}",
+            15000,
+        )
         # Frame 0 is the rest mesh the motion was fitted on; its controls come with the motion.
-        self.open_path(frame0, motion="learned", motion_params={"file": str(out)},
-                       suggested=True, play=True)
+        self.open_path(
+            frame0, motion="learned", motion_params={"file": str(out)}, suggested=True, play=True
+        )

@@ -96,13 +96,16 @@ class MotionDock(QtWidgets.QDockWidget):
         scroll.setWidget(self.form_host)
         lay.addWidget(scroll, 1)
         self.suggest_button = QtWidgets.QPushButton("Use suggested controls", body)
-        self.suggest_button.setToolTip("Replace the free control points by the ones this motion "
-                                       "places for the organ (undoable)")
+        self.suggest_button.setToolTip(
+            "Replace the free control points by the ones this motion "
+            "places for the organ (undoable)"
+        )
         self.suggest_button.clicked.connect(self.use_suggested)
         lay.addWidget(self.suggest_button)
         self.keyframe_button = QtWidgets.QPushButton("Record keyframe", body)
-        self.keyframe_button.setToolTip("Store the current pose (deform mode) at the timeline's "
-                                        "time in the keyframes motion")
+        self.keyframe_button.setToolTip(
+            "Store the current pose (deform mode) at the timeline's time in the keyframes motion"
+        )
         self.keyframe_button.clicked.connect(self.keyframeRequested)
         lay.addWidget(self.keyframe_button)
         self.setWidget(body)
@@ -144,8 +147,11 @@ class MotionDock(QtWidgets.QDockWidget):
             desc = _attr(motion, "description", default="") if motion is not None else ""
             # The first sentence only: the form needs the room; the whole text is the tooltip.
             short = desc.split(". ")[0].rstrip(".") + "." if desc else ""
-            self.description.setText(f"<b>{title}</b><br>{short}" if motion is not None else
-                                     "No motion: the organ stays at rest.")
+            self.description.setText(
+                f"<b>{title}</b><br>{short}"
+                if motion is not None
+                else "No motion: the organ stays at rest."
+            )
             self.description.setToolTip(desc)
             self.suggest_button.setEnabled(s.has_mesh)
         finally:
@@ -182,8 +188,15 @@ class MotionDock(QtWidgets.QDockWidget):
         lo, hi = param_range(p)
         kind = _attr(p, "kind", "type", default=None)
         if kind is None:  # no declared kind: infer it from the default's type
-            kind = ("bool" if isinstance(default, bool) else "int" if isinstance(default, int)
-                    else "float" if isinstance(default, float) else "other")
+            kind = (
+                "bool"
+                if isinstance(default, bool)
+                else "int"
+                if isinstance(default, int)
+                else "float"
+                if isinstance(default, float)
+                else "other"
+            )
         kind = {bool: "bool", int: "int", float: "float"}.get(kind, kind)
         if choices:
             w = QtWidgets.QComboBox()
@@ -197,7 +210,9 @@ class MotionDock(QtWidgets.QDockWidget):
             return w
         if kind == "int":
             w = QtWidgets.QSpinBox()
-            w.setRange(int(lo) if lo is not None else -10**9, int(hi) if hi is not None else 10**9)
+            w.setRange(
+                int(lo) if lo is not None else -(10**9), int(hi) if hi is not None else 10**9
+            )
             if unit:
                 w.setSuffix(f" {unit}")
             w.setKeyboardTracking(False)

@@ -118,8 +118,12 @@ class PointsDock(QtWidgets.QDockWidget):
                         flags |= QtCore.Qt.ItemIsEditable
                     item.setFlags(flags)
                     if j == 4:
-                        item.setToolTip("Hull points keep the organ inside the controls: move "
-                                        "them, they cannot be deleted" if hull else "Free point")
+                        item.setToolTip(
+                            "Hull points keep the organ inside the controls: move "
+                            "them, they cannot be deleted"
+                            if hull
+                            else "Free point"
+                        )
             if 0 <= sel < len(pts):
                 self.table.selectRow(sel)
         finally:

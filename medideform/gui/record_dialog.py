@@ -46,19 +46,41 @@ class RecordJob(QtCore.QObject):
     finished = QtCore.pyqtSignal(bool, str)
     phaseChanged = QtCore.pyqtSignal(str)
 
-    def __init__(self, session_file: Path, out: Path, *, fps: int, cycles: float,
-                 size: tuple[int, int], speed: float = DEFAULT_SPEED,
-                 options: list[str] | None = None,
-                 parent: QtCore.QObject | None = None) -> None:
+    def __init__(
+        self,
+        session_file: Path,
+        out: Path,
+        *,
+        fps: int,
+        cycles: float,
+        size: tuple[int, int],
+        speed: float = DEFAULT_SPEED,
+        options: list[str] | None = None,
+        parent: QtCore.QObject | None = None,
+    ) -> None:
         super().__init__(parent)
         self.out = Path(out)
         self.session_file = Path(session_file)
         # --fps without --frames: the recorder samples cycles x period / speed x fps frames
         # and plays them so the video lasts cycles x period / speed seconds.
-        self.args = ["-m", "medideform", "animate", str(session_file), "--video", str(out),
-                     "--fps", str(int(fps)), "--cycles", f"{float(cycles):g}",
-                     "--speed", repr(float(speed)),
-                     "--size", f"{size[0]}x{size[1]}", "--progress-lines", *(options or [])]
+        self.args = [
+            "-m",
+            "medideform",
+            "animate",
+            str(session_file),
+            "--video",
+            str(out),
+            "--fps",
+            str(int(fps)),
+            "--cycles",
+            f"{float(cycles):g}",
+            "--speed",
+            repr(float(speed)),
+            "--size",
+            f"{size[0]}x{size[1]}",
+            "--progress-lines",
+            *(options or []),
+        ]
         self.proc = QtCore.QProcess(self)
         self.proc.setProcessChannelMode(QtCore.QProcess.SeparateChannels)
         self.proc.readyReadStandardOutput.connect(self._read_stdout)
@@ -127,8 +149,9 @@ class RecordJob(QtCore.QObject):
             self._finish(True, str(self.out))
         else:
             lines = [ln.strip() for ln in err.splitlines() if ln.strip()]
-            msg = next((ln.split("error:", 1)[1].strip() for ln in reversed(lines)
-                        if "error:" in ln), None)
+            msg = next(
+                (ln.split("error:", 1)[1].strip() for ln in reversed(lines) if "error:" in ln), None
+            )
             if msg is None:
                 log.error("recorder failed (exit %s):\n%s", code, err)
                 msg = f"the recorder stopped with exit code {code}; details are in the log"
@@ -156,8 +179,14 @@ class RecordDialog(QtWidgets.QDialog):
     recorded = QtCore.pyqtSignal(str)
     failed = QtCore.pyqtSignal(str)
 
-    def __init__(self, save_session: Any, default_dir: Path, parent: QtWidgets.QWidget | None = None,
-                 work_dir: Path | None = None, cache_dir: Path | None = None) -> None:
+    def __init__(
+        self,
+        save_session: Any,
+        default_dir: Path,
+        parent: QtWidgets.QWidget | None = None,
+        work_dir: Path | None = None,
+        cache_dir: Path | None = None,
+    ) -> None:
         super().__init__(parent)
         self.setWindowTitle("Record video")
         self.setModal(False)
@@ -195,8 +224,10 @@ class RecordDialog(QtWidgets.QDialog):
         self.speed.setSingleStep(0.25)
         self.speed.setValue(DEFAULT_SPEED)
         self.speed.setSuffix(" x")
-        self.speed.setToolTip("Playback speed: 1 x plays the motion in real time (the video "
-                              "lasts cycles x period), 0.5 x in slow motion")
+        self.speed.setToolTip(
+            "Playback speed: 1 x plays the motion in real time (the video "
+            "lasts cycles x period), 0.5 x in slow motion"
+        )
         form.addRow("Speed", self.speed)
         size_row = QtWidgets.QHBoxLayout()
         self.width_box = QtWidgets.QSpinBox()
@@ -206,8 +237,10 @@ class RecordDialog(QtWidgets.QDialog):
             box.setSingleStep(SIZE_STEP)
             box.setValue(v)
             box.setSuffix(" px")
-            box.setToolTip("Frames are rendered off-screen: any size, also larger than the window "
-                           f"(rounded to multiples of {SIZE_STEP})")
+            box.setToolTip(
+                "Frames are rendered off-screen: any size, also larger than the window "
+                f"(rounded to multiples of {SIZE_STEP})"
+            )
             size_row.addWidget(box)
         form.addRow("Size", size_row)
         self.heatmap = QtWidgets.QCheckBox("Displacement heat map")
@@ -240,7 +273,8 @@ class RecordDialog(QtWidgets.QDialog):
     def _browse(self) -> None:
         ext = self.format_box.currentData()
         path, _ = QtWidgets.QFileDialog.getSaveFileName(
-            self, "Save video", self.path_edit.text(), f"Video (*{ext})")
+            self, "Save video", self.path_edit.text(), f"Video (*{ext})"
+        )
         if path:
             self.path_edit.setText(path)
 
@@ -256,6 +290,7 @@ class RecordDialog(QtWidgets.QDialog):
     def size(self) -> tuple[int, int]:  # type: ignore[override]
         def r(v: int) -> int:
             return max(SIZE_STEP, int(round(v / SIZE_STEP)) * SIZE_STEP)
+
         return r(self.width_box.value()), r(self.height_box.value())
 
     def start(self) -> RecordJob | None:
@@ -285,9 +320,16 @@ class RecordDialog(QtWidgets.QDialog):
             opts.append("--heatmap")
         if self.ghost.isChecked():
             opts.append("--ghost")
-        self.job = RecordJob(tmp, out, fps=self.fps.value(), cycles=self.cycles.value(),
-                             size=self.size(), speed=self.speed.value(), options=opts,
-                             parent=self)
+        self.job = RecordJob(
+            tmp,
+            out,
+            fps=self.fps.value(),
+            cycles=self.cycles.value(),
+            size=self.size(),
+            speed=self.speed.value(),
+            options=opts,
+            parent=self,
+        )
         self.job.progress.connect(self._progress)
         self.job.finished.connect(self._finished)
         self.progress.setRange(0, 0)  # busy until the first progress line (weights, start-up)

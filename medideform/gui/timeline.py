@@ -67,7 +67,8 @@ class Timeline(QtWidgets.QWidget):
         self.speed_box.setCurrentIndex(SPEEDS.index(1.0))
         self.speed_box.setToolTip("Playback speed (1x = real time)")
         self.speed_box.currentIndexChanged.connect(
-            lambda _i: setattr(self, "speed", float(self.speed_box.currentData())))
+            lambda _i: setattr(self, "speed", float(self.speed_box.currentData()))
+        )
         lay.addWidget(self.speed_box)
         self.slider = QtWidgets.QSlider(QtCore.Qt.Horizontal, self)
         self.slider.setRange(0, SLIDER_STEPS - 1)

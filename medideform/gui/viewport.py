@@ -282,8 +282,9 @@ class Viewport(QtWidgets.QWidget):
         mapper.ScalarVisibilityOff()
         return mapper
 
-    def _glyph_actor(self, pd: pv.PolyData, src: vtk.vtkAlgorithm,
-                     color: tuple[float, float, float]) -> vtk.vtkActor:
+    def _glyph_actor(
+        self, pd: pv.PolyData, src: vtk.vtkAlgorithm, color: tuple[float, float, float]
+    ) -> vtk.vtkActor:
         mapper = vtk.vtkGlyph3DMapper()
         mapper.SetInputData(pd)
         mapper.SetSourceConnection(src.GetOutputPort())
@@ -397,8 +398,9 @@ class Viewport(QtWidgets.QWidget):
         self.proxy.ShallowCopy(p)
         self.proxy.point_data.active_normals_name = "Normals"
         self._proxy_rest = pts[rows].copy()
-        log.info("level-of-detail proxy: %d of %d vertices, %d triangles",
-                 len(rows), len(pts), len(tri))
+        log.info(
+            "level-of-detail proxy: %d of %d vertices, %d triangles", len(rows), len(pts), len(tri)
+        )
 
     @property
     def detail(self) -> str:
@@ -428,8 +430,9 @@ class Viewport(QtWidgets.QWidget):
         self._stale_controls = None
         self.render()
 
-    def show_deformed(self, controls: NDArray[np.float64], live: bool | None = None
-                      ) -> NDArray[np.float64] | None:
+    def show_deformed(
+        self, controls: NDArray[np.float64], live: bool | None = None
+    ) -> NDArray[np.float64] | None:
         """Deform the organ by ``controls`` through the session.
 
         Live (default: :attr:`live`) with a proxy, only the proxy's rows are deformed and drawn
@@ -584,8 +587,12 @@ class Viewport(QtWidgets.QWidget):
 
     def camera_state(self) -> dict:
         cam = self.renderer.GetActiveCamera()
-        return {"position": list(cam.GetPosition()), "focal_point": list(cam.GetFocalPoint()),
-                "view_up": list(cam.GetViewUp()), "view_angle": cam.GetViewAngle()}
+        return {
+            "position": list(cam.GetPosition()),
+            "focal_point": list(cam.GetFocalPoint()),
+            "view_up": list(cam.GetViewUp()),
+            "view_angle": cam.GetViewAngle(),
+        }
 
     def set_camera_state(self, state: dict | None) -> None:
         if not state:
@@ -739,7 +746,9 @@ class Viewport(QtWidgets.QWidget):
         # viewline
         if self._line is None:
             self.set_view_line(*self.ray(x, y))
-            self.message.emit("Now rotate the view and click on the yellow line to place the point.")
+            self.message.emit(
+                "Now rotate the view and click on the yellow line to place the point."
+            )
             return "line"
         if self._line_display_distance(x, y) > LINE_PICK_PX:
             self.message.emit("Click on the yellow line (rotate first) - or press Esc to drop it.")
@@ -780,8 +789,10 @@ class Viewport(QtWidgets.QWidget):
         self.line_actor.VisibilityOff()
 
     def eventFilter(self, obj: QtCore.QObject, ev: QtCore.QEvent) -> bool:  # noqa: N802 - Qt API
-        if obj is self.plotter and ev.type() in (QtCore.QEvent.MouseButtonPress,
-                                                 QtCore.QEvent.MouseButtonRelease):
+        if obj is self.plotter and ev.type() in (
+            QtCore.QEvent.MouseButtonPress,
+            QtCore.QEvent.MouseButtonRelease,
+        ):
             if ev.button() == QtCore.Qt.LeftButton:
                 if ev.type() == QtCore.QEvent.MouseButtonPress:
                     self._press = (ev.x(), ev.y())
@@ -820,7 +831,11 @@ class Viewport(QtWidgets.QWidget):
         self._dragging = True
         self._drag_cancelled = False
         self._drag_since_press = True
-        base = self._shown_controls if self._shown_controls is not None else self.session.controls.points
+        base = (
+            self._shown_controls
+            if self._shown_controls is not None
+            else self.session.controls.points
+        )
         self._drag_start = np.array(base, dtype=np.float64)
         if self.mode != "deform":
             self.session.begin_drag()

@@ -40,8 +40,9 @@ class TaskWorker(QtCore.QThread):
     failed = QtCore.pyqtSignal(object)
     cancelled = QtCore.pyqtSignal()
 
-    def __init__(self, fn: Callable[[Callable[[int, int], bool]], Any],
-                 parent: QtCore.QObject | None = None) -> None:
+    def __init__(
+        self, fn: Callable[[Callable[[int, int], bool]], Any], parent: QtCore.QObject | None = None
+    ) -> None:
         super().__init__(parent)
         self._fn = fn
         self._cancel = False
@@ -105,8 +106,9 @@ class WeightsController(QtCore.QObject):
     failed = QtCore.pyqtSignal(object)
     stopped = QtCore.pyqtSignal(str)
 
-    def __init__(self, session: Any, parent: QtCore.QObject | None = None,
-                 debounce_ms: int = DEBOUNCE_MS) -> None:
+    def __init__(
+        self, session: Any, parent: QtCore.QObject | None = None, debounce_ms: int = DEBOUNCE_MS
+    ) -> None:
         super().__init__(parent)
         self.session = session
         self._timer = QtCore.QTimer(self)

@@ -74,14 +74,18 @@ def _header(path: str, max_bytes: int):
     try:
         reader.ReadImageInformation()
     except RuntimeError as exc:
-        raise Diagnosed(f"the image reader could not parse the header ({_itk_reason(exc)})") from None
+        raise Diagnosed(
+            f"the image reader could not parse the header ({_itk_reason(exc)})"
+        ) from None
     dim = reader.GetDimension()
     size = list(reader.GetSize())
     comps = int(reader.GetNumberOfComponents())
     if dim == 4 and size[3] >= 1:
         # A 4D NRRD whose first axis is a 'list' comes in as components; a true 4D series does not.
-        raise Diagnosed(f"is a 4D image ({'x'.join(map(str, size))}); give one 3D label map "
-                        "(or a layered Slicer .seg.nrrd)")
+        raise Diagnosed(
+            f"is a 4D image ({'x'.join(map(str, size))}); give one 3D label map "
+            "(or a layered Slicer .seg.nrrd)"
+        )
     if dim != 3:
         raise Diagnosed(f"is a {dim}D image; a label map must be 3D")
     if min(size) < 1:
@@ -91,7 +95,8 @@ def _header(path: str, max_bytes: int):
     if need > max_bytes:
         raise Diagnosed(
             f"declares {size[0]}x{size[1]}x{size[2]} voxels x {comps} layer(s), needing about "
-            f"{need / 1e9:.1f} GB, more than the loader allows ({max_bytes / 1e9:.1f} GB)")
+            f"{need / 1e9:.1f} GB, more than the loader allows ({max_bytes / 1e9:.1f} GB)"
+        )
     return reader, size, comps
 
 
@@ -132,14 +137,18 @@ def _read_nifti2(path: str, max_bytes: int):
     try:
         img = nib.load(path)
     except Exception as exc:  # noqa: BLE001 - nibabel raises many types on a corrupt header
-        raise Diagnosed(f"the NIfTI-2 header could not be parsed ({' '.join(str(exc).split())[:120]})") from None
+        raise Diagnosed(
+            f"the NIfTI-2 header could not be parsed ({' '.join(str(exc).split())[:120]})"
+        ) from None
     shape = tuple(int(n) for n in img.shape)
     if len(shape) != 3:
         raise Diagnosed(f"is a {len(shape)}D image; a label map must be 3D")
     need = int(np.prod(shape, dtype=np.float64)) * 8
     if need > max_bytes:
-        raise Diagnosed(f"declares {'x'.join(map(str, shape))} voxels, needing about {need / 1e9:.1f} GB, "
-                        f"more than the loader allows ({max_bytes / 1e9:.1f} GB)")
+        raise Diagnosed(
+            f"declares {'x'.join(map(str, shape))} voxels, needing about {need / 1e9:.1f} GB, "
+            f"more than the loader allows ({max_bytes / 1e9:.1f} GB)"
+        )
     data = np.asanyarray(img.dataobj)
     if not np.issubdtype(data.dtype, np.integer):
         if not np.all(np.isfinite(data)) or np.any(data != np.round(data)):
@@ -149,8 +158,11 @@ def _read_nifti2(path: str, max_bytes: int):
     spacing = np.linalg.norm(lps[:, :3], axis=0)
     if np.any(spacing <= 0) or not np.all(np.isfinite(lps)):
         raise Diagnosed("has an invalid voxel-to-world transform")
-    geometry = {"origin": lps[:, 3].tolist(), "spacing": spacing.tolist(),
-                "direction": (lps[:, :3] / spacing).ravel().tolist()}
+    geometry = {
+        "origin": lps[:, 3].tolist(),
+        "spacing": spacing.tolist(),
+        "direction": (lps[:, :3] / spacing).ravel().tolist(),
+    }
     arr = np.ascontiguousarray(data.transpose(2, 1, 0))[..., None]
     return arr, geometry, {"nifti_type": "2"}, 1
 
@@ -217,28 +229,34 @@ def _nifti_label_table(path: str) -> dict[int, dict]:
     if hsize not in (NIFTI1_HEADER, NIFTI2_HEADER):
         return {}
     off = hsize
-    if head[off:off + 1] != b"\x01":
+    if head[off : off + 1] != b"\x01":
         return {}
     off += 4
     table: dict[int, dict] = {}
     while off + 8 <= len(head):
-        esize, _ecode = struct.unpack(endian + "ii", head[off:off + 8])
+        esize, _ecode = struct.unpack(endian + "ii", head[off : off + 8])
         if esize < 8 or off + esize > len(head):
             break
-        table.update(_caret_labels(head[off + 8:off + esize]))
+        table.update(_caret_labels(head[off + 8 : off + esize]))
         off += esize
     return table
 
 
 _CARET_LABEL = re.compile(
     rb'<Label\s+Key="(\d+)"(?:\s+Red="([\d.]+)"\s+Green="([\d.]+)"\s+Blue="([\d.]+)")?[^>]*>'
-    rb"\s*(?:<!\[CDATA\[(.*?)\]\]>|([^<]*))\s*</Label>", re.S)
+    rb"\s*(?:<!\[CDATA\[(.*?)\]\]>|([^<]*))\s*</Label>",
+    re.S,
+)
 
 
 def _caret_labels(data: bytes) -> dict[int, dict]:
     out = {}
     for m in _CARET_LABEL.finditer(data):
-        name = (m.group(5) if m.group(5) is not None else m.group(6) or b"").decode("utf-8", "replace").strip()
+        name = (
+            (m.group(5) if m.group(5) is not None else m.group(6) or b"")
+            .decode("utf-8", "replace")
+            .strip()
+        )
         color = [float(m.group(k)) for k in (2, 3, 4)] if m.group(2) else None
         if name:
             out[int(m.group(1))] = {"name": name, "color": color}
@@ -248,7 +266,9 @@ def _caret_labels(data: bytes) -> dict[int, dict]:
 def _slicer_segments(meta: dict[str, str]) -> dict[tuple[int, int], dict]:
     """(layer, value) -> name/colour from a Slicer .seg.nrrd header."""
     out = {}
-    indices = sorted({int(m.group(1)) for k in meta if (m := re.match(r"Segment(\d+)_LabelValue$", k))})
+    indices = sorted(
+        {int(m.group(1)) for k in meta if (m := re.match(r"Segment(\d+)_LabelValue$", k))}
+    )
     for i in indices:
         try:
             value = int(meta[f"Segment{i}_LabelValue"])
@@ -276,7 +296,9 @@ def _corners_physical(lo, hi, geometry):
     d = np.asarray(geometry["direction"]).reshape(3, 3)
     a = np.asarray(lo, dtype=np.float64) - 0.5
     b = np.asarray(hi, dtype=np.float64) + 0.5
-    corners = np.array([[x, y, z] for x in (a[0], b[0]) for y in (a[1], b[1]) for z in (a[2], b[2])])
+    corners = np.array(
+        [[x, y, z] for x in (a[0], b[0]) for y in (a[1], b[1]) for z in (a[2], b[2])]
+    )
     phys = o + (corners * s) @ d.T
     return np.column_stack([phys.min(0), phys.max(0)]).ravel().tolist()
 
@@ -301,8 +323,10 @@ def _info(jobdir: str, job: dict) -> int:
         keep = values != 0
         values, counts = values[keep], counts[keep]
         if len(segments) + len(values) > max_labels:
-            raise Diagnosed(f"holds more than {max_labels} labels; it is probably an intensity image, "
-                            "not a label map")
+            raise Diagnosed(
+                f"holds more than {max_labels} labels; it is probably an intensity image, "
+                "not a label map"
+            )
         if len(values) == 0:
             continue
         # One pass per axis: index sums and extents per label (no per-label Python loop over voxels).
@@ -314,20 +338,35 @@ def _info(jobdir: str, job: dict) -> int:
         his = np.stack([-_group_min(inv, -c, len(values)) for c in ijk], axis=1)
         for k, (value, count) in enumerate(zip(values.tolist(), counts.tolist(), strict=True)):
             centroid = o + d @ (s * (sums[k] / count))
-            named = slicer.get((layer, int(value))) or (nifti.get(int(value)) if layer == 0 else None)
-            segments.append({
-                "value": int(value), "layer": layer,
-                "name": named["name"] if named else None,
-                "color": named["color"] if named else None,
-                "voxels": int(count), "volume_ml": count * voxel_ml,
-                "bounds_mm": _corners_physical(los[k], his[k], geometry),
-                "centroid_mm": centroid.tolist(),
-                "voxel_lo": los[k].tolist(), "voxel_hi": his[k].tolist(),
-            })
+            named = slicer.get((layer, int(value))) or (
+                nifti.get(int(value)) if layer == 0 else None
+            )
+            segments.append(
+                {
+                    "value": int(value),
+                    "layer": layer,
+                    "name": named["name"] if named else None,
+                    "color": named["color"] if named else None,
+                    "voxels": int(count),
+                    "volume_ml": count * voxel_ml,
+                    "bounds_mm": _corners_physical(los[k], his[k], geometry),
+                    "centroid_mm": centroid.tolist(),
+                    "voxel_lo": los[k].tolist(),
+                    "voxel_hi": his[k].tolist(),
+                }
+            )
     fmt = _format_name(path, meta, comps)
-    return _done(jobdir, {"size": size, "layers": int(arr.shape[3]), "geometry": geometry,
-                          "segments": segments, "format": fmt,
-                          "named_by": "slicer" if slicer else ("nifti" if nifti else None)})
+    return _done(
+        jobdir,
+        {
+            "size": size,
+            "layers": int(arr.shape[3]),
+            "geometry": geometry,
+            "segments": segments,
+            "format": fmt,
+            "named_by": "slicer" if slicer else ("nifti" if nifti else None),
+        },
+    )
 
 
 def _group_min(groups, values, n):
@@ -365,11 +404,17 @@ def _surfaces(jobdir: str, job: dict) -> int:
         lab = arr[..., int(seg["layer"])]
         lo = np.asarray(seg["voxel_lo"], dtype=np.int64)
         hi = np.asarray(seg["voxel_hi"], dtype=np.int64)
-        blocks.append((lo, lab[lo[2]:hi[2] + 1, lo[1]:hi[1] + 1, lo[0]:hi[0] + 1] == int(seg["value"])))
-    budgets = _budgets([b for _, b in blocks], s, job.get("target_vertices"), int(job["min_vertices"]))
+        blocks.append(
+            (lo, lab[lo[2] : hi[2] + 1, lo[1] : hi[1] + 1, lo[0] : hi[0] + 1] == int(seg["value"]))
+        )
+    budgets = _budgets(
+        [b for _, b in blocks], s, job.get("target_vertices"), int(job["min_vertices"])
+    )
     vtol, ctol = job["volume_tolerance"], job["centroid_tolerance_voxels"]
     result = []
-    for n, (seg, (lo, sub), budget) in enumerate(zip(job["segments"], blocks, budgets, strict=True)):
+    for n, (seg, (lo, sub), budget) in enumerate(
+        zip(job["segments"], blocks, budgets, strict=True)
+    ):
         # One voxel of background all round: the surface closes where the label meets the
         # image border (Slicer caps it the same way) and flying edges sees both sides.
         mask = np.pad(sub, 1).astype(np.uint8)
@@ -380,8 +425,10 @@ def _surfaces(jobdir: str, job: dict) -> int:
 
         def score(pts, tris, target_mm3=target_mm3, want_centroid=want_centroid):
             vol, cen = _volume_centroid(pts, tris)
-            return max(abs(abs(vol) / target_mm3 - 1.0) / vtol,
-                       float(np.max(np.abs(cen - want_centroid) / s)) / ctol)
+            return max(
+                abs(abs(vol) / target_mm3 - 1.0) / vtol,
+                float(np.max(np.abs(cen - want_centroid) / s)) / ctol,
+            )
 
         # Choose the smoothest surface that keeps the voxels' volume and centroid (undecimated:
         # cheap), then decimate that one once, and keep the decimated surface if it still does.
@@ -418,7 +465,9 @@ def _surfaces(jobdir: str, job: dict) -> int:
             tris = tris[:, ::-1]  # a mirrored frame turns the winding; keep normals outward
         _save(jobdir, f"points_{n}", phys)
         _save(jobdir, f"faces_{n}", tris.astype(np.int64))
-        result.append({"vertices": int(len(phys)), "faces": int(len(tris)), "smoothing_level": level})
+        result.append(
+            {"vertices": int(len(phys)), "faces": int(len(tris)), "smoothing_level": level}
+        )
     return _done(jobdir, {"surfaces": result})
 
 
@@ -493,7 +542,11 @@ def _extract(mask, spacing, iterations: int, pass_band: float):
     tri.SetInputData(poly)
     tri.Update()
     poly = tri.GetOutput()
-    pts = vtk_to_numpy(poly.GetPoints().GetData()).astype(np.float64) if poly.GetNumberOfPoints() else np.zeros((0, 3))
+    pts = (
+        vtk_to_numpy(poly.GetPoints().GetData()).astype(np.float64)
+        if poly.GetNumberOfPoints()
+        else np.zeros((0, 3))
+    )
     polys = poly.GetPolys()
     if polys.GetNumberOfCells() == 0:
         return pts, np.zeros((0, 3), np.int64)
@@ -514,8 +567,13 @@ def _decimate(points, tris, target_vertices: int):
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=points, face_matrix=tris.astype(np.int32)))
     ms.meshing_decimation_quadric_edge_collapse(
         targetfacenum=max(8, int(round(len(tris) * target_vertices / len(points)))),
-        qualitythr=0.3, preservenormal=True, preservetopology=True, optimalplacement=True,
-        planarquadric=True, autoclean=True)
+        qualitythr=0.3,
+        preservenormal=True,
+        preservetopology=True,
+        optimalplacement=True,
+        planarquadric=True,
+        autoclean=True,
+    )
     ms.meshing_remove_unreferenced_vertices()
     mesh = ms.current_mesh()
     return mesh.vertex_matrix().astype(np.float64), mesh.face_matrix().astype(np.int64)
@@ -546,8 +604,13 @@ def _match_volume(points, tris, target_mm3: float, rounds: int = 3, max_offset: 
         # caller's check (the next, less smoothed, surface).
         delta = float(np.clip(delta, -max_offset, max_offset))
         idx = tris.reshape(-1)
-        normals = np.stack([np.bincount(idx, weights=np.repeat(cross[:, j], 3), minlength=len(p))
-                            for j in range(3)], axis=1)
+        normals = np.stack(
+            [
+                np.bincount(idx, weights=np.repeat(cross[:, j], 3), minlength=len(p))
+                for j in range(3)
+            ],
+            axis=1,
+        )
         length = np.linalg.norm(normals, axis=1)
         length[length == 0] = 1.0
         p = p + sign * delta * normals / length[:, None]

@@ -39,7 +39,9 @@ def _count(n: int, one: str, many: str) -> str:
     return f"{fmt(n)} {one if n == 1 else many}"
 
 
-def validate(points: np.ndarray, offsets: np.ndarray, conn: np.ndarray, n_other: int, name: str) -> None:
+def validate(
+    points: np.ndarray, offsets: np.ndarray, conn: np.ndarray, n_other: int, name: str
+) -> None:
     """Raise ``MeshLoadError`` unless the raw geometry is safe to index and worth cleaning.
 
     Parameters
@@ -55,9 +57,13 @@ def validate(points: np.ndarray, offsets: np.ndarray, conn: np.ndarray, n_other:
     if conn.size:
         hi, lo = int(conn.max()), int(conn.min())
         if hi >= n:
-            raise MeshLoadError(f"{name}: faces reference vertex {hi} but the file has {fmt(n)} vertices")
+            raise MeshLoadError(
+                f"{name}: faces reference vertex {hi} but the file has {fmt(n)} vertices"
+            )
         if lo < 0:
-            raise MeshLoadError(f"{name}: faces reference a negative vertex index ({lo}); the file is corrupt")
+            raise MeshLoadError(
+                f"{name}: faces reference a negative vertex index ({lo}); the file is corrupt"
+            )
     bad = ~np.isfinite(points).all(axis=1)
     if bad.any():
         first = int(np.argmax(bad))
@@ -74,7 +80,9 @@ def validate(points: np.ndarray, offsets: np.ndarray, conn: np.ndarray, n_other:
     sizes = np.diff(offsets)
     if n_polys == 0 or not (sizes >= 3).any():
         if n_other:
-            raise MeshLoadError(f"{name} holds only lines or points ({fmt(n_other)} cells), no surface polygons")
+            raise MeshLoadError(
+                f"{name} holds only lines or points ({fmt(n_other)} cells), no surface polygons"
+            )
         raise MeshLoadError(
             f"{name} holds {_count(n, 'vertex', 'vertices')} but no polygons: it is a point cloud, not a surface"
         )
@@ -130,7 +138,8 @@ def weld(points: np.ndarray, tris: np.ndarray, tol: float) -> tuple[np.ndarray, 
         pairs = cKDTree(uniq).query_pairs(tol, output_type="ndarray")
         if len(pairs):
             graph = sparse.coo_matrix(
-                (np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(uniq), len(uniq))
+                (np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])),
+                shape=(len(uniq), len(uniq)),
             )
             cluster = csgraph.connected_components(graph, directed=False)[1][cluster]
     n_clusters = int(cluster.max()) + 1
@@ -144,7 +153,9 @@ def weld(points: np.ndarray, tris: np.ndarray, tol: float) -> tuple[np.ndarray, 
     return pts[first[order]], remap[tris], len(used) - n_clusters
 
 
-def drop_bad_faces(points: np.ndarray, tris: np.ndarray, diag: float) -> tuple[np.ndarray, int, int]:
+def drop_bad_faces(
+    points: np.ndarray, tris: np.ndarray, diag: float
+) -> tuple[np.ndarray, int, int]:
     """Remove degenerate and duplicate triangles; returns triangles, n_degenerate, n_duplicate."""
     a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
     repeated = (a == b) | (b == c) | (a == c)
@@ -232,8 +243,10 @@ def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]
     same_dir = forward[order[0::2]] == forward[order[1::2]]
     n_nodes = t + 1  # node t is a virtual root tied to one face per patch
     graph = sparse.coo_matrix(
-        (np.concatenate([same_dir, same_dir]).astype(np.int8) + 1,
-         (np.concatenate([f1, f2]), np.concatenate([f2, f1]))),
+        (
+            np.concatenate([same_dir, same_dir]).astype(np.int8) + 1,
+            (np.concatenate([f1, f2]), np.concatenate([f2, f1])),
+        ),
         shape=(n_nodes, n_nodes),
     ).tocsr()
     n_patch, patch = csgraph.connected_components(graph[:t, :t], directed=False)
@@ -259,7 +272,9 @@ def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]
     flipped_any = False
     vol = patch_volumes(points, tris, patch, n_patch)
     closed = patch_closed(tris, patch, n_patch)
-    threshold = np.where(closed, 0.0, OPEN_FLIP_VOLUME_REL * patch_diagonals(points, tris, patch, n_patch) ** 3)
+    threshold = np.where(
+        closed, 0.0, OPEN_FLIP_VOLUME_REL * patch_diagonals(points, tris, patch, n_patch) ** 3
+    )
     inward = vol < -threshold
     if inward.any():
         sel = inward[patch]
@@ -268,7 +283,9 @@ def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]
     return tris, n_reoriented, flipped_any
 
 
-def patch_diagonals(points: np.ndarray, tris: np.ndarray, patch: np.ndarray, n_patch: int) -> np.ndarray:
+def patch_diagonals(
+    points: np.ndarray, tris: np.ndarray, patch: np.ndarray, n_patch: int
+) -> np.ndarray:
     """Bounding-box diagonal of each face patch."""
     lo = np.full((n_patch, 3), np.inf)
     hi = np.full((n_patch, 3), -np.inf)
@@ -279,13 +296,17 @@ def patch_diagonals(points: np.ndarray, tris: np.ndarray, patch: np.ndarray, n_p
     return np.linalg.norm(hi - lo, axis=1)
 
 
-def patch_volumes(points: np.ndarray, tris: np.ndarray, patch: np.ndarray, n_patch: int) -> np.ndarray:
+def patch_volumes(
+    points: np.ndarray, tris: np.ndarray, patch: np.ndarray, n_patch: int
+) -> np.ndarray:
     """Signed volume of each face patch about its own centroid (divergence theorem)."""
     centre = np.zeros((n_patch, 3))
     counts = np.bincount(patch, minlength=n_patch).astype(np.float64)
     face_centres = points[tris].mean(axis=1)
     for d in range(3):
-        centre[:, d] = np.bincount(patch, weights=face_centres[:, d], minlength=n_patch) / np.maximum(counts, 1)
+        centre[:, d] = np.bincount(
+            patch, weights=face_centres[:, d], minlength=n_patch
+        ) / np.maximum(counts, 1)
     c = centre[patch]
     a, b, cc = points[tris[:, 0]] - c, points[tris[:, 1]] - c, points[tris[:, 2]] - c
     v = np.einsum("ij,ij->i", a, np.cross(b, cc)) / 6.0
@@ -316,6 +337,8 @@ def topology(n: int, tris: np.ndarray) -> tuple[int, int, int]:
     if len(boundary):
         vs, inv = np.unique(boundary, return_inverse=True)
         inv = inv.reshape(-1, 2)
-        g = sparse.coo_matrix((np.ones(len(inv), np.int8), (inv[:, 0], inv[:, 1])), shape=(len(vs), len(vs)))
+        g = sparse.coo_matrix(
+            (np.ones(len(inv), np.int8), (inv[:, 0], inv[:, 1])), shape=(len(vs), len(vs))
+        )
         n_holes = int(csgraph.connected_components(g, directed=False)[0])
     return n_comp, n_holes, int((e.use > 2).sum())

@@ -80,7 +80,9 @@ def _fmt_bytes(n: float) -> str:
 def triangles_raw(points: np.ndarray, tris: np.ndarray, fmt: str, n_other: int = 0) -> RawMesh:
     tris = np.asarray(tris, np.int64).reshape(-1, 3)
     offsets = np.arange(0, 3 * len(tris) + 1, 3, dtype=np.int64)
-    return RawMesh(np.asarray(points, np.float64).reshape(-1, 3), offsets, tris.ravel(), n_other, fmt)
+    return RawMesh(
+        np.asarray(points, np.float64).reshape(-1, 3), offsets, tris.ravel(), n_other, fmt
+    )
 
 
 def _float_array(tokens, name: str, what: str) -> np.ndarray:
@@ -96,12 +98,18 @@ def _int_array(tokens, name: str, what: str) -> np.ndarray:
     except (ValueError, OverflowError):
         # Integers written as "3.0" are legal in some writers; reject real fractions only.
         vals = _float_array(tokens, name, what)
-        if not np.all(np.isfinite(vals)) or np.any(vals != np.round(vals)) or np.any(np.abs(vals) > 2**62):
+        if (
+            not np.all(np.isfinite(vals))
+            or np.any(vals != np.round(vals))
+            or np.any(np.abs(vals) > 2**62)
+        ):
             raise MeshLoadError(f"{name} has a non-integer value in its {what}") from None
         return vals.astype(np.int64)
 
 
-def _lists_from_counts(flat: np.ndarray, n_cells: int, name: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _lists_from_counts(
+    flat: np.ndarray, n_cells: int, name: str, what: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Split ``[k0, i.., k1, i.., ...]`` into offsets/connectivity, checking every length.
 
     Parameters
@@ -112,12 +120,18 @@ def _lists_from_counts(flat: np.ndarray, n_cells: int, name: str, what: str) -> 
     if n_cells == 0:
         return np.zeros(1, np.int64), np.zeros(0, np.int64)
     if flat.size == 0:
-        raise MeshLoadError(f"{name} declares {fmt_count(n_cells)} {what} but holds no data for them")
+        raise MeshLoadError(
+            f"{name} declares {fmt_count(n_cells)} {what} but holds no data for them"
+        )
     k0 = int(flat[0])
     # Fast path: all cells have the same length (true for nearly every real file).
     if k0 >= 0 and flat.size == n_cells * (k0 + 1) and np.all(flat[:: k0 + 1] == k0):
         table = flat.reshape(n_cells, k0 + 1)[:, 1:]
-        offsets = np.arange(0, k0 * n_cells + 1, k0, dtype=np.int64) if k0 else np.zeros(n_cells + 1, np.int64)
+        offsets = (
+            np.arange(0, k0 * n_cells + 1, k0, dtype=np.int64)
+            if k0
+            else np.zeros(n_cells + 1, np.int64)
+        )
         return offsets, table.ravel().copy()
     counts = np.empty(n_cells, np.int64)
     pos = 0
@@ -130,7 +144,9 @@ def _lists_from_counts(flat: np.ndarray, n_cells: int, name: str, what: str) -> 
             )
         k = int(flat[pos])
         if k < 0:
-            raise MeshLoadError(f"{name}: entry {i} of its {what} has a negative vertex count ({k})")
+            raise MeshLoadError(
+                f"{name}: entry {i} of its {what} has a negative vertex count ({k})"
+            )
         counts[i] = k
         pos += k + 1
     if pos > size:
@@ -161,7 +177,9 @@ def read_stl(data: bytes, name: str) -> RawMesh:
             return _read_stl_ascii(data, name)
         # A binary STL whose free-text header happens to start with "solid", padded at the end.
     if size < 84:
-        raise MeshLoadError(f"{name} is too short for a binary STL ({size} bytes, the header alone is 84)")
+        raise MeshLoadError(
+            f"{name} is too short for a binary STL ({size} bytes, the header alone is 84)"
+        )
     need = 84 + 50 * n_binary
     if size < need:
         raise MeshLoadError(
@@ -177,7 +195,9 @@ def read_stl(data: bytes, name: str) -> RawMesh:
 def _read_stl_ascii(data: bytes, name: str) -> RawMesh:
     found = _STL_VERTEX.findall(data)
     if not found:
-        raise MeshLoadError(f"{name} starts with 'solid' but holds no 'facet ... vertex' triangle data")
+        raise MeshLoadError(
+            f"{name} starts with 'solid' but holds no 'facet ... vertex' triangle data"
+        )
     if len(found) % 3:
         raise MeshLoadError(
             f"{name} is truncated or malformed: {fmt_count(len(found))} vertices is not a whole number of triangles"
@@ -193,10 +213,22 @@ def _read_stl_ascii(data: bytes, name: str) -> RawMesh:
 
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 
 
@@ -217,7 +249,9 @@ class _PlyElement:
 def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int, str]:
     match = re.search(rb"end_header[ \t]*\r?\n", data[:PLY_MAX_HEADER_BYTES])
     if match is None:
-        raise MeshLoadError(f"{name} has a PLY header without 'end_header' (truncated or not a PLY file)")
+        raise MeshLoadError(
+            f"{name} has a PLY header without 'end_header' (truncated or not a PLY file)"
+        )
     header = data[: match.start()].decode("latin-1").splitlines()
     fmt = None
     elements: list[_PlyElement] = []
@@ -240,7 +274,9 @@ def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int, st
                 if not elements:
                     raise ValueError
                 if tok[1] == "list":
-                    elements[-1].props.append(_PlyProp(tok[4], _PLY_TYPES[tok[3]], _PLY_TYPES[tok[2]]))
+                    elements[-1].props.append(
+                        _PlyProp(tok[4], _PLY_TYPES[tok[3]], _PLY_TYPES[tok[2]])
+                    )
                 else:
                     elements[-1].props.append(_PlyProp(tok[2], _PLY_TYPES[tok[1]]))
             else:
@@ -262,15 +298,21 @@ def read_ply(data: bytes, name: str) -> RawMesh:
     if vertex is None:
         raise MeshLoadError(f"{name} has no 'vertex' element in its PLY header")
     names = [p.name for p in vertex.props]
-    if not all(c in names for c in "xyz") or any(p.count_dtype for p in vertex.props if p.name in "xyz"):
+    if not all(c in names for c in "xyz") or any(
+        p.count_dtype for p in vertex.props if p.name in "xyz"
+    ):
         raise MeshLoadError(f"{name}: the PLY vertex element has no x, y, z coordinates")
     if any(p.count_dtype for p in vertex.props):
-        raise MeshLoadError(f"{name}: PLY vertices with list properties are not supported; re-export without them")
+        raise MeshLoadError(
+            f"{name}: PLY vertices with list properties are not supported; re-export without them"
+        )
     body = memoryview(data)[start:]
     if fmt == "ascii":
         values = _read_ply_ascii(bytes(body), elements, name)
     else:
-        values = _read_ply_binary(body, elements, "<" if fmt.endswith("little_endian") else ">", name)
+        values = _read_ply_binary(
+            body, elements, "<" if fmt.endswith("little_endian") else ">", name
+        )
     vx = values["vertex"]
     points = np.column_stack([vx[c] for c in "xyz"]).astype(np.float64)
     face = next((e for e in elements if e.name == "face"), None)
@@ -310,7 +352,8 @@ def _plural(word: str) -> str:
 def _read_ply_binary(body: memoryview, elements: list[_PlyElement], bo: str, name: str) -> dict:
     size = len(body)
     _check_min_size(
-        elements, size,
+        elements,
+        size,
         lambda p: np.dtype(p.count_dtype).itemsize if p.count_dtype else np.dtype(p.dtype).itemsize,
         name,
     )
@@ -369,7 +412,11 @@ def _read_ply_binary_lists(body: memoryview, pos: int, el: _PlyElement, bo: str,
             ti = el.props.index(target)
             k = lengths[list_idx.index(ti)]
             conn = arr[f"v{ti}"].reshape(el.count, k).astype(np.int64).ravel()
-            offsets = np.arange(0, k * el.count + 1, k, dtype=np.int64) if k else np.zeros(el.count + 1, np.int64)
+            offsets = (
+                np.arange(0, k * el.count + 1, k, dtype=np.int64)
+                if k
+                else np.zeros(el.count + 1, np.int64)
+            )
             return (offsets, conn), pos + row.itemsize * el.count
     return _read_ply_binary_lists_slow(body, pos, el, bo, name, target)
 
@@ -383,14 +430,20 @@ def _read_ply_binary_lists_slow(body, pos, el, bo, name, target):
             if p.count_dtype:
                 cdt = np.dtype(bo + p.count_dtype)
                 if pos + cdt.itemsize > size:
-                    raise MeshLoadError(f"{name} is truncated inside its PLY '{el.name}' data (row {r})")
+                    raise MeshLoadError(
+                        f"{name} is truncated inside its PLY '{el.name}' data (row {r})"
+                    )
                 k = int(np.frombuffer(body, cdt, count=1, offset=pos)[0])
                 pos += cdt.itemsize
                 if k < 0:
-                    raise MeshLoadError(f"{name}: PLY {el.name} {r} has a negative list length ({k})")
+                    raise MeshLoadError(
+                        f"{name}: PLY {el.name} {r} has a negative list length ({k})"
+                    )
                 vdt = np.dtype(bo + p.dtype)
                 if pos + k * vdt.itemsize > size:
-                    raise MeshLoadError(f"{name} is truncated inside its PLY '{el.name}' data (row {r})")
+                    raise MeshLoadError(
+                        f"{name} is truncated inside its PLY '{el.name}' data (row {r})"
+                    )
                 if p is target:
                     counts[r] = k
                     chunks.append(np.frombuffer(body, vdt, count=k, offset=pos).astype(np.int64))
@@ -398,7 +451,9 @@ def _read_ply_binary_lists_slow(body, pos, el, bo, name, target):
             else:
                 pos += np.dtype(p.dtype).itemsize
                 if pos > size:
-                    raise MeshLoadError(f"{name} is truncated inside its PLY '{el.name}' data (row {r})")
+                    raise MeshLoadError(
+                        f"{name} is truncated inside its PLY '{el.name}' data (row {r})"
+                    )
     conn = np.concatenate(chunks) if chunks else np.zeros(0, np.int64)
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return (offsets, conn), pos
@@ -420,14 +475,20 @@ def _read_ply_ascii(body: bytes, elements: list[_PlyElement], name: str) -> dict
                     f"{name}: its PLY header declares {fmt_count(el.count)} {_plural(el.name)} "
                     f"but the file holds data for only {fmt_count(held)}"
                 )
-            vals = _float_array(tokens[pos : pos + n], name, f"{el.name} data").reshape(el.count, len(el.props))
+            vals = _float_array(tokens[pos : pos + n], name, f"{el.name} data").reshape(
+                el.count, len(el.props)
+            )
             pos += n
             if el.name == "vertex":
                 out["vertex"] = {p.name: vals[:, i] for i, p in enumerate(el.props)}
             continue
         if el.name == "face" and len(el.props) == 1:
             # The common case: each row is "k i0 i1 ... ik-1".
-            rest = _int_array(tokens[pos:], name, "face data") if pos < len(tokens) else np.zeros(0, np.int64)
+            rest = (
+                _int_array(tokens[pos:], name, "face data")
+                if pos < len(tokens)
+                else np.zeros(0, np.int64)
+            )
             offsets, conn = _lists_from_counts(rest, el.count, name, "faces")
             pos += len(conn) + el.count
             out["face"] = (offsets, conn)
@@ -450,7 +511,9 @@ def _ascii_rows_slow(tokens, pos, el, name):
                 if p.count_dtype:
                     k = int(tokens[pos])
                     if k < 0:
-                        raise MeshLoadError(f"{name}: PLY {el.name} {r} has a negative list length ({k})")
+                        raise MeshLoadError(
+                            f"{name}: PLY {el.name} {r} has a negative list length ({k})"
+                        )
                     vals = tokens[pos + 1 : pos + 1 + k]
                     if len(vals) < k:
                         raise IndexError
@@ -490,7 +553,9 @@ def leading_comments(data: bytes) -> bytes:
     return b"\n".join(out)
 
 
-_MNI_HEADER = re.compile(rb"\A\s*P\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+\d+\s")
+_MNI_HEADER = re.compile(
+    rb"\A\s*P\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+[-+0-9.eE]+\s+\d+\s"
+)
 
 
 #: Binary MNI header: "p", five float32 surface properties, an int32 point count (little-endian).
@@ -561,7 +626,9 @@ def read_obj(data: bytes, name: str) -> RawMesh:
                 f"{name}: faces reference vertex {int(resolved.max()) + 1} but the file has {fmt_count(len(points))} vertices"
             )
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    return RawMesh(points.reshape(-1, 3), offsets, resolved, n_other, "OBJ").tagged(leading_comments(data))
+    return RawMesh(points.reshape(-1, 3), offsets, resolved, n_other, "OBJ").tagged(
+        leading_comments(data)
+    )
 
 
 # --------------------------------------------------------------------------------------- OFF
@@ -587,7 +654,9 @@ def read_off(data: bytes, name: str) -> RawMesh:
         if nv < 0 or nf < 0:
             raise ValueError
     except (IndexError, ValueError):
-        raise MeshLoadError(f"{name} has a malformed OFF counts line (expected 'vertices faces edges')") from None
+        raise MeshLoadError(
+            f"{name} has a malformed OFF counts line (expected 'vertices faces edges')"
+        ) from None
     available = len(lines) - body_start
     if nv > available:
         raise MeshLoadError(
@@ -608,7 +677,9 @@ def read_off(data: bytes, name: str) -> RawMesh:
     try:
         ks = np.array([int(r[0]) for r in rows], np.int64)
         if (ks < 0).any():
-            raise MeshLoadError(f"{name}: an OFF face has a negative vertex count ({int(ks.min())})")
+            raise MeshLoadError(
+                f"{name}: an OFF face has a negative vertex count ({int(ks.min())})"
+            )
         if any(len(r) < k + 1 for r, k in zip(rows, ks, strict=True)):
             raise MeshLoadError(f"{name}: an OFF face lists fewer vertices than its count says")
         conn = np.array([v for r, k in zip(rows, ks, strict=True) for v in r[1 : k + 1]], np.int64)
@@ -624,9 +695,19 @@ def read_off(data: bytes, name: str) -> RawMesh:
 
 
 _VTK_TYPES = {
-    "bit": None, "unsigned_char": "u1", "char": "i1", "unsigned_short": "u2", "short": "i2",
-    "unsigned_int": "u4", "int": "i4", "unsigned_long": "u8", "long": "i8",
-    "float": "f4", "double": "f8", "vtktypeint64": "i8", "vtktypeuint64": "u8",
+    "bit": None,
+    "unsigned_char": "u1",
+    "char": "i1",
+    "unsigned_short": "u2",
+    "short": "i2",
+    "unsigned_int": "u4",
+    "int": "i4",
+    "unsigned_long": "u8",
+    "long": "i8",
+    "float": "f4",
+    "double": "f8",
+    "vtktypeint64": "i8",
+    "vtktypeuint64": "u8",
     "vtkidtype": "i8",
 }
 
@@ -698,7 +779,9 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
         lines.append(data[header_end:end].decode("latin-1").strip())
         header_end = end + 1
     version_match = re.search(r"Version\s+(\d+)\.(\d+)", lines[0])
-    version = (int(version_match.group(1)), int(version_match.group(2))) if version_match else (3, 0)
+    version = (
+        (int(version_match.group(1)), int(version_match.group(2))) if version_match else (3, 0)
+    )
     encoding = lines[2].upper()
     if encoding not in ("ASCII", "BINARY"):
         raise MeshLoadError(
@@ -747,11 +830,17 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
                 offsets = cur.values(n_cells, off_words[1], f"{key} offset", integer=True)
                 conn_words = cur.line()
                 if not conn_words or conn_words[0].upper() != "CONNECTIVITY" or len(conn_words) < 2:
-                    raise MeshLoadError(f"{name}: a 5.x {key} block must have CONNECTIVITY after OFFSETS")
+                    raise MeshLoadError(
+                        f"{name}: a 5.x {key} block must have CONNECTIVITY after OFFSETS"
+                    )
                 conn = cur.values(size, conn_words[1], f"{key} connectivity", integer=True)
                 offsets = offsets.astype(np.int64)
-                if n_cells and (offsets[0] != 0 or offsets[-1] != size or np.any(np.diff(offsets) < 0)):
-                    raise MeshLoadError(f"{name}: the {key} offsets are not increasing from 0 to {size}")
+                if n_cells and (
+                    offsets[0] != 0 or offsets[-1] != size or np.any(np.diff(offsets) < 0)
+                ):
+                    raise MeshLoadError(
+                        f"{name}: the {key} offsets are not increasing from 0 to {size}"
+                    )
                 n_cells = max(n_cells - 1, 0)
                 if n_cells == 0:
                     offsets = np.zeros(1, np.int64)

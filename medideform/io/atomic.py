@@ -44,8 +44,9 @@ TMP_PREFIX = ".medideform-tmp-"
 #: PID namespace on the same host could otherwise lose a file it has just made.
 STALE_MIN_AGE_S = 1.0
 #: Signals that interrupt a run the way Ctrl-C does (and are held back during a commit).
-INTERRUPT_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
-                          if hasattr(signal, n))
+INTERRUPT_SIGNALS = tuple(
+    getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)
+)
 #: Longest name we give a temporary (most file systems allow 255 bytes).
 _MAX_NAME_BYTES = 240
 _TMP_RE = re.compile(re.escape(TMP_PREFIX) + r"(\d+)-(\d+)-([0-9a-f]{8})-([0-9a-z]+)-")
@@ -59,7 +60,7 @@ def _start_ticks(pid: int) -> int:
     except OSError:
         return 0
     # The command name (field 2) is in parentheses and may hold spaces: split after it.
-    fields = stat[stat.rfind(b")") + 2:].split()
+    fields = stat[stat.rfind(b")") + 2 :].split()
     try:
         return int(fields[19])
     except (IndexError, ValueError):
@@ -232,8 +233,10 @@ def signals_held() -> Iterator[None]:
     where the platform cannot block signals."""
     import threading
 
-    if (not hasattr(signal, "pthread_sigmask")
-            or threading.current_thread() is not threading.main_thread()):
+    if (
+        not hasattr(signal, "pthread_sigmask")
+        or threading.current_thread() is not threading.main_thread()
+    ):
         yield
         return
     old = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPT_SIGNALS)

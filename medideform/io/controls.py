@@ -82,7 +82,9 @@ class ControlPoints:
         if pts.size == 0:
             pts = pts.reshape(0, 3)
         if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ControlsFileError(f"control points must be an (n, 3) array, got shape {pts.shape}")
+            raise ControlsFileError(
+                f"control points must be an (n, 3) array, got shape {pts.shape}"
+            )
         if not np.isfinite(pts).all():
             bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
             raise ControlsFileError(f"control point {bad + 1} has a non-finite coordinate")
@@ -177,8 +179,9 @@ class ControlPoints:
 # ----------------------------------------------------------------------------------- reading
 
 
-def read_controls(path: str | os.PathLike, *, markups_index: int | None = None,
-                  notes: list[str] | None = None) -> ControlPoints:
+def read_controls(
+    path: str | os.PathLike, *, markups_index: int | None = None, notes: list[str] | None = None
+) -> ControlPoints:
     """Read a ``.mrk.json`` (Slicer markups), ``.fcsv`` (Slicer fiducials) or ``.csv`` file.
 
     Parameters
@@ -264,29 +267,38 @@ def _reject_constant(name: str) -> float:
 def _pick_list(doc: dict, name: str, index: int | None) -> dict:
     """The one markups list to read: the only one, or the one ``index`` names."""
     lists = doc["markups"]
+
     def describe(i: int, m: object) -> str:
         if not isinstance(m, dict):
             return f"{i}: not a markups list"
         label = f" {m['name']!r}" if isinstance(m.get("name"), str) and m["name"] else ""
         return f"{i}:{label} {m.get('type', 'no type')}"
+
     if index is None:
         if len(lists) > 1:
             kinds = "; ".join(describe(i, m) for i, m in enumerate(lists))
-            raise ControlsFileError(f"{name}: holds {len(lists)} markups lists ({kinds}); "
-                                    f"choose one with --markups-index 0..{len(lists) - 1}")
+            raise ControlsFileError(
+                f"{name}: holds {len(lists)} markups lists ({kinds}); "
+                f"choose one with --markups-index 0..{len(lists) - 1}"
+            )
         index = 0
     if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(lists):
-        raise ControlsFileError(f"{name}: --markups-index {index} is out of range: the file "
-                                f"holds {len(lists)} markups list(s), 0..{len(lists) - 1}")
+        raise ControlsFileError(
+            f"{name}: --markups-index {index} is out of range: the file "
+            f"holds {len(lists)} markups list(s), 0..{len(lists) - 1}"
+        )
     m = lists[index]
     if not isinstance(m, dict) or m.get("type") != "Fiducial":
-        raise ControlsFileError(f"{name}: markups list {describe(index, m)} is not a point list "
-                                "(markups type 'Fiducial')")
+        raise ControlsFileError(
+            f"{name}: markups list {describe(index, m)} is not a point list "
+            "(markups type 'Fiducial')"
+        )
     return m
 
 
-def _parse_markups(text: str, name: str, index: int | None = None,
-                   notes: list[str] | None = None) -> ControlPoints:
+def _parse_markups(
+    text: str, name: str, index: int | None = None, notes: list[str] | None = None
+) -> ControlPoints:
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except RecursionError:
@@ -298,11 +310,14 @@ def _parse_markups(text: str, name: str, index: int | None = None,
     if not isinstance(doc, dict) or not isinstance(doc.get("markups"), list):
         raise ControlsFileError(f"{name}: not a 3D Slicer markups file (no 'markups' list)")
     schema = doc.get("@schema")
-    if schema is not None and not (isinstance(schema, str)
-                                   and ACCEPTED_SCHEMA.fullmatch(schema.lower())):
+    if schema is not None and not (
+        isinstance(schema, str) and ACCEPTED_SCHEMA.fullmatch(schema.lower())
+    ):
         shown = schema.rsplit("/", 1)[-1][:80] if isinstance(schema, str) else repr(schema)[:80]
-        raise ControlsFileError(f"{name}: @schema {shown!r} is not a v1.x markups schema; "
-                                "save the points from 3D Slicer as markups JSON")
+        raise ControlsFileError(
+            f"{name}: @schema {shown!r} is not a v1.x markups schema; "
+            "save the points from 3D Slicer as markups JSON"
+        )
     if not doc["markups"]:
         raise ControlsFileError(f"{name}: the markups list is empty")
     fiducials = [_pick_list(doc, name, index)]
@@ -339,9 +354,11 @@ def _parse_markups(text: str, name: str, index: int | None = None,
                     "place or delete it in Slicer"
                 )
             pos = cp.get("position")
-            if (not isinstance(pos, list) or len(pos) != 3
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                               for v in pos)):
+            if (
+                not isinstance(pos, list)
+                or len(pos) != 3
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pos)
+            ):
                 raise ControlsFileError(
                     f"{name}: control point {k} ({label or 'no label'}) needs a position "
                     "of three numbers"
@@ -355,9 +372,13 @@ def _parse_markups(text: str, name: str, index: int | None = None,
             labels.append(label)
             hull.append(cp.get("description") == HULL_DESCRIPTION)
     if missing and notes is not None:
-        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
-        notes.append(f"{name}: skipped {len(missing)} control point(s) Slicer marks as missing "
-                     f"(no position): {shown}")
+        shown = ", ".join(missing[:5]) + (
+            f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        )
+        notes.append(
+            f"{name}: skipped {len(missing)} control point(s) Slicer marks as missing "
+            f"(no position): {shown}"
+        )
     if missing and not pts:
         raise ControlsFileError(f"{name}: every control point is marked missing (no position)")
     return ControlPoints(np.array(pts, dtype=np.float64).reshape(-1, 3), labels, np.array(hull))
@@ -389,7 +410,9 @@ def _parse_csv(text: str, name: str) -> ControlPoints:
     lines = text.splitlines(keepends=True)
     start = 0
     # Comment lines may only precede the header, so a label that starts with '#' stays data.
-    while start < len(lines) and (not lines[start].strip() or lines[start].lstrip().startswith("#")):
+    while start < len(lines) and (
+        not lines[start].strip() or lines[start].lstrip().startswith("#")
+    ):
         key, _, value = lines[start].strip().lstrip("#").partition("=")
         # Slicer's .fcsv convention: "# CoordinateSystem = RAS".
         if key.strip().lower() == "coordinatesystem":
@@ -442,8 +465,22 @@ def _parse_csv(text: str, name: str) -> ControlPoints:
 
 
 #: Columns of Slicer's legacy fiducial CSV (``.fcsv``, version 4.11+).
-FCSV_COLUMNS = ("id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock", "label",
-                "desc", "associatedNodeID")
+FCSV_COLUMNS = (
+    "id",
+    "x",
+    "y",
+    "z",
+    "ow",
+    "ox",
+    "oy",
+    "oz",
+    "vis",
+    "sel",
+    "lock",
+    "label",
+    "desc",
+    "associatedNodeID",
+)
 #: ``# CoordinateSystem =`` values of .fcsv files: names, or the numeric codes of old Slicers.
 _FCSV_SYSTEMS = {"RAS": "RAS", "LPS": "LPS", "0": "RAS", "1": "LPS"}
 
@@ -481,7 +518,9 @@ def _parse_fcsv(text: str, name: str) -> ControlPoints:
         try:
             p = [float(row[col[c]]) for c in "xyz"]
         except ValueError:
-            raise ControlsFileError(f"{name}: point {k} has a coordinate that is not a number") from None
+            raise ControlsFileError(
+                f"{name}: point {k} has a coordinate that is not a number"
+            ) from None
         if not np.isfinite(p).all():
             raise ControlsFileError(f"{name}: point {k} has a non-finite coordinate")
         pts.append(p)
@@ -501,8 +540,22 @@ def _fcsv_text(cp: ControlPoints, pts: NDArray, system: str) -> str:
     buf.write(f"# columns = {','.join(FCSV_COLUMNS)}\n")
     w = csv.writer(buf, lineterminator="\n")
     for i in range(cp.n):
-        w.writerow([str(i + 1), *(repr(float(v)) for v in pts[i]), 0, 0, 0, 1, 1, 1, 0,
-                    cp.labels[i], HULL_DESCRIPTION if cp.is_hull[i] else "", ""])
+        w.writerow(
+            [
+                str(i + 1),
+                *(repr(float(v)) for v in pts[i]),
+                0,
+                0,
+                0,
+                1,
+                1,
+                1,
+                0,
+                cp.labels[i],
+                HULL_DESCRIPTION if cp.is_hull[i] else "",
+                "",
+            ]
+        )
     return buf.getvalue()
 
 
@@ -584,8 +637,9 @@ def _csv_text(cp: ControlPoints, pts: NDArray, system: str) -> str:
     return buf.getvalue()
 
 
-def write_trajectory_csv(path: str | os.PathLike, times: ArrayLike, labels: list[str],
-                         positions: ArrayLike) -> None:
+def write_trajectory_csv(
+    path: str | os.PathLike, times: ArrayLike, labels: list[str], positions: ArrayLike
+) -> None:
     """Write control-point positions per frame as CSV (``time_s,label,x_mm,y_mm,z_mm``), atomically.
 
     Parameters
@@ -601,8 +655,9 @@ def write_trajectory_csv(path: str | os.PathLike, times: ArrayLike, labels: list
     t = np.asarray(times, dtype=np.float64).reshape(-1)
     pos = np.asarray(positions, dtype=np.float64)
     if pos.shape != (len(t), len(labels), 3):
-        raise ControlsFileError(f"trajectory positions have shape {pos.shape}, expected "
-                                f"({len(t)}, {len(labels)}, 3)")
+        raise ControlsFileError(
+            f"trajectory positions have shape {pos.shape}, expected ({len(t)}, {len(labels)}, 3)"
+        )
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(TRAJECTORY_COLUMNS)

@@ -18,9 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from medideform.errors import ExportError
 
 #: LPS -> glTF axes (rows: glTF X, Y, Z in LPS components); det = +1.
-LPS_TO_GLTF = np.array([[1.0, 0.0, 0.0],
-                        [0.0, 0.0, 1.0],
-                        [0.0, -1.0, 0.0]])
+LPS_TO_GLTF = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 #: Millimetres -> metres (glTF's unit).
 MM_TO_M = 1e-3
 #: Linear RGBA of the material (a muted tissue red), as glTF's baseColorFactor.
@@ -81,8 +79,14 @@ class _Bin:
         self.views: list[dict] = []
         self.accessors: list[dict] = []
 
-    def add(self, array: NDArray, kind: str, component: int, target: int | None = None,
-            bounds: bool = False) -> int:
+    def add(
+        self,
+        array: NDArray,
+        kind: str,
+        component: int,
+        target: int | None = None,
+        bounds: bool = False,
+    ) -> int:
         raw = np.ascontiguousarray(array).tobytes()
         self.data += b"\0" * (-len(self.data) % 4)
         view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": len(raw)}
@@ -90,8 +94,12 @@ class _Bin:
             view["target"] = target
         self.data += raw
         self.views.append(view)
-        acc = {"bufferView": len(self.views) - 1, "componentType": component,
-               "count": int(array.shape[0]), "type": kind}
+        acc = {
+            "bufferView": len(self.views) - 1,
+            "componentType": component,
+            "count": int(array.shape[0]),
+            "type": kind,
+        }
         if bounds:
             # min/max are required on POSITION and animation inputs; they must be the values
             # as stored (float32), or validators flag them.
@@ -112,17 +120,31 @@ def glb_bytes(anim: MorphAnimation, generator: str = "medideform") -> bytes:
     idx = np.asarray(anim.faces, dtype=np.uint16 if index_type == _UINT16 else np.uint32)
     i_acc = b.add(idx.reshape(-1), "SCALAR", index_type, _ELEMENT_ARRAY_BUFFER)
     p_acc = b.add(lps_mm_to_gltf(anim.rest).astype(f32), "VEC3", _FLOAT, _ARRAY_BUFFER, True)
-    n_acc = b.add(lps_mm_to_gltf(anim.normals, vectors=True).astype(f32), "VEC3", _FLOAT,
-                  _ARRAY_BUFFER)
+    n_acc = b.add(
+        lps_mm_to_gltf(anim.normals, vectors=True).astype(f32), "VEC3", _FLOAT, _ARRAY_BUFFER
+    )
     targets = []
     for k in range(r):
-        tp = b.add(lps_mm_to_gltf(anim.target_positions[k]).astype(f32), "VEC3", _FLOAT,
-                   _ARRAY_BUFFER, True)
-        tn = b.add(lps_mm_to_gltf(anim.target_normals[k], vectors=True).astype(f32), "VEC3",
-                   _FLOAT, _ARRAY_BUFFER)
+        tp = b.add(
+            lps_mm_to_gltf(anim.target_positions[k]).astype(f32),
+            "VEC3",
+            _FLOAT,
+            _ARRAY_BUFFER,
+            True,
+        )
+        tn = b.add(
+            lps_mm_to_gltf(anim.target_normals[k], vectors=True).astype(f32),
+            "VEC3",
+            _FLOAT,
+            _ARRAY_BUFFER,
+        )
         targets.append({"POSITION": tp, "NORMAL": tn})
-    primitive = {"attributes": {"POSITION": p_acc, "NORMAL": n_acc}, "indices": i_acc,
-                 "mode": _TRIANGLES, "material": 0}
+    primitive = {
+        "attributes": {"POSITION": p_acc, "NORMAL": n_acc},
+        "indices": i_acc,
+        "mode": _TRIANGLES,
+        "material": 0,
+    }
     mesh: dict = {"name": anim.name, "primitives": [primitive]}
     doc: dict = {
         "asset": {"version": "2.0", "generator": generator, "extras": anim.extras},
@@ -131,9 +153,17 @@ def glb_bytes(anim: MorphAnimation, generator: str = "medideform") -> bytes:
         "nodes": [{"name": anim.name, "mesh": 0}],
         "meshes": [mesh],
         # Double-sided: an open mesh (a surface patch, a cut vessel) shows its inside too.
-        "materials": [{"name": "tissue", "doubleSided": True, "pbrMetallicRoughness": {
-            "baseColorFactor": list(TISSUE_RGBA), "metallicFactor": 0.0,
-            "roughnessFactor": 0.55}}],
+        "materials": [
+            {
+                "name": "tissue",
+                "doubleSided": True,
+                "pbrMetallicRoughness": {
+                    "baseColorFactor": list(TISSUE_RGBA),
+                    "metallicFactor": 0.0,
+                    "roughnessFactor": 0.55,
+                },
+            }
+        ],
     }
     if r:
         primitive["targets"] = targets
@@ -143,24 +173,32 @@ def glb_bytes(anim: MorphAnimation, generator: str = "medideform") -> bytes:
         mesh["extras"] = {"targetNames": names}
         t_acc = b.add(np.asarray(anim.times, dtype=f32), "SCALAR", _FLOAT, bounds=True)
         w_acc = b.add(np.asarray(anim.weights, dtype=f32).reshape(-1), "SCALAR", _FLOAT)
-        doc["animations"] = [{
-            "name": anim.name,
-            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
-            "samplers": [{"input": t_acc, "output": w_acc, "interpolation": "LINEAR"}],
-        }]
+        doc["animations"] = [
+            {
+                "name": anim.name,
+                "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+                "samplers": [{"input": t_acc, "output": w_acc, "interpolation": "LINEAR"}],
+            }
+        ]
     b.data += b"\0" * (-len(b.data) % 4)
     doc["buffers"] = [{"byteLength": len(b.data)}]
     doc["bufferViews"] = b.views
     doc["accessors"] = b.accessors
     # numpy scalars or arrays in the extras (motion parameters) become plain JSON values.
-    js = json.dumps(doc, separators=(",", ":"),
-                    default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)
-                    ).encode("utf-8")
+    js = json.dumps(
+        doc, separators=(",", ":"), default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)
+    ).encode("utf-8")
     js += b" " * (-len(js) % 4)
     total = 12 + 8 + len(js) + 8 + len(b.data)
-    return b"".join([struct.pack("<III", _GLB_MAGIC, 2, total),
-                     struct.pack("<II", len(js), _CHUNK_JSON), js,
-                     struct.pack("<II", len(b.data), _CHUNK_BIN), bytes(b.data)])
+    return b"".join(
+        [
+            struct.pack("<III", _GLB_MAGIC, 2, total),
+            struct.pack("<II", len(js), _CHUNK_JSON),
+            js,
+            struct.pack("<II", len(b.data), _CHUNK_BIN),
+            bytes(b.data),
+        ]
+    )
 
 
 def write_glb(path: str | Path, anim: MorphAnimation, generator: str = "medideform") -> Path:

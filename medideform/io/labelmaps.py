@@ -36,8 +36,16 @@ from medideform.io import _sandbox
 from medideform.io.units import FileFrame
 
 __all__ = [
-    "LABELMAP_SUFFIXES", "DEFAULT_TARGET_VERTICES", "Segment", "LabelMap", "OrganSurface",
-    "is_labelmap", "read_labelmap", "read_label_table", "choose_segments", "extract_surfaces",
+    "LABELMAP_SUFFIXES",
+    "DEFAULT_TARGET_VERTICES",
+    "Segment",
+    "LabelMap",
+    "OrganSurface",
+    "is_labelmap",
+    "read_labelmap",
+    "read_label_table",
+    "choose_segments",
+    "extract_surfaces",
 ]
 
 #: Suffixes read as label maps (longest first: ``.seg.nrrd`` before ``.nrrd``).
@@ -135,25 +143,41 @@ class LabelMap:
             f"format: {self.format}",
             f"grid: {self.size[0]} x {self.size[1]} x {self.size[2]} voxels of "
             f"{sx:.4g} x {sy:.4g} x {sz:.4g} mm, origin ({', '.join(f'{v:.2f}' for v in self.origin)}) mm LPS",
-            f"labels: {len(self.segments)}" + ("" if self.named_by else " (no names in the file; "
-                                                "give a table with --label-names)"),
+            f"labels: {len(self.segments)}"
+            + ("" if self.named_by else " (no names in the file; give a table with --label-names)"),
         ]
         for s in self.segments:
             b = s.bounds_mm
             layer = f" layer {s.layer}" if self.layers > 1 else ""
             out.append(
                 f"  {s.value:>4}{layer}  {s.label:<28} {s.voxels:>9,} voxels  {s.volume_ml:9.2f} mL  "
-                f"bounds LPS mm x {b[0]:.1f}..{b[1]:.1f} y {b[2]:.1f}..{b[3]:.1f} z {b[4]:.1f}..{b[5]:.1f}")
+                f"bounds LPS mm x {b[0]:.1f}..{b[1]:.1f} y {b[2]:.1f}..{b[3]:.1f} z {b[4]:.1f}..{b[5]:.1f}"
+            )
         return out
 
     def to_json(self) -> dict:
         return {
-            "file": str(self.path), "format": self.format, "size": self.size, "layers": self.layers,
-            "spacing_mm": self.spacing, "origin_mm": self.origin, "direction": self.direction,
+            "file": str(self.path),
+            "format": self.format,
+            "size": self.size,
+            "layers": self.layers,
+            "spacing_mm": self.spacing,
+            "origin_mm": self.origin,
+            "direction": self.direction,
             "space": "LPS",
-            "labels": [{"value": s.value, "layer": s.layer, "name": s.label, "color": s.color,
-                        "voxels": s.voxels, "volume_ml": s.volume_ml, "bounds_mm": s.bounds_mm,
-                        "centroid_mm": s.centroid_mm} for s in self.segments],
+            "labels": [
+                {
+                    "value": s.value,
+                    "layer": s.layer,
+                    "name": s.label,
+                    "color": s.color,
+                    "voxels": s.voxels,
+                    "volume_ml": s.volume_ml,
+                    "bounds_mm": s.bounds_mm,
+                    "centroid_mm": s.centroid_mm,
+                }
+                for s in self.segments
+            ],
         }
 
 
@@ -191,14 +215,20 @@ def _check_input(path: Path) -> None:
 def _run(job: dict, path: Path, what: str, timeout: float, outputs: tuple[str, ...] = ()):
     size = path.stat().st_size
     limit = _sandbox.memory_limit(size)
-    job = dict(job, path=str(path.resolve()), max_bytes=int(limit * VOXEL_MEMORY_SHARE),
-               max_labels=MAX_LABELS)
-    return _sandbox.run(job, what=what, timeout=timeout, outputs=outputs, input_bytes=size,
-                        worker=_WORKER)
+    job = dict(
+        job,
+        path=str(path.resolve()),
+        max_bytes=int(limit * VOXEL_MEMORY_SHARE),
+        max_labels=MAX_LABELS,
+    )
+    return _sandbox.run(
+        job, what=what, timeout=timeout, outputs=outputs, input_bytes=size, worker=_WORKER
+    )
 
 
-def read_labelmap(path: str | Path, *, label_table: str | Path | None = None,
-                  timeout: float = DEFAULT_TIMEOUT) -> LabelMap:
+def read_labelmap(
+    path: str | Path, *, label_table: str | Path | None = None, timeout: float = DEFAULT_TIMEOUT
+) -> LabelMap:
     """List the labels of a label map.
 
     Parameters
@@ -224,10 +254,17 @@ def read_labelmap(path: str | Path, *, label_table: str | Path | None = None,
     if not segments:
         raise MeshLoadError(f"{_short(path)} holds no labels (every voxel is 0)")
     g = result["geometry"]
-    return LabelMap(path=path, format=result["format"], size=list(result["size"]),
-                    layers=int(result["layers"]), spacing=g["spacing"], origin=g["origin"],
-                    direction=g["direction"], segments=segments,
-                    named_by="table" if table else result.get("named_by"))
+    return LabelMap(
+        path=path,
+        format=result["format"],
+        size=list(result["size"]),
+        layers=int(result["layers"]),
+        spacing=g["spacing"],
+        origin=g["origin"],
+        direction=g["direction"],
+        segments=segments,
+        named_by="table" if table else result.get("named_by"),
+    )
 
 
 def read_label_table(path: str | Path) -> dict[int, tuple[str, list[float] | None]]:
@@ -240,7 +277,9 @@ def read_label_table(path: str | Path) -> dict[int, tuple[str, list[float] | Non
     try:
         text = path.read_text(encoding="utf-8-sig", errors="replace")
     except OSError as exc:
-        raise MeshLoadError(f"cannot read the label table {_short(path)}: {exc.strerror or exc}") from None
+        raise MeshLoadError(
+            f"cannot read the label table {_short(path)}: {exc.strerror or exc}"
+        ) from None
     table: dict[int, tuple[str, list[float] | None]] = {}
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if lines and "," in lines[0]:
@@ -256,7 +295,9 @@ def read_label_table(path: str | Path) -> dict[int, tuple[str, list[float] | Non
             parts = ln.split()
             _table_row(table, parts, 0, 1, path)
     if not table:
-        raise MeshLoadError(f"the label table {_short(path)} names no labels (expected 'value,name' rows)")
+        raise MeshLoadError(
+            f"the label table {_short(path)} names no labels (expected 'value,name' rows)"
+        )
     return table
 
 
@@ -265,8 +306,9 @@ def _table_row(table: dict, row: list[str], vi: int, ni: int, path: Path) -> Non
         value = int(row[vi])
         name = row[ni].strip()
     except (ValueError, IndexError):
-        raise MeshLoadError(f"the label table {_short(path)} has a malformed row: "
-                            f"{' '.join(row)[:60]!r}") from None
+        raise MeshLoadError(
+            f"the label table {_short(path)} has a malformed row: {' '.join(row)[:60]!r}"
+        ) from None
     color = None
     rest = [c for k, c in enumerate(row) if k not in (vi, ni)]
     try:
@@ -289,9 +331,13 @@ def choose_segments(labelmap: LabelMap, wanted: list[str] | None) -> list[Segmen
     if not wanted:
         if len(segs) == 1:
             return list(segs)
-        shown = ", ".join(f"{s.value} {s.label}" for s in segs[:6]) + (", ..." if len(segs) > 6 else "")
-        raise MeshLoadError(f"{name} holds {len(segs)} labels ({shown}); choose with --label NAME|VALUE "
-                            f"(all of them: `medideform info {name}`)")
+        shown = ", ".join(f"{s.value} {s.label}" for s in segs[:6]) + (
+            ", ..." if len(segs) > 6 else ""
+        )
+        raise MeshLoadError(
+            f"{name} holds {len(segs)} labels ({shown}); choose with --label NAME|VALUE "
+            f"(all of them: `medideform info {name}`)"
+        )
     chosen: list[Segment] = []
     for item in wanted:
         key = str(item).strip()
@@ -299,34 +345,67 @@ def choose_segments(labelmap: LabelMap, wanted: list[str] | None) -> list[Segmen
         if not hits and re.fullmatch(r"-?\d+", key):
             hits = [s for s in segs if s.value == int(key)]
         if not hits:
-            raise MeshLoadError(f"{name} has no label {key!r}; it has: "
-                                + ", ".join(f"{s.value} {s.label}" for s in segs[:12]))
+            raise MeshLoadError(
+                f"{name} has no label {key!r}; it has: "
+                + ", ".join(f"{s.value} {s.label}" for s in segs[:12])
+            )
         if len(hits) > 1:
-            raise MeshLoadError(f"label {key!r} is in {len(hits)} layers of {name}; choose it by name: "
-                                + ", ".join(h.label for h in hits))
+            raise MeshLoadError(
+                f"label {key!r} is in {len(hits)} layers of {name}; choose it by name: "
+                + ", ".join(h.label for h in hits)
+            )
         if hits[0] not in chosen:
             chosen.append(hits[0])
     return chosen
 
 
-def extract_surfaces(labelmap: LabelMap, segments: list[Segment], *,
-                     target_vertices: int | None = DEFAULT_TARGET_VERTICES,
-                     timeout: float = DEFAULT_TIMEOUT) -> list[OrganSurface]:
+def extract_surfaces(
+    labelmap: LabelMap,
+    segments: list[Segment],
+    *,
+    target_vertices: int | None = DEFAULT_TARGET_VERTICES,
+    timeout: float = DEFAULT_TIMEOUT,
+) -> list[OrganSurface]:
     """Closed surfaces of ``segments`` (LPS mm), sharing ``target_vertices`` by surface size."""
     if target_vertices is not None and int(target_vertices) < MIN_ORGAN_VERTICES * len(segments):
-        raise MeshLoadError(f"--target-vertices {target_vertices}: give at least "
-                            f"{MIN_ORGAN_VERTICES * len(segments)} for {len(segments)} organ(s)")
-    job_segments = [{"value": s.value, "layer": s.layer, "voxels": s.voxels, "voxel_lo": s.voxel_lo,
-                     "voxel_hi": s.voxel_hi} for s in segments]
+        raise MeshLoadError(
+            f"--target-vertices {target_vertices}: give at least "
+            f"{MIN_ORGAN_VERTICES * len(segments)} for {len(segments)} organ(s)"
+        )
+    job_segments = [
+        {
+            "value": s.value,
+            "layer": s.layer,
+            "voxels": s.voxels,
+            "voxel_lo": s.voxel_lo,
+            "voxel_hi": s.voxel_hi,
+        }
+        for s in segments
+    ]
     outputs = tuple(f"{kind}_{k}" for k in range(len(segments)) for kind in ("points", "faces"))
-    _, arrays = _run({"task": "labelmap_surfaces", "segments": job_segments,
-                      "target_vertices": int(target_vertices or 0), "min_vertices": MIN_ORGAN_VERTICES,
-                      "smoothing_ladder": SMOOTHING_LADDER, "volume_tolerance": VOLUME_TOLERANCE,
-                      "centroid_tolerance_voxels": CENTROID_TOLERANCE_VOXELS},
-                     labelmap.path, f"making surfaces from {_short(labelmap.path)}", timeout, outputs)
-    return [OrganSurface(s, arrays[f"points_{k}"].astype(np.float64).reshape(-1, 3),
-                         arrays[f"faces_{k}"].astype(np.int64).reshape(-1, 3))
-            for k, s in enumerate(segments)]
+    _, arrays = _run(
+        {
+            "task": "labelmap_surfaces",
+            "segments": job_segments,
+            "target_vertices": int(target_vertices or 0),
+            "min_vertices": MIN_ORGAN_VERTICES,
+            "smoothing_ladder": SMOOTHING_LADDER,
+            "volume_tolerance": VOLUME_TOLERANCE,
+            "centroid_tolerance_voxels": CENTROID_TOLERANCE_VOXELS,
+        },
+        labelmap.path,
+        f"making surfaces from {_short(labelmap.path)}",
+        timeout,
+        outputs,
+    )
+    return [
+        OrganSurface(
+            s,
+            arrays[f"points_{k}"].astype(np.float64).reshape(-1, 3),
+            arrays[f"faces_{k}"].astype(np.int64).reshape(-1, 3),
+        )
+        for k, s in enumerate(segments)
+    ]
 
 
 @dataclass(frozen=True)
@@ -347,14 +426,24 @@ class Organ:
         return slug or f"label_{self.value}"
 
     def to_json(self) -> dict:
-        return {"name": self.name, "value": self.value, "vertices": [self.vertex_start, self.vertex_stop],
-                "faces": [self.face_start, self.face_stop], "color": None if self.color is None else list(self.color)}
+        return {
+            "name": self.name,
+            "value": self.value,
+            "vertices": [self.vertex_start, self.vertex_stop],
+            "faces": [self.face_start, self.face_stop],
+            "color": None if self.color is None else list(self.color),
+        }
 
 
-def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
-                       target_vertices: int | None = DEFAULT_TARGET_VERTICES,
-                       label_table: str | Path | None = None, keep: str = "all",
-                       timeout: float = DEFAULT_TIMEOUT):
+def load_labelmap_mesh(
+    path: str | Path,
+    *,
+    labels: list[str] | None = None,
+    target_vertices: int | None = DEFAULT_TARGET_VERTICES,
+    label_table: str | Path | None = None,
+    keep: str = "all",
+    timeout: float = DEFAULT_TIMEOUT,
+):
     """The chosen labels of a label map as one mesh of several organs (``LoadedMesh``).
 
     Each organ is cleaned on its own (so organs that touch are never welded together) and then
@@ -376,7 +465,9 @@ def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
         choice = meshes._FrameChoice(unit="mm", space="LPS")
         p, f, _ = meshes._clean(raw, f"{_short(path)} ({surf.segment.label})", keep, choice)
         color = tuple(surf.segment.color) if surf.segment.color else None
-        organs.append(Organ(surf.segment.label, surf.segment.value, nv, nv + len(p), nf, nf + len(f), color))
+        organs.append(
+            Organ(surf.segment.label, surf.segment.value, nv, nv + len(p), nf, nf + len(f), color)
+        )
         all_p.append(p)
         all_f.append(f + nv)
         nv += len(p)
@@ -387,9 +478,12 @@ def load_labelmap_mesh(path: str | Path, *, labels: list[str] | None = None,
     choice.frame = FileFrame("mm", "LPS")
     choice.unit_source = choice.space_source = "label map"
     choice.unit_reason = "a label map's spacing is in millimetres"
-    report = meshes._report(points, faces, f"{lm.format}: " + ", ".join(o.name for o in organs), choice)
+    report = meshes._report(
+        points, faces, f"{lm.format}: " + ", ".join(o.name for o in organs), choice
+    )
     report.organs = organs
     report.notes.append(
         f"surfaces from {len(organs)} label(s) of a {lm.size[0]}x{lm.size[1]}x{lm.size[2]} label map; "
-        "volumes match the voxels' within 1 %")
+        "volumes match the voxels' within 1 %"
+    )
     return meshes.LoadedMesh(points, faces, report, path, FileFrame("mm", "LPS"))

@@ -114,7 +114,9 @@ class MeshReport:
             "file tag": f"SPACE={self.space} tag",
             "untagged": "untagged, taken as LPS",
         }.get(self.space_source, self.space_source)
-        space_line = f"file space: {self.space} ({space})" + ("; converted to LPS" if self.space != "LPS" else "")
+        space_line = f"file space: {self.space} ({space})" + (
+            "; converted to LPS" if self.space != "LPS" else ""
+        )
         volume = (
             f"volume: {self.volume * ML_PER_MM3:.6g} mL ({self.volume:.6g} mm^3)"
             if self.volume is not None
@@ -151,7 +153,9 @@ class MeshReport:
             cleaned.append(f"decimated from {self.decimated_from:,} vertices")
         out.append("cleaning: " + ("; ".join(cleaned) if cleaned else "nothing to fix"))
         for o in self.organs:
-            out.append(f"organ: {o.name} (label {o.value}): {o.vertex_stop - o.vertex_start:,} vertices, "
-                       f"{o.face_stop - o.face_start:,} faces")
+            out.append(
+                f"organ: {o.name} (label {o.value}): {o.vertex_stop - o.vertex_start:,} vertices, "
+                f"{o.face_stop - o.face_start:,} faces"
+            )
         out.extend(f"note: {n}" for n in self.notes)
         return out

@@ -44,7 +44,13 @@ from medideform.io.mesh_report import MeshReport
 from medideform.io.units import INTERNAL, FileFrame
 
 __all__ = [
-    "FileFrame", "LoadedMesh", "MeshReport", "load_mesh", "write_mesh", "to_polydata", "READ_SUFFIXES",
+    "FileFrame",
+    "LoadedMesh",
+    "MeshReport",
+    "load_mesh",
+    "write_mesh",
+    "to_polydata",
+    "READ_SUFFIXES",
     "WRITE_SUFFIXES",
 ]
 
@@ -156,7 +162,9 @@ def load_mesh(
     if keep not in ("all", "largest"):
         raise MeshLoadError(f"keep must be 'all' or 'largest', not {keep!r}")
     if decimate is not None and int(decimate) < MIN_DECIMATE_VERTICES:
-        raise MeshLoadError(f"a decimation target needs at least {MIN_DECIMATE_VERTICES} vertices, not {decimate}")
+        raise MeshLoadError(
+            f"a decimation target needs at least {MIN_DECIMATE_VERTICES} vertices, not {decimate}"
+        )
     try:
         unit = U.check_unit(unit, "--unit")
         space = U.check_space(space, "--space")
@@ -168,9 +176,15 @@ def load_mesh(
     if labelmaps.is_labelmap(path):
         with np.errstate(all="ignore"):
             return labelmaps.load_labelmap_mesh(
-                path, labels=labels, keep=keep, label_table=label_table,
-                target_vertices=labelmaps.DEFAULT_TARGET_VERTICES if target_vertices is None else target_vertices,
-                timeout=max(timeout, labelmaps.DEFAULT_TIMEOUT))
+                path,
+                labels=labels,
+                keep=keep,
+                label_table=label_table,
+                target_vertices=labelmaps.DEFAULT_TARGET_VERTICES
+                if target_vertices is None
+                else target_vertices,
+                timeout=max(timeout, labelmaps.DEFAULT_TIMEOUT),
+            )
     # Hostile values (NaN, overflowing casts) are diagnosed explicitly; numpy's warnings about
     # them would only add lines to the CLI's one-line error.
     with np.errstate(all="ignore"):
@@ -192,7 +206,11 @@ class _FrameChoice:
         if self.unit != "auto":
             unit, self.unit_source, self.unit_reason = self.unit, "option", "given with --unit"
         elif raw.unit is not None:
-            unit, self.unit_source, self.unit_reason = raw.unit, "file tag", f"the file's UNITS={raw.unit} tag"
+            unit, self.unit_source, self.unit_reason = (
+                raw.unit,
+                "file tag",
+                f"the file's UNITS={raw.unit} tag",
+            )
         elif raw.space is not None:
             unit, self.unit_source = "mm", "Slicer tag"
             self.unit_reason = f"the file's SPACE={raw.space} tag: 3D Slicer writes millimetres"
@@ -209,7 +227,9 @@ class _FrameChoice:
         return self.frame
 
 
-def _load(path: Path, decimate: int | None, keep: str, timeout: float, unit: str, space: str) -> LoadedMesh:
+def _load(
+    path: Path, decimate: int | None, keep: str, timeout: float, unit: str, space: str
+) -> LoadedMesh:
     data = _read_bytes(path)
     name = _one_line(path.name)
     choice = _FrameChoice(unit, space)
@@ -224,7 +244,9 @@ def _load(path: Path, decimate: int | None, keep: str, timeout: float, unit: str
         # A safety net: every layout problem we know of has its own message above; anything
         # unforeseen still reaches the user as one line instead of a traceback.
         detail = " ".join(str(exc).split())[:120]
-        raise MeshLoadError(f"{name} is malformed and could not be read ({type(exc).__name__}: {detail})") from None
+        raise MeshLoadError(
+            f"{name} is malformed and could not be read ({type(exc).__name__}: {detail})"
+        ) from None
     if note:
         report.notes.append(note)
     if decimate is not None and report.vertices > int(decimate):
@@ -306,7 +328,12 @@ def _parse(path: Path, data: bytes, timeout: float) -> tuple[parsers.RawMesh, st
     sniffed = _sniff(data)
     kind = sniffed or suffix
     note = None
-    if sniffed and suffix in READ_SUFFIXES and sniffed != suffix and not (sniffed == ".vtp" and suffix == ".vtu"):
+    if (
+        sniffed
+        and suffix in READ_SUFFIXES
+        and sniffed != suffix
+        and not (sniffed == ".vtp" and suffix == ".vtu")
+    ):
         note = f"the extension says {suffix} but the content is {sniffed}; read as {sniffed}"
     if kind not in READ_SUFFIXES:
         what = f"'{path.suffix}'" if path.suffix else "no extension"
@@ -330,7 +357,9 @@ def _parse(path: Path, data: bytes, timeout: float) -> tuple[parsers.RawMesh, st
             return parsers.read_off(data, name), note
         if kind == ".vtk":
             if not data.lstrip().startswith(b"# vtk DataFile"):
-                raise MeshLoadError(f"{name} does not start with '# vtk DataFile': it is not a legacy VTK file")
+                raise MeshLoadError(
+                    f"{name} does not start with '# vtk DataFile': it is not a legacy VTK file"
+                )
             return parsers.read_vtk_legacy(data, name), note
     except parsers.Unsupported:
         raw = _read_in_sandbox(path, data, "legacy", timeout)
@@ -353,7 +382,9 @@ def _read_xml(path: Path, data: bytes, timeout: float) -> parsers.RawMesh:
     dtype = dtype.group(1) if dtype else "?"
     readers = {"PolyData": "xml_polydata", "UnstructuredGrid": "xml_unstructured"}
     if dtype not in readers:
-        raise MeshLoadError(f"{name} holds VTK {dtype} data, not a surface mesh (expected PolyData)")
+        raise MeshLoadError(
+            f"{name} holds VTK {dtype} data, not a surface mesh (expected PolyData)"
+        )
     declared = re.findall(r'<Piece\b[^>]*?NumberOfPoints\s*=\s*"([^"]*)"', head)
     try:
         counts = [int(c) for c in declared]
@@ -364,7 +395,9 @@ def _read_xml(path: Path, data: bytes, timeout: float) -> parsers.RawMesh:
     n_points = sum(counts)
     compressed = "compressor" in tag
     # Three bytes a point is the floor (Int8 coordinates raw, or "0 0 0" in ASCII needs 6).
-    min_bytes = n_points * XML_MIN_BYTES_PER_POINT / (XML_MAX_COMPRESSION_RATIO if compressed else 1)
+    min_bytes = (
+        n_points * XML_MIN_BYTES_PER_POINT / (XML_MAX_COMPRESSION_RATIO if compressed else 1)
+    )
     if n_points and min_bytes > len(data):
         raise MeshLoadError(
             f"{name} declares {n_points:,} points but its {len(data):,} bytes cannot hold them; the file is corrupt"
@@ -399,24 +432,32 @@ def _read_in_sandbox(path: Path, data: bytes, reader: str, timeout: float) -> pa
     if len(s_off) > 1:
         if s_conn.size and (s_conn.max() >= len(points) or s_conn.min() < 0):
             bad = int(s_conn.max()) if s_conn.max() >= len(points) else int(s_conn.min())
-            raise MeshLoadError(f"{name}: faces reference vertex {bad} but the file has {len(points):,} vertices")
+            raise MeshLoadError(
+                f"{name}: faces reference vertex {bad} but the file has {len(points):,} vertices"
+            )
         t_off, t_conn = parsers.strips_to_triangles(s_off, s_conn)
         offsets = np.concatenate([offsets, t_off[1:] + len(conn)])
         conn = np.concatenate([conn, t_conn])
     fmt = {
-        "xml_polydata": "VTK XML PolyData", "xml_unstructured": "VTK XML UnstructuredGrid (surface)",
+        "xml_polydata": "VTK XML PolyData",
+        "xml_unstructured": "VTK XML UnstructuredGrid (surface)",
         "mni_obj": "MNI OBJ surface",
     }
     return parsers.RawMesh(
-        points, offsets.astype(np.int64), conn.astype(np.int64),
-        int(result.get("n_lines", 0)) + int(result.get("n_verts", 0)), fmt.get(reader, "legacy VTK (via VTK)"),
+        points,
+        offsets.astype(np.int64),
+        conn.astype(np.int64),
+        int(result.get("n_lines", 0)) + int(result.get("n_verts", 0)),
+        fmt.get(reader, "legacy VTK (via VTK)"),
         result.get("space") if result.get("space") in U.SPACES else None,
         result.get("unit") if result.get("unit") in U.UNITS else None,
     )
 
 
 def _check_cells(offsets: np.ndarray, conn: np.ndarray, name: str) -> None:
-    if len(offsets) and (offsets[0] != 0 or offsets[-1] != len(conn) or np.any(np.diff(offsets) < 0)):
+    if len(offsets) and (
+        offsets[0] != 0 or offsets[-1] != len(conn) or np.any(np.diff(offsets) < 0)
+    ):
         raise MeshLoadError(f"{name} has inconsistent cell offsets; the file is corrupt")
 
 
@@ -479,7 +520,13 @@ def _report(points: np.ndarray, tris: np.ndarray, fmt: str, choice: _FrameChoice
 
 
 def _decimate(
-    points: np.ndarray, faces: np.ndarray, report: MeshReport, target: int, name: str, keep: str, timeout: float
+    points: np.ndarray,
+    faces: np.ndarray,
+    report: MeshReport,
+    target: int,
+    name: str,
+    keep: str,
+    timeout: float,
 ) -> tuple[np.ndarray, np.ndarray, MeshReport]:
     # Quadric collapse counts faces; scale the face count by the wanted vertex ratio.
     target_faces = max(4, int(round(len(faces) * target / len(points))))
@@ -493,7 +540,9 @@ def _decimate(
     )
     dp, df = arrays["points"], arrays["faces"]
     if len(df) == 0:
-        raise MeshLoadError(f"decimating {name} to {target:,} vertices left no faces; choose a larger target")
+        raise MeshLoadError(
+            f"decimating {name} to {target:,} vertices left no faces; choose a larger target"
+        )
     raw = parsers.triangles_raw(dp, df, report.source_format)
     # Already LPS mm: clean without converting again, then keep the file's unit facts.
     p, f, new = _clean(raw, name, keep, _FrameChoice("mm", "LPS"))
@@ -501,7 +550,10 @@ def _decimate(
     new.space, new.space_source = report.space, report.space_source
     new.flipped = report.flipped or new.flipped
     new.welded, new.dropped_faces = report.welded, report.dropped_faces
-    new.dropped_vertices, new.dropped_components = report.dropped_vertices, report.dropped_components
+    new.dropped_vertices, new.dropped_components = (
+        report.dropped_vertices,
+        report.dropped_components,
+    )
     new.reoriented_faces = report.reoriented_faces
     new.decimated_from = report.vertices
     new.notes = list(report.notes)
@@ -545,10 +597,14 @@ def write_mesh(
     path = Path(path)
     for p in protect:
         if same_file(path, p) or path.resolve() == Path(p).resolve():
-            raise ExportError(f"refusing to overwrite the input mesh {path.name}; choose another output file")
+            raise ExportError(
+                f"refusing to overwrite the input mesh {path.name}; choose another output file"
+            )
     suffix = path.suffix.lower()
     if suffix not in WRITE_SUFFIXES:
-        raise ExportError(f"cannot write '{path.suffix or path.name}': choose one of {', '.join(WRITE_SUFFIXES)}")
+        raise ExportError(
+            f"cannot write '{path.suffix or path.name}': choose one of {', '.join(WRITE_SUFFIXES)}"
+        )
     points = np.asarray(points, np.float64)
     faces = np.asarray(faces)
     if points.ndim != 2 or points.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
@@ -558,7 +614,13 @@ def write_mesh(
     if faces.size and (faces.min() < 0 or faces.max() >= len(points)):
         raise ExportError(f"cannot write {path.name}: faces reference vertices that do not exist")
     faces = faces.astype(np.int64)
-    writer = {".stl": _write_stl, ".ply": _write_ply, ".obj": _write_obj, ".vtp": _write_vtp, ".vtk": _write_vtk}[suffix]
+    writer = {
+        ".stl": _write_stl,
+        ".ply": _write_ply,
+        ".obj": _write_obj,
+        ".vtp": _write_vtp,
+        ".vtk": _write_vtk,
+    }[suffix]
     try:
         with atomic_path(path) as tmp:
             writer(tmp, frame.from_lps_mm(points), faces, frame)
@@ -575,7 +637,11 @@ def _write_stl(tmp: Path, points: np.ndarray, faces: np.ndarray, frame: FileFram
     rec["n"] = normals
     rec["v"] = tri
     # Never starting with "solid": readers would take the file for ASCII STL.
-    header = frame.header().encode("ascii")[: parsers.STL_HEADER_BYTES].ljust(parsers.STL_HEADER_BYTES, b" ")
+    header = (
+        frame.header()
+        .encode("ascii")[: parsers.STL_HEADER_BYTES]
+        .ljust(parsers.STL_HEADER_BYTES, b" ")
+    )
     with open(tmp, "wb") as fh:
         fh.write(header)
         fh.write(np.uint32(len(faces)).tobytes())

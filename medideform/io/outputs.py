@@ -58,8 +58,6 @@ def format_bytes(n: float) -> str:
     return f"{n / 1024**3:.1f} GiB" if n >= 1024**3 else f"{n / 1024**2:.0f} MiB"
 
 
-
-
 # ------------------------------------------------------------------------------- estimates
 def series_bytes(n_points: int, n_faces: int, frames: int, fmt: str = "vtp") -> int:
     """Bytes a frame series of ``frames`` meshes takes (uncompressed VTP: a mild overestimate;
@@ -110,9 +108,13 @@ def available_memory() -> int | None:
             avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
         except (ValueError, OSError, AttributeError):
             return None
-    for path, usage in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                        ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                         "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+    for path, usage in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        (
+            "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+            "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+        ),
+    ):
         try:
             limit = Path(path).read_text().strip()
             used = int(Path(usage).read_text().strip())
@@ -139,7 +141,8 @@ def check_weights_memory(n_points: int, n_controls: int) -> int:
         raise MedideformError(
             f"the weights of {n_points} vertices x {n_controls} control points need about "
             f"{format_bytes(need)} of memory, {format_bytes(avail)} available; use fewer control points "
-            "(or --decimate the mesh)")
+            "(or --decimate the mesh)"
+        )
     return need
 
 
@@ -178,8 +181,15 @@ class OutputPlan:
         if path is not None:
             self.inputs.append((label, Path(path)))
 
-    def output(self, flag: str, path: str | os.PathLike | None, kind: str = "file", *,
-               bytes: int = 0, prefix: str = "frame") -> None:
+    def output(
+        self,
+        flag: str,
+        path: str | os.PathLike | None,
+        kind: str = "file",
+        *,
+        bytes: int = 0,
+        prefix: str = "frame",
+    ) -> None:
         """Register an output (ignored when ``path`` is None: the flag was not given)."""
         if path is None:
             return
@@ -197,7 +207,7 @@ class OutputPlan:
         for out in self.outputs:
             self._check_inputs(out)
         for i, a in enumerate(self.outputs):
-            for b in self.outputs[i + 1:]:
+            for b in self.outputs[i + 1 :]:
                 self._check_pair(a, b)
         for out in self.outputs:
             self._check_writable(out)
@@ -235,11 +245,14 @@ class OutputPlan:
         for label, q in self.inputs:
             rq = _resolved(q)
             if out.kind == "file" and (r == rq or same_file(out.path, q)):
-                raise ExportError(f"{out.flag} {out.path}: is {label}, an input; "
-                                  "choose another name")
+                raise ExportError(
+                    f"{out.flag} {out.path}: is {label}, an input; choose another name"
+                )
             if out.kind == "series" and (r == rq or self._in_series(out, q)):
-                raise ExportError(f"{out.flag} {out.path}: would replace {label} ({q.name}), "
-                                  "an input; export the frames elsewhere")
+                raise ExportError(
+                    f"{out.flag} {out.path}: would replace {label} ({q.name}), "
+                    "an input; export the frames elsewhere"
+                )
 
     @staticmethod
     def _in_series(series: Output, p: Path) -> bool:
@@ -248,19 +261,24 @@ class OutputPlan:
 
         parent = _resolved(p).parent
         folder = _resolved(series.path)
-        same = parent == folder or (parent.is_dir() and folder.is_dir()
-                                    and same_file(parent, folder))
+        same = parent == folder or (
+            parent.is_dir() and folder.is_dir() and same_file(parent, folder)
+        )
         return same and is_series_name(p.name, series.prefix)
 
     def _check_pair(self, a: Output, b: Output) -> None:
         ra, rb = _resolved(a.path), _resolved(b.path)
         if ra == rb or same_file(a.path, b.path):
-            raise ExportError(f"{a.flag} {a.path} and {b.flag} {b.path} name the same "
-                              "file; give each output its own name")
+            raise ExportError(
+                f"{a.flag} {a.path} and {b.flag} {b.path} name the same "
+                "file; give each output its own name"
+            )
         for s, f in ((a, b), (b, a)):
             if s.kind == "series" and f.kind == "file" and self._in_series(s, f.path):
-                raise ExportError(f"{f.flag} {f.path}: is a file of the frame series "
-                                  f"{s.flag} {s.path} writes; choose another name")
+                raise ExportError(
+                    f"{f.flag} {f.path}: is a file of the frame series "
+                    f"{s.flag} {s.path} writes; choose another name"
+                )
 
     def _check_writable(self, out: Output) -> None:
         folder = self._folder(out)
@@ -273,8 +291,9 @@ class OutputPlan:
                 make_temp_file(d, "probe").unlink()
             except OSError as exc:
                 what = "cannot be created in" if d != folder else "cannot be written in"
-                raise ExportError(f"{out.flag} {out.path}: {what} {d} "
-                                  f"({exc.strerror or exc})") from None
+                raise ExportError(
+                    f"{out.flag} {out.path}: {what} {d} ({exc.strerror or exc})"
+                ) from None
 
     def _check_space(self) -> None:
         by_dev: dict[int, tuple[Path, int, list[str]]] = {}
@@ -294,6 +313,8 @@ class OutputPlan:
             except OSError:
                 continue
             if need > free:
-                raise ExportError(f"{' + '.join(flags)}: need about {_human(need)} but only "
-                                  f"{_human(free)} is free in {where}; free some space or "
-                                  "write elsewhere")
+                raise ExportError(
+                    f"{' + '.join(flags)}: need about {_human(need)} but only "
+                    f"{_human(free)} is free in {where}; free some space or "
+                    "write elsewhere"
+                )

@@ -34,7 +34,8 @@ def _read(path: Path) -> str:
     except OSError as exc:
         raise ExportError(
             f"the page's viewer file {path} is missing from this installation ({exc.strerror}); "
-            "reinstall medideform, or in a source tree run scripts/build-viewer.sh") from exc
+            "reinstall medideform, or in a source tree run scripts/build-viewer.sh"
+        ) from exc
 
 
 def _html_escape(text: str) -> str:
@@ -48,8 +49,13 @@ def check_library() -> None:
             _read(path)
 
 
-def metrics_curve(times: ArrayLike, rows: Sequence[dict], duration: float, period: float,
-                  ejection: tuple | None = None) -> dict | None:
+def metrics_curve(
+    times: ArrayLike,
+    rows: Sequence[dict],
+    duration: float,
+    period: float,
+    ejection: tuple | None = None,
+) -> dict | None:
     """The curve drawn under the view: volume (mL) when the mesh has one, else the mean
     displacement (mm); ``None`` without metrics."""
     if not rows:
@@ -64,37 +70,66 @@ def metrics_curve(times: ArrayLike, rows: Sequence[dict], duration: float, perio
         values = [float(r["mean_displacement_mm"]) for r in rows]
         title, unit = "Mean displacement from rest (mm) · open mesh: no volume", "mm"
     cycles = duration / period if period > 0 else 0.0
-    return {"times": [float(t) for t in times], "values": values, "title": title, "unit": unit,
-            # Whole cycles: the curve returns to frame 0's value at the loop end.
-            "closes": bool(cycles > 0 and math.isclose(cycles, round(cycles), rel_tol=1e-9))}
+    return {
+        "times": [float(t) for t in times],
+        "values": values,
+        "title": title,
+        "unit": unit,
+        # Whole cycles: the curve returns to frame 0's value at the loop end.
+        "closes": bool(cycles > 0 and math.isclose(cycles, round(cycles), rel_tol=1e-9)),
+    }
 
 
-def page_html(glb: bytes, *, title: str, subtitle: str, duration: float,
-              curve: dict | None) -> str:
+def page_html(glb: bytes, *, title: str, subtitle: str, duration: float, curve: dict | None) -> str:
     """The page's text."""
     template, library, licence = _read(TEMPLATE), _read(LIBRARY), _read(LIBRARY_LICENSE)
     if "</script" in library.lower():
         raise ExportError(f"{LIBRARY} cannot be inlined (it contains '</script')")
-    data = json.dumps({"title": title, "subtitle": subtitle, "duration": float(duration),
-                       "curve": curve, "glb": base64.b64encode(glb).decode("ascii")},
-                      separators=(",", ":"))
+    data = json.dumps(
+        {
+            "title": title,
+            "subtitle": subtitle,
+            "duration": float(duration),
+            "curve": curve,
+            "glb": base64.b64encode(glb).decode("ascii"),
+        },
+        separators=(",", ":"),
+    )
     # Inside <script>, "</" could end the element early; "<\/" is the same JSON string.
     data = data.replace("</", "<\\/")
-    values = {"TITLE": _html_escape(title), "LICENSE": licence.replace("--", "- -"),
-              "DATA": data, "LIBRARY": library}
+    values = {
+        "TITLE": _html_escape(title),
+        "LICENSE": licence.replace("--", "- -"),
+        "DATA": data,
+        "LIBRARY": library,
+    }
     # One pass, so text substituted in (the library, the data) is never searched again.
     return _PLACEHOLDER.sub(lambda m: values[m.group(1)], template)
 
 
-def write_page(path: str | Path, glb: bytes, *, times: ArrayLike, rows: Sequence[dict] = (),
-               ejection: tuple | None = None, title: str = "", subtitle: str = "",
-               duration: float, period: float) -> Path:
+def write_page(
+    path: str | Path,
+    glb: bytes,
+    *,
+    times: ArrayLike,
+    rows: Sequence[dict] = (),
+    ejection: tuple | None = None,
+    title: str = "",
+    subtitle: str = "",
+    duration: float,
+    period: float,
+) -> Path:
     """Write the page atomically; ``duration`` is the loop length (s)."""
     from medideform.io.atomic import write_text_atomic
 
     path = Path(path)
-    text = page_html(glb, title=title, subtitle=subtitle, duration=duration,
-                     curve=metrics_curve(times, rows, duration, period, ejection))
+    text = page_html(
+        glb,
+        title=title,
+        subtitle=subtitle,
+        duration=duration,
+        curve=metrics_curve(times, rows, duration, period, ejection),
+    )
     try:
         write_text_atomic(path, text)
     except OSError as exc:

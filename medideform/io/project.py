@@ -111,8 +111,11 @@ def save_session(path: str | os.PathLike, state: SessionState) -> None:
 
 
 def _is_sha256(text: object) -> bool:
-    return (isinstance(text, str) and len(text) == 64
-            and all(c in "0123456789abcdef" for c in text.lower()))
+    return (
+        isinstance(text, str)
+        and len(text) == 64
+        and all(c in "0123456789abcdef" for c in text.lower())
+    )
 
 
 def _check_target(path: Path, state: SessionState) -> None:
@@ -170,8 +173,12 @@ def _session_text(path: Path, state: SessionState) -> str:
     doc = {
         "format": SESSION_FORMAT,
         "version": SESSION_VERSION,
-        "mesh": {**_mesh_ref(path, state.mesh_path), "sha256": str(state.mesh_sha256),
-                 "unit": state.mesh_unit or "mm", "space": state.mesh_space or "LPS"},
+        "mesh": {
+            **_mesh_ref(path, state.mesh_path),
+            "sha256": str(state.mesh_sha256),
+            "unit": state.mesh_unit or "mm",
+            "space": state.mesh_space or "LPS",
+        },
         "export": {"unit": state.export_unit, "space": state.export_space},
         "controls": {
             "coordinate_system": "LPS",
@@ -185,8 +192,10 @@ def _session_text(path: Path, state: SessionState) -> str:
         "extra": state.extra,
     }
     try:
-        return json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False,
-                          default=_json_default) + "\n"
+        return (
+            json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False, default=_json_default)
+            + "\n"
+        )
     except (TypeError, ValueError) as exc:
         raise SessionFileError(f"the session cannot be saved: {exc}") from None
 
@@ -262,9 +271,7 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
     mesh_path = _locate_mesh(path, rel, absolute if isinstance(absolute, str) else None)
     shown = Path(rel).name
     if not mesh_path.is_file():
-        warnings.append(
-            f"the mesh {shown} was not found at {mesh_path}; locate it to continue"
-        )
+        warnings.append(f"the mesh {shown} was not found at {mesh_path}; locate it to continue")
     else:
         try:
             if sha256_file(mesh_path) != sha.lower():
@@ -273,13 +280,25 @@ def load_session(path: str | os.PathLike) -> tuple[SessionState, list[str]]:
                 )
         except OSError as exc:
             warnings.append(f"the mesh {shown} cannot be read ({exc.strerror or exc})")
-    state = SessionState(str(mesh_path), sha.lower(), controls, motion_name, params, camera,
-                         extra, mesh_unit, mesh_space, export_unit, export_space)
+    state = SessionState(
+        str(mesh_path),
+        sha.lower(),
+        controls,
+        motion_name,
+        params,
+        camera,
+        extra,
+        mesh_unit,
+        mesh_space,
+        export_unit,
+        export_space,
+    )
     return state, warnings
 
 
-def _choice(doc: dict, key: str, allowed: tuple[str, ...], name: str, shown: str,
-            required: bool = False) -> str | None:
+def _choice(
+    doc: dict, key: str, allowed: tuple[str, ...], name: str, shown: str, required: bool = False
+) -> str | None:
     value = doc.get(key)
     if value is None:
         if required:
@@ -339,16 +358,16 @@ def _controls(d: dict, name: str) -> ControlPoints:
     pts = _field(d, "points", list, name, "controls.points")
     labels = _field(d, "labels", list, name, "controls.labels")
     hull = _field(d, "is_hull", list, name, "controls.is_hull")
-    ok_pts = all(isinstance(p, list) and len(p) == 3 and all(is_float(v) for v in p)
-                 for p in pts)
+    ok_pts = all(isinstance(p, list) and len(p) == 3 and all(is_float(v) for v in p) for p in pts)
     if not ok_pts:
         raise SessionFileError(f"{name}: controls.points must be finite [x, y, z] triples")
     if not all(isinstance(s, str) for s in labels) or len(labels) != len(pts):
         raise SessionFileError(f"{name}: controls.labels must be one text label per point")
     if not all(isinstance(b, bool) for b in hull) or len(hull) != len(pts):
         raise SessionFileError(f"{name}: controls.is_hull must be one true/false per point")
-    return ControlPoints(np.array(pts, dtype=np.float64).reshape(-1, 3), labels,
-                         np.array(hull, dtype=bool))
+    return ControlPoints(
+        np.array(pts, dtype=np.float64).reshape(-1, 3), labels, np.array(hull, dtype=bool)
+    )
 
 
 #: Mesh loading options a session may keep (``extra.load_options``) and their checks.
@@ -361,23 +380,32 @@ def _check_load_options(opts: object, name: str) -> None:
     if opts is None:
         return
     if not isinstance(opts, dict):
-        raise SessionFileError(f"{name}: extra.load_options must be an object, "
-                               f"not {type(opts).__name__}")
+        raise SessionFileError(
+            f"{name}: extra.load_options must be an object, not {type(opts).__name__}"
+        )
     for key in ("decimate", "target_vertices"):  # vertex counts
         count = opts.get(key)
-        if count is not None and (isinstance(count, bool) or not isinstance(count, int)
-                                  or not 0 < count < 2**31):
-            raise SessionFileError(f"{name}: extra.load_options.{key} must be a vertex count "
-                                   "or null")
+        if count is not None and (
+            isinstance(count, bool) or not isinstance(count, int) or not 0 < count < 2**31
+        ):
+            raise SessionFileError(
+                f"{name}: extra.load_options.{key} must be a vertex count or null"
+            )
     keep = opts.get("keep", "all")
     if keep not in _LOAD_KEEP:
-        raise SessionFileError(f"{name}: extra.load_options.keep must be one of "
-                               f"{', '.join(_LOAD_KEEP)}")
+        raise SessionFileError(
+            f"{name}: extra.load_options.keep must be one of {', '.join(_LOAD_KEEP)}"
+        )
     labels = opts.get("labels")
-    if labels is not None and (not isinstance(labels, list) or not 0 < len(labels) <= _MAX_LABELS
-                               or not all(isinstance(x, str) and 0 < len(x) <= 200 for x in labels)):
-        raise SessionFileError(f"{name}: extra.load_options.labels must be a list of label names "
-                               f"or values (1 to {_MAX_LABELS})")
+    if labels is not None and (
+        not isinstance(labels, list)
+        or not 0 < len(labels) <= _MAX_LABELS
+        or not all(isinstance(x, str) and 0 < len(x) <= 200 for x in labels)
+    ):
+        raise SessionFileError(
+            f"{name}: extra.load_options.labels must be a list of label names "
+            f"or values (1 to {_MAX_LABELS})"
+        )
     table = opts.get("label_table")
     if table is not None and (not isinstance(table, str) or "\0" in table or not table.strip()):
         raise SessionFileError(f"{name}: extra.load_options.label_table must be a file path")

@@ -72,16 +72,18 @@ def pvd_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
     return Path(directory) / f"{prefix}.pvd"
 
 
-def series_index_path(directory: str | os.PathLike, prefix: str = "frame",
-                      fmt: str = "vtp") -> Path:
+def series_index_path(
+    directory: str | os.PathLike, prefix: str = "frame", fmt: str = "vtp"
+) -> Path:
     """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
     if str(fmt).lower().lstrip(".") == "vtp":
         return pvd_path(directory, prefix)
     return Path(directory) / f"{prefix}.{str(fmt).lower().lstrip('.')}{SERIES_SUFFIX}"
 
 
-def write_series_index(path: str | os.PathLike, files: Sequence[str | os.PathLike],
-                       times: Sequence[float]) -> None:
+def write_series_index(
+    path: str | os.PathLike, files: Sequence[str | os.PathLike], times: Sequence[float]
+) -> None:
     """Write ParaView's JSON file-series index (``*.stl.series``) listing ``files`` at ``times``.
 
     ParaView opens ``NAME.stl.series`` with the reader of ``.stl`` and plays the files at the
@@ -92,8 +94,10 @@ def write_series_index(path: str | os.PathLike, files: Sequence[str | os.PathLik
     if len(files) != len(t):
         raise ExportError(f"{len(files)} files but {len(t)} time values")
     base = os.path.abspath(path.parent)
-    entries = [{"name": Path(os.path.relpath(os.path.abspath(f), base)).as_posix(),
-                "time": float(ti)} for f, ti in zip(files, t, strict=True)]
+    entries = [
+        {"name": Path(os.path.relpath(os.path.abspath(f), base)).as_posix(), "time": float(ti)}
+        for f, ti in zip(files, t, strict=True)
+    ]
     doc = {"file-series-version": SERIES_VERSION, "files": entries}
     data = (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode("utf-8")
     try:
@@ -115,8 +119,9 @@ def _check_times(times: Sequence[float]) -> NDArray[np.float64]:
     return t
 
 
-def write_pvd(path: str | os.PathLike, files: Sequence[str | os.PathLike],
-              times: Sequence[float]) -> None:
+def write_pvd(
+    path: str | os.PathLike, files: Sequence[str | os.PathLike], times: Sequence[float]
+) -> None:
     """Write a ParaView collection (``.pvd``) listing ``files`` at ``times``, atomically.
 
     Parameters
@@ -139,8 +144,9 @@ def write_pvd(path: str | os.PathLike, files: Sequence[str | os.PathLike],
             ref = os.path.relpath(fabs, base)
         except ValueError:  # another drive on Windows
             ref = fabs
-        ET.SubElement(coll, "DataSet", timestep=repr(float(ti)), group="", part="0",
-                      file=Path(ref).as_posix())
+        ET.SubElement(
+            coll, "DataSet", timestep=repr(float(ti)), group="", part="0", file=Path(ref).as_posix()
+        )
     ET.indent(root)
     data = b'<?xml version="1.0"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
     try:
@@ -174,12 +180,16 @@ def _polydata(points: NDArray, faces: NDArray):
         # 32-bit cell storage: a VTP frame then holds half the topology bytes (VTK's readers
         # take either width); the topology is the largest part of an uncompressed frame.
         offsets32 = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int32)
-        cells.SetData(numpy_to_vtk(offsets32, deep=True),
-                      numpy_to_vtk(faces.reshape(-1).astype(np.int32), deep=True))
+        cells.SetData(
+            numpy_to_vtk(offsets32, deep=True),
+            numpy_to_vtk(faces.reshape(-1).astype(np.int32), deep=True),
+        )
     else:
         offsets = np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64)
-        cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
-                      numpy_to_vtkIdTypeArray(faces.reshape(-1).copy(), deep=True))
+        cells.SetData(
+            numpy_to_vtkIdTypeArray(offsets, deep=True),
+            numpy_to_vtkIdTypeArray(faces.reshape(-1).copy(), deep=True),
+        )
     poly = vtkPolyData()
     poly.SetPoints(pts)
     poly.SetPolys(cells)
@@ -224,7 +234,7 @@ def _write_one(poly, target: Path, fmt: str, header: str, *, atomic: bool = True
         writer.SetFileTypeToBinary()
         writer.SetHeader(header[:_STL_HEADER_BYTES])
     # A frame inside a private staging folder needs no temporary of its own.
-    with (atomic_path(target) if atomic else contextlib.nullcontext(target)) as tmp:
+    with atomic_path(target) if atomic else contextlib.nullcontext(target) as tmp:
         writer.SetFileName(str(tmp))
         writer.SetInputData(poly)
         ok = writer.Write()
@@ -267,7 +277,7 @@ class _VtpTemplate:
         start = cls._APPENDED.search(data)
         if start is None:
             return None
-        header = data[:start.start()]
+        header = data[: start.start()]
         found = {}
         for m in cls._ARRAY.finditer(header):
             found.setdefault(m.group(2).decode(), (m.group(1).decode(), int(m.group(3))))
@@ -301,7 +311,9 @@ class _VtpTemplate:
             start, stop, dtype = self.slots[k]
             v = np.ascontiguousarray(values[k], dtype=dtype)
             if v.nbytes != stop - start:
-                raise ExportError(f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}")
+                raise ExportError(
+                    f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}"
+                )
             pieces += [self.data[at:start], memoryview(v.reshape(-1)).cast("B")]
             at = stop
         pieces.append(self.data[at:])
@@ -391,10 +403,16 @@ def write_frame_series(
     check_series_folder(directory)
     for p in protect:
         # The old series is replaced as a whole: an input among its files would be lost.
-        if (Path(p).parent.is_dir() and directory.is_dir()
-                and same_file(Path(p).parent, directory) and is_series_name(Path(p).name, prefix)):
-            raise ExportError(f"{Path(p).name}: is an input file and part of the series in "
-                              f"{directory} that this export replaces; export elsewhere")
+        if (
+            Path(p).parent.is_dir()
+            and directory.is_dir()
+            and same_file(Path(p).parent, directory)
+            and is_series_name(Path(p).name, prefix)
+        ):
+            raise ExportError(
+                f"{Path(p).name}: is an input file and part of the series in "
+                f"{directory} that this export replaces; export elsewhere"
+            )
     created = _make_dirs(directory.parent)
     sweep_stale(directory.parent)
     if directory.is_dir():
@@ -429,12 +447,12 @@ def write_frame_series(
                     raise ExportError(f"faces hold a negative vertex index {int(tri.min())}")
                 if tri.max() >= len(p):
                     raise ExportError(
-                        f"faces reference vertex {int(tri.max())} but frames have "
-                        f"{len(p)} vertices"
+                        f"faces reference vertex {int(tri.max())} but frames have {len(p)} vertices"
                     )
                 if rest_pts is not None and rest_pts.shape != p.shape:
-                    raise ExportError(f"the rest pose has {len(rest_pts)} points but frames "
-                                      f"have {len(p)}")
+                    raise ExportError(
+                        f"the rest pose has {len(rest_pts)} points but frames have {len(p)}"
+                    )
                 n_points = len(p)
             elif p.shape != (n_points, 3):
                 raise ExportError(
@@ -444,7 +462,7 @@ def write_frame_series(
             if not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
             for w in writers:
-                pw = np.ascontiguousarray(p[w.v0:w.v1])
+                pw = np.ascontiguousarray(p[w.v0 : w.v1])
                 if fmt == "vtp":
                     if w.normals is None:
                         from medideform.core.normals import NormalsMaker
@@ -459,7 +477,9 @@ def write_frame_series(
                     if rest_pts is not None:
                         # Displacement in millimetres along the file's axes (rotated, never
                         # scaled), from the LPS millimetre frame.
-                        disp = np.subtract(frame[w.v0:w.v1], rest_pts[w.v0:w.v1], out=w.disp_out)
+                        disp = np.subtract(
+                            frame[w.v0 : w.v1], rest_pts[w.v0 : w.v1], out=w.disp_out
+                        )
                         if not out_frame.is_internal:
                             disp[:] = out_frame.directions_from_lps(disp)
                         arrays.append((DISPLACEMENT_ARRAY, disp))
@@ -477,9 +497,13 @@ def write_frame_series(
                 if fmt == "vtp":
                     _set_point_arrays(w.poly, arrays[1][1], disp)
                 # An STL header holds 80 bytes: a long prefix is cut so the tag always fits.
-                _write_one(w.poly, stage / w.names[i], fmt,
-                           f"medideform {w.prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}",
-                           atomic=False)
+                _write_one(
+                    w.poly,
+                    stage / w.names[i],
+                    fmt,
+                    f"medideform {w.prefix[:24]} {i} t={t[i]:.6g}s {out_frame.tag}",
+                    atomic=False,
+                )
                 if fmt == "vtp" and i + 1 < total:
                     # Later frames: these bytes with the changing arrays replaced.
                     w.template = _VtpTemplate.from_file(stage / w.names[i], arrays)
@@ -516,8 +540,14 @@ def is_series_name(name: str, prefix: str = "frame") -> bool:
     (``prefix.pvd``, ``prefix.stl.series``), and those of its organs (``prefix_liver_0001.vtp``,
     ``prefix_liver.pvd``) when a multi-organ mesh was exported."""
     organ = rf"(?:_{PART_NAME_RE})?"
-    return re.fullmatch(rf"{re.escape(prefix)}{organ}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd"
-                        rf"|\.stl{re.escape(SERIES_SUFFIX)})", name) is not None
+    return (
+        re.fullmatch(
+            rf"{re.escape(prefix)}{organ}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd"
+            rf"|\.stl{re.escape(SERIES_SUFFIX)})",
+            name,
+        )
+        is not None
+    )
 
 
 #: An organ's part of a file name (``labelmaps.Organ.slug``: lower-case letters, digits, _).
@@ -540,10 +570,16 @@ class _PartWriter:
     disp_out: NDArray[np.float64] | None = None
 
 
-def _part_writers(prefix: str, parts, tri: NDArray[np.int64], total: int, fmt: str) -> list[_PartWriter]:
+def _part_writers(
+    prefix: str, parts, tri: NDArray[np.int64], total: int, fmt: str
+) -> list[_PartWriter]:
     if not parts or len(parts) < 2:
         # One organ: the whole mesh (a stop of None slices every vertex).
-        return [_PartWriter(prefix, 0, None, tri, [frame_name(prefix, i, total, fmt) for i in range(total)])]
+        return [
+            _PartWriter(
+                prefix, 0, None, tri, [frame_name(prefix, i, total, fmt) for i in range(total)]
+            )
+        ]
     writers = []
     for name, v0, v1, f0, f1 in parts:
         if not re.fullmatch(PART_NAME_RE.replace("+?", "+"), name):
@@ -552,7 +588,9 @@ def _part_writers(prefix: str, parts, tri: NDArray[np.int64], total: int, fmt: s
         if sub.size and (sub.min() < 0 or sub.max() >= v1 - v0):
             raise ExportError(f"the faces of organ {name} reach outside its vertices")
         p = f"{prefix}_{name}"
-        writers.append(_PartWriter(p, v0, v1, sub, [frame_name(p, i, total, fmt) for i in range(total)]))
+        writers.append(
+            _PartWriter(p, v0, v1, sub, [frame_name(p, i, total, fmt) for i in range(total)])
+        )
     return writers
 
 
@@ -564,8 +602,10 @@ def check_series_folder(directory: Path) -> None:
     except OSError:
         return
     if mount:
-        raise ExportError(f"{directory}: is a mount point, so the series cannot replace "
-                          "its old one in one step; export into a folder inside it")
+        raise ExportError(
+            f"{directory}: is a mount point, so the series cannot replace "
+            "its old one in one step; export into a folder inside it"
+        )
 
 
 def _make_dirs(folder: Path) -> list[Path]:
@@ -662,7 +702,7 @@ def _target_of(folder: Path) -> tuple[Path, str] | None:
     m = _TMP_NAME_RE.match(folder.name)
     if m is None:
         return None
-    tail = folder.name[m.end():]
+    tail = folder.name[m.end() :]
     for suffix in (STAGE_SUFFIX, OLD_SUFFIX):
         if tail.endswith(suffix) and len(tail) > len(suffix):
             return folder.parent / tail[: -len(suffix)], suffix

@@ -167,7 +167,9 @@ class FileFrame:
 INTERNAL = FileFrame()
 
 
-def resolve_export(source: FileFrame, unit: str | None = None, space: str | None = None) -> FileFrame:
+def resolve_export(
+    source: FileFrame, unit: str | None = None, space: str | None = None
+) -> FileFrame:
     """The frame an export is written in: the input's unless ``unit``/``space`` say otherwise."""
     u = check_unit(unit, "export unit", allow_auto=False) or source.unit
     s = check_space(space, "export space", allow_auto=False) or source.space
@@ -178,5 +180,7 @@ def unit_notice(name: str, unit: str, source: str, reason: str) -> str | None:
     """The one line announcing a guessed unit other than mm (None when there is nothing to say)."""
     if source != "guess" or unit == INTERNAL_UNIT:
         return None
-    return (f"{name}: unit guessed as {unit} ({reason}); converted to mm. "
-            f"Give --unit mm|cm|m to override")
+    return (
+        f"{name}: unit guessed as {unit} ({reason}); converted to mm. "
+        f"Give --unit mm|cm|m to override"
+    )

@@ -80,9 +80,16 @@ class VideoClock:
         return np.arange(self.frames, dtype=np.float64) * (self.motion_s / self.frames)
 
 
-def video_clock(period_s: float, cycles: float = 1.0, *, fps: float | None = None,
-                frames: int | None = None, speed: float = 1.0, fmt: str = "mp4",
-                default_fps: float = 30.0) -> VideoClock:
+def video_clock(
+    period_s: float,
+    cycles: float = 1.0,
+    *,
+    fps: float | None = None,
+    frames: int | None = None,
+    speed: float = 1.0,
+    fmt: str = "mp4",
+    default_fps: float = 30.0,
+) -> VideoClock:
     """Sample count and frame rate of a clip lasting ``cycles * period_s / speed`` seconds.
 
     Parameters
@@ -119,8 +126,10 @@ def video_clock(period_s: float, cycles: float = 1.0, *, fps: float | None = Non
     if frames is None:
         want = default_fps if fps is None else fps
         if not (math.isfinite(want) and 0 < want <= top):
-            raise ExportError(f"--fps {want:g}: a{'' if fmt == 'gif' else 'n'} {fmt.upper()} "
-                              f"plays 0 to {top} frames per second")
+            raise ExportError(
+                f"--fps {want:g}: a{'' if fmt == 'gif' else 'n'} {fmt.upper()} "
+                f"plays 0 to {top} frames per second"
+            )
         n = max(1, int(round(duration * want)))
     else:
         n = int(frames)
@@ -132,11 +141,12 @@ def video_clock(period_s: float, cycles: float = 1.0, *, fps: float | None = Non
         raise ExportError(
             f"{n} frames in {duration:.3g} s would play at {rate:.4g} frames per second; "
             f"{kind} plays at most {top}: use at most {int(top * duration)} frames"
-            + (" or record an .mp4" if fmt == "gif" else "") + ", or a lower --speed")
+            + (" or record an .mp4" if fmt == "gif" else "")
+            + ", or a lower --speed"
+        )
     fr = Fraction(n) / Fraction(duration)
     fr = fr.limit_denominator(FPS_MAX_DENOMINATOR) if fr.denominator > FPS_MAX_DENOMINATOR else fr
-    return VideoClock(frames=n, fps=fr, duration_s=duration, motion_s=motion_s,
-                      speed=float(speed))
+    return VideoClock(frames=n, fps=fr, duration_s=duration, motion_s=motion_s, speed=float(speed))
 
 
 def gif_final_delay(frames: int, fps: Fraction) -> int:
@@ -161,10 +171,14 @@ def _round_half_up(x: Fraction) -> int:
 def _probe_backend(exe: str) -> tuple[bool, str]:
     """(has libx264, error text) for an ffmpeg executable; cached per path."""
     try:
-        out = subprocess.run([exe, "-hide_banner", "-encoders"], capture_output=True,
-                             timeout=60, check=False)
+        out = subprocess.run(
+            [exe, "-hide_banner", "-encoders"], capture_output=True, timeout=60, check=False
+        )
     except (OSError, subprocess.SubprocessError) as exc:
-        return False, f"ffmpeg not available ({exe}: {exc.strerror if isinstance(exc, OSError) else exc}): {_INSTALL_HINT}"
+        return (
+            False,
+            f"ffmpeg not available ({exe}: {exc.strerror if isinstance(exc, OSError) else exc}): {_INSTALL_HINT}",
+        )
     if out.returncode != 0:
         return False, f"ffmpeg at {exe} does not run (exit {out.returncode}): {_INSTALL_HINT}"
     return b"libx264" in out.stdout, ""
@@ -189,8 +203,7 @@ def check_video_backend(fmt: str = "mp4") -> None:
         raise ExportError(err)
     if fmt == "mp4" and not has_x264:
         raise ExportError(
-            f"the ffmpeg at {exe} has no H.264 encoder (libx264): {_INSTALL_HINT}, "
-            "or record a .gif"
+            f"the ffmpeg at {exe} has no H.264 encoder (libx264): {_INSTALL_HINT}, or record a .gif"
         )
 
 
@@ -229,14 +242,23 @@ class VideoWriter:
     ...         vw.append(frame)
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float = 30, size: tuple[int, int] | None = None,
-                 *, protect: tuple = (), frames: int | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        fps: float = 30,
+        size: tuple[int, int] | None = None,
+        *,
+        protect: tuple = (),
+        frames: int | None = None,
+    ) -> None:
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in SUFFIXES:
             raise ExportError(f"{self.path.name}: video must be .mp4 or .gif")
         self.format = suffix[1:]
-        if not (isinstance(fps, (int, float, Fraction)) and math.isfinite(fps) and 0 < fps <= MAX_FPS):
+        if not (
+            isinstance(fps, (int, float, Fraction)) and math.isfinite(fps) and 0 < fps <= MAX_FPS
+        ):
             raise ExportError(f"frame rate {fps!r} must be between 0 and 240 frames per second")
         if self.format == "gif" and fps > MAX_GIF_FPS:
             raise ExportError(
@@ -252,7 +274,11 @@ class VideoWriter:
             self._check_size(w, h)
             size = (w, h)
         fr = Fraction(fps)
-        self.fps = fr.limit_denominator(FPS_MAX_DENOMINATOR) if fr.denominator > FPS_MAX_DENOMINATOR else fr
+        self.fps = (
+            fr.limit_denominator(FPS_MAX_DENOMINATOR)
+            if fr.denominator > FPS_MAX_DENOMINATOR
+            else fr
+        )
         self.size = size
         self.expected_frames = int(frames) if frames is not None and frames >= 1 else None
         self.frames_written = 0
@@ -267,8 +293,12 @@ class VideoWriter:
     def __enter__(self) -> VideoWriter:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         if exc_type is None:
             self.close()
         else:
@@ -325,17 +355,50 @@ class VideoWriter:
         self.frames_written += 1
 
     def _command(self, w: int, h: int, out: Path) -> list[str]:
-        cmd = [self._exe, "-hide_banner", "-nostdin", "-loglevel", "error", "-y",
-               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
-               "-framerate", str(self.fps), "-i", "-", "-an"]
+        cmd = [
+            self._exe,
+            "-hide_banner",
+            "-nostdin",
+            "-loglevel",
+            "error",
+            "-y",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{w}x{h}",
+            "-framerate",
+            str(self.fps),
+            "-i",
+            "-",
+            "-an",
+        ]
         if self.format == "mp4":
-            cmd += ["-c:v", "libx264", "-preset", H264_PRESET, "-crf", str(H264_CRF),
-                    "-pix_fmt", "yuv420p", "-movflags", "+faststart", "-f", "mp4"]
+            cmd += [
+                "-c:v",
+                "libx264",
+                "-preset",
+                H264_PRESET,
+                "-crf",
+                str(H264_CRF),
+                "-pix_fmt",
+                "yuv420p",
+                "-movflags",
+                "+faststart",
+                "-f",
+                "mp4",
+            ]
         else:
             # A palette per frame (new=1) keeps colours right without buffering the whole clip.
-            cmd += ["-vf", "split[a][b];[a]palettegen=stats_mode=single[p];"
-                           "[b][p]paletteuse=new=1",
-                    "-loop", "0", "-f", "gif"]
+            cmd += [
+                "-vf",
+                "split[a][b];[a]palettegen=stats_mode=single[p];[b][p]paletteuse=new=1",
+                "-loop",
+                "0",
+                "-f",
+                "gif",
+            ]
             if self.expected_frames is not None:
                 # The delays then add up to frames / fps (to the centisecond).
                 cmd += ["-final_delay", str(gif_final_delay(self.expected_frames, self.fps))]
@@ -348,12 +411,18 @@ class VideoWriter:
         self._tmp = make_temp_file(self.path.parent, self.path.name)
         self._err = tempfile.TemporaryFile()
         try:
-            self._proc = subprocess.Popen(self._command(w, h, self._tmp), stdin=subprocess.PIPE,
-                                          stdout=subprocess.DEVNULL, stderr=self._err,
-                                          start_new_session=True)
+            self._proc = subprocess.Popen(
+                self._command(w, h, self._tmp),
+                stdin=subprocess.PIPE,
+                stdout=subprocess.DEVNULL,
+                stderr=self._err,
+                start_new_session=True,
+            )
         except OSError as exc:
             self.abort()
-            raise ExportError(f"ffmpeg cannot start ({exc.strerror or exc}): {_INSTALL_HINT}") from None
+            raise ExportError(
+                f"ffmpeg cannot start ({exc.strerror or exc}): {_INSTALL_HINT}"
+            ) from None
 
     def _failure_text(self) -> str:
         if self._proc is not None:
@@ -366,7 +435,7 @@ class VideoWriter:
         self._err.seek(0)
         text = self._err.read().decode("utf-8", "replace").strip()
         lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-        return (lines[-1][:_ERR_CHARS] if lines else "unknown error")
+        return lines[-1][:_ERR_CHARS] if lines else "unknown error"
 
     # ------------------------------------------------------------------------------ finish
     def close(self) -> None:

@@ -87,8 +87,9 @@ class WeightsCache:
         Total size kept; older entries (by last use) are removed after a ``put``.
     """
 
-    def __init__(self, directory: str | os.PathLike | None = None,
-                 max_bytes: int = DEFAULT_MAX_BYTES) -> None:
+    def __init__(
+        self, directory: str | os.PathLike | None = None, max_bytes: int = DEFAULT_MAX_BYTES
+    ) -> None:
         self.directory = Path(directory) if directory is not None else default_cache_dir()
         self.max_bytes = int(max_bytes)
 
@@ -99,16 +100,25 @@ class WeightsCache:
         """
         c = _controls_array(controls)
         h = hashlib.sha256()
-        h.update(f"medideform-weights|{scheme}|{mesh_sha256.lower()}|{int(n_points)}|"
-                 f"{c.shape[0]}|".encode())
+        h.update(
+            f"medideform-weights|{scheme}|{mesh_sha256.lower()}|{int(n_points)}|"
+            f"{c.shape[0]}|".encode()
+        )
         h.update(c.tobytes())
         return f"{_safe(scheme)}-{h.hexdigest()[:48]}"
 
     def path(self, key: str) -> Path:
         return self.directory / f"{key}{_SUFFIX}"
 
-    def get(self, mesh_sha256: str, controls: ArrayLike, n_points: int, scheme: str = "s",
-            *, points: ArrayLike | None = None) -> NDArray | None:
+    def get(
+        self,
+        mesh_sha256: str,
+        controls: ArrayLike,
+        n_points: int,
+        scheme: str = "s",
+        *,
+        points: ArrayLike | None = None,
+    ) -> NDArray | None:
         """The cached (n_points, n) matrix, or None when absent, stale or damaged.
 
         Parameters
@@ -202,9 +212,12 @@ class WeightsCache:
     def _write_manifest(self, names: set[str]) -> None:
         from medideform.io.atomic import write_text_atomic
 
-        doc = {"format": MANIFEST_FORMAT, "version": 1,
-               "note": "files written by medideform's weights cache; only these are removed",
-               "files": sorted(names)}
+        doc = {
+            "format": MANIFEST_FORMAT,
+            "version": 1,
+            "note": "files written by medideform's weights cache; only these are removed",
+            "files": sorted(names),
+        }
         write_text_atomic(self.directory / MANIFEST_NAME, json.dumps(doc, indent=1) + "\n")
 
     def _remove(self, p: Path) -> None:
@@ -222,8 +235,11 @@ class WeightsCache:
     def _entries(self) -> list[Path]:
         owned = self._owned()
         try:
-            return [p for p in self.directory.iterdir()
-                    if p.name in owned and p.is_file() and not p.is_symlink()]
+            return [
+                p
+                for p in self.directory.iterdir()
+                if p.name in owned and p.is_file() and not p.is_symlink()
+            ]
         except OSError:
             return []
 
@@ -348,5 +364,6 @@ def _check_resolved(W: NDArray, controls: NDArray, points: NDArray) -> None:
         err = np.abs(np.einsum("kni,ki->kn", A, x) - b).max(axis=1) / b.max(axis=1)
     worst = float(np.nanmax(err, initial=0.0)) if np.isfinite(err).all() else np.inf
     if worst > RESOLVE_TOL[W.dtype] or not (x[:, 3] > 0).all():
-        raise ValueError(f"re-solved rows differ from the cached ones (relative residual "
-                         f"{worst:.3g})")
+        raise ValueError(
+            f"re-solved rows differ from the cached ones (relative residual {worst:.3g})"
+        )

@@ -103,8 +103,9 @@ def farthest_point_order(points: ArrayLike, k: int) -> NDArray[np.int64]:
     return np.asarray(order, dtype=np.int64)
 
 
-def inside_hull(candidates: ArrayLike, hull: ArrayLike, centre: ArrayLike,
-                inset: float = HULL_INSET) -> NDArray[np.float64]:
+def inside_hull(
+    candidates: ArrayLike, hull: ArrayLike, centre: ArrayLike, inset: float = HULL_INSET
+) -> NDArray[np.float64]:
     """``candidates`` pulled toward ``centre`` just enough to lie strictly inside ``hull``."""
     c = np.array(candidates, dtype=np.float64)
     h = np.asarray(hull, dtype=np.float64)
@@ -121,8 +122,9 @@ def inside_hull(candidates: ArrayLike, hull: ArrayLike, centre: ArrayLike,
     return centre + s[:, None] * rel
 
 
-def candidate_controls(points: ArrayLike, faces: ArrayLike, k: int,
-                       inflate: float = INFLATE) -> NDArray[np.float64]:
+def candidate_controls(
+    points: ArrayLike, faces: ArrayLike, k: int, inflate: float = INFLATE
+) -> NDArray[np.float64]:
     """``k`` free controls spread over the surface inflated by ``inflate`` x diagonal.
 
     Parameters
@@ -190,8 +192,9 @@ class Fit:
         return float(self.mean_error.max()), float(self.max_error.max())
 
 
-def solve_displacements(w_free: ArrayLike, disp: ArrayLike, smooth: float = DEFAULT_SMOOTH,
-                        ridge: float = RIDGE) -> NDArray[np.float64]:
+def solve_displacements(
+    w_free: ArrayLike, disp: ArrayLike, smooth: float = DEFAULT_SMOOTH, ridge: float = RIDGE
+) -> NDArray[np.float64]:
     """Free-control displacements of every frame, by (regularized) least squares.
 
     Minimizes ``sum_k |W_f U_k - D_k|^2 + s (ridge |U|^2 + smooth |second difference of U in
@@ -236,16 +239,23 @@ def solve_displacements(w_free: ArrayLike, disp: ArrayLike, smooth: float = DEFA
     return out
 
 
-def frame_errors(replay: ArrayLike, frames: ArrayLike, diag: float
-                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def frame_errors(
+    replay: ArrayLike, frames: ArrayLike, diag: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-frame mean and max vertex distance between ``replay`` and ``frames``, over ``diag``."""
     e = np.linalg.norm(np.asarray(replay) - np.asarray(frames), axis=2) / diag
     return e.mean(axis=1), e.max(axis=1)
 
 
-def fit_controls(frames: ArrayLike, controls: ArrayLike, is_hull: ArrayLike, *,
-                 smooth: float = DEFAULT_SMOOTH, weights: ArrayLike | None = None,
-                 weights_fn: WeightsFn | None = None) -> Fit:
+def fit_controls(
+    frames: ArrayLike,
+    controls: ArrayLike,
+    is_hull: ArrayLike,
+    *,
+    smooth: float = DEFAULT_SMOOTH,
+    weights: ArrayLike | None = None,
+    weights_fn: WeightsFn | None = None,
+) -> Fit:
     """Fit the free controls' trajectory to ``frames`` (frame 0 is the rest mesh).
 
     Parameters
@@ -277,9 +287,18 @@ def fit_controls(frames: ArrayLike, controls: ArrayLike, is_hull: ArrayLike, *,
     replay = np.einsum("in,fnc->fic", w, traj, optimize=True)
     diag = diagonal(x[0])
     mean, mx = frame_errors(replay, x, diag)
-    return Fit(controls=v.copy(), is_hull=hull.copy(), trajectory=traj, mean_error=mean,
-               max_error=mx, diagonal=diag, smooth=float(smooth), solve_seconds=t2 - t1,
-               weights_seconds=t1 - t0, weights=w)
+    return Fit(
+        controls=v.copy(),
+        is_hull=hull.copy(),
+        trajectory=traj,
+        mean_error=mean,
+        max_error=mx,
+        diagonal=diag,
+        smooth=float(smooth),
+        solve_seconds=t2 - t1,
+        weights_seconds=t1 - t0,
+        weights=w,
+    )
 
 
 def with_hull(points: ArrayLike, free: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -294,10 +313,17 @@ def meets(mean: float, mx: float, target: float) -> bool:
     return mean <= target and mx <= MAX_ERROR_FACTOR * target
 
 
-def auto_fit(frames: ArrayLike, faces: ArrayLike, *, target: float = DEFAULT_TARGET_ERROR,
-             smooth: float = DEFAULT_SMOOTH, counts: Sequence[int] = CONTROL_COUNTS,
-             inflate: float = INFLATE, progress: Progress | None = None,
-             weights_fn: WeightsFn | None = None) -> Fit:
+def auto_fit(
+    frames: ArrayLike,
+    faces: ArrayLike,
+    *,
+    target: float = DEFAULT_TARGET_ERROR,
+    smooth: float = DEFAULT_SMOOTH,
+    counts: Sequence[int] = CONTROL_COUNTS,
+    inflate: float = INFLATE,
+    progress: Progress | None = None,
+    weights_fn: WeightsFn | None = None,
+) -> Fit:
     """Choose the number of free controls (on the inflated surface) that reaches ``target``.
 
     Tries ``counts`` in order on a subsample of at most ``SWEEP_VERTICES`` vertices, stops at
@@ -316,8 +342,11 @@ def auto_fit(frames: ArrayLike, faces: ArrayLike, *, target: float = DEFAULT_TAR
     rest = x[0]
     cands = candidate_controls(rest, f, max(counts), inflate)
     t0 = time.perf_counter()
-    sub = (np.sort(np.random.default_rng(0).choice(len(rest), SWEEP_VERTICES, replace=False))
-           if len(rest) > SWEEP_VERTICES else np.arange(len(rest)))
+    sub = (
+        np.sort(np.random.default_rng(0).choice(len(rest), SWEEP_VERTICES, replace=False))
+        if len(rest) > SWEEP_VERTICES
+        else np.arange(len(rest))
+    )
     diag = diagonal(rest)
     sweep: list[dict] = []
     best = None

@@ -72,9 +72,17 @@ class LearnedMotion:
         return np.asarray(self.spline()(p))
 
 
-def document(controls: NDArray, is_hull: NDArray, labels: list[str], trajectory: NDArray,
-             period_s: float, *, source: dict | None = None, fit: dict | None = None,
-             unit: str = "mm") -> dict[str, Any]:
+def document(
+    controls: NDArray,
+    is_hull: NDArray,
+    labels: list[str],
+    trajectory: NDArray,
+    period_s: float,
+    *,
+    source: dict | None = None,
+    fit: dict | None = None,
+    unit: str = "mm",
+) -> dict[str, Any]:
     """The JSON document of a learned motion (plain lists; ``json.dumps`` ready)."""
     return {
         "format": FORMAT,
@@ -106,12 +114,15 @@ def parse(doc: Any) -> LearnedMotion:
         One line saying what is wrong (the motion contract's way to reject parameters).
     """
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ValueError(f"not a learned motion (its \"format\" must be {FORMAT!r}; "
-                         "make one with `medideform learn`)")
+        raise ValueError(
+            f'not a learned motion (its "format" must be {FORMAT!r}; '
+            "make one with `medideform learn`)"
+        )
     version = doc.get("version")
     if not isinstance(version, int) or version > VERSION:
-        raise ValueError(f"learned motion version {version!r} is newer than this program reads "
-                         f"({VERSION})")
+        raise ValueError(
+            f"learned motion version {version!r} is newer than this program reads ({VERSION})"
+        )
     try:
         period = float(doc.get("period_s", DEFAULT_PERIOD_S))
         ctl = doc["controls"]
@@ -119,20 +130,32 @@ def parse(doc: Any) -> LearnedMotion:
         hull = np.asarray(ctl["is_hull"], dtype=bool)
         traj = np.asarray(doc["trajectory"], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
-        raise ValueError("learned motion: needs controls.points, controls.is_hull and a "
-                         "trajectory of numbers") from None
+        raise ValueError(
+            "learned motion: needs controls.points, controls.is_hull and a trajectory of numbers"
+        ) from None
     if not (math.isfinite(period) and period > 0):
-        raise ValueError(f"learned motion: period_s {doc.get('period_s')!r} is not a positive number")
+        raise ValueError(
+            f"learned motion: period_s {doc.get('period_s')!r} is not a positive number"
+        )
     if points.ndim != 2 or points.shape[1] != 3 or len(points) < 4 or not np.isfinite(points).all():
         raise ValueError("learned motion: controls.points must be at least 4 finite [x, y, z] rows")
     n = len(points)
     if hull.shape != (n,):
         raise ValueError(f"learned motion: controls.is_hull has {hull.size} flags for {n} controls")
     if traj.ndim != 3 or traj.shape[1:] != (n, 3) or len(traj) < 2 or not np.isfinite(traj).all():
-        raise ValueError(f"learned motion: trajectory must be finite, frames x {n} controls x 3 "
-                         f"(got shape {traj.shape})")
+        raise ValueError(
+            f"learned motion: trajectory must be finite, frames x {n} controls x 3 "
+            f"(got shape {traj.shape})"
+        )
     labels = ctl.get("labels")
-    if not isinstance(labels, list) or len(labels) != n or not all(isinstance(s, str) for s in labels):
-        labels = [f"H{i + 1}" if h else f"P{i + 1 - int(hull[:i].sum())}" for i, h in enumerate(hull)]
-    return LearnedMotion(controls=points, is_hull=hull, labels=list(labels), trajectory=traj,
-                         period_s=period)
+    if (
+        not isinstance(labels, list)
+        or len(labels) != n
+        or not all(isinstance(s, str) for s in labels)
+    ):
+        labels = [
+            f"H{i + 1}" if h else f"P{i + 1 - int(hull[:i].sum())}" for i, h in enumerate(hull)
+        ]
+    return LearnedMotion(
+        controls=points, is_hull=hull, labels=list(labels), trajectory=traj, period_s=period
+    )

@@ -43,16 +43,19 @@ class LearnResult:
         return float(100.0 * (v.max() - v.min()) / v.max()) if v.max() > 0 else None
 
 
-def volume_curves(faces: np.ndarray, frames: np.ndarray, replay: np.ndarray
-                  ) -> tuple[list[float] | None, list[float] | None]:
+def volume_curves(
+    faces: np.ndarray, frames: np.ndarray, replay: np.ndarray
+) -> tuple[list[float] | None, list[float] | None]:
     """Volume (mL, holes capped) of each measured and replayed frame; None when not closable."""
     from medideform.metrics import VolumeMeter
 
     meter = VolumeMeter(faces, frames.shape[1])
     if meter.capped_volume_mm3(frames[0]) is None:
         return None, None
-    return ([meter.capped_volume_mm3(x) / MM3_PER_ML for x in frames],
-            [meter.capped_volume_mm3(y) / MM3_PER_ML for y in replay])
+    return (
+        [meter.capped_volume_mm3(x) / MM3_PER_ML for x in frames],
+        [meter.capped_volume_mm3(y) / MM3_PER_ML for y in replay],
+    )
 
 
 def check_options(period: float | None, smooth: float, target: float) -> None:
@@ -62,8 +65,10 @@ def check_options(period: float | None, smooth: float, target: float) -> None:
     if not (np.isfinite(smooth) and 0 <= smooth <= 1e6):
         raise MedideformError(f"--smooth {smooth:g}: give a weight >= 0 (0 = no smoothing)")
     if not (np.isfinite(target) and 0 < target < 1):
-        raise MedideformError(f"--target-error {target:g}: give a fraction of the diagonal in "
-                              "(0, 1), e.g. 0.01 for 1 %")
+        raise MedideformError(
+            f"--target-error {target:g}: give a fraction of the diagonal in "
+            "(0, 1), e.g. 0.01 for 1 %"
+        )
 
 
 def _file_controls(path: str | Path, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,17 +81,24 @@ def _file_controls(path: str | Path, rest: np.ndarray) -> tuple[np.ndarray, np.n
         return fitmod.with_hull(rest, cp.points)
     outside = fitmod.check_controls_inside(rest, cp.points)
     if outside:
-        raise MedideformError(f"{Path(path).name}: {outside} of {len(rest)} vertices of frame 0 "
-                              "lie outside the control points' hull; move the hull points out")
+        raise MedideformError(
+            f"{Path(path).name}: {outside} of {len(rest)} vertices of frame 0 "
+            "lie outside the control points' hull; move the hull points out"
+        )
     if hull.all():
         raise MedideformError(f"{Path(path).name}: has hull points only; add free controls to fit")
     return np.asarray(cp.points, dtype=np.float64), hull
 
 
-def learn(sources: Sequence[str | Path], *, controls: str = "auto",
-          period: float | None = None, smooth: float = fitmod.DEFAULT_SMOOTH,
-          target: float = fitmod.DEFAULT_TARGET_ERROR,
-          progress: Callable[[str, int, int], bool] | None = None) -> LearnResult:
+def learn(
+    sources: Sequence[str | Path],
+    *,
+    controls: str = "auto",
+    period: float | None = None,
+    smooth: float = fitmod.DEFAULT_SMOOTH,
+    target: float = fitmod.DEFAULT_TARGET_ERROR,
+    progress: Callable[[str, int, int], bool] | None = None,
+) -> LearnResult:
     """Fit a learned motion to a series.
 
     Parameters
@@ -114,13 +126,15 @@ def learn(sources: Sequence[str | Path], *, controls: str = "auto",
     read_s = time.perf_counter() - t0
     rest = series.frames[0]
     if controls == "auto":
-        fit = fitmod.auto_fit(series.frames, series.faces, target=target, smooth=smooth,
-                              progress=phase("fitting"))
+        fit = fitmod.auto_fit(
+            series.frames, series.faces, target=target, smooth=smooth, progress=phase("fitting")
+        )
     else:
         v, hull = _file_controls(controls, rest)
         fit = fitmod.fit_controls(series.frames, v, hull, smooth=smooth)
-        fit.sweep = [{"free_controls": fit.n_free, "mean_error": fit.worst()[0],
-                      "max_error": fit.worst()[1]}]
+        fit.sweep = [
+            {"free_controls": fit.n_free, "mean_error": fit.worst()[0], "max_error": fit.worst()[1]}
+        ]
     measured, replayed = volume_curves(series.faces, series.frames, fit.replay())
     labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(fit.n_free)]
     if len(labels) != len(fit.controls):
@@ -147,8 +161,20 @@ def learn(sources: Sequence[str | Path], *, controls: str = "auto",
         "diagonal_mm": fit.diagonal,
         "landmarks": auto_landmarks(rest),
     }
-    doc = document(fit.controls, fit.is_hull, labels, fit.trajectory,
-                   period if period is not None else DEFAULT_PERIOD_S, source=source,
-                   fit=fit_info)
-    return LearnResult(series=series, fit=fit, document=doc, measured_ml=measured,
-                       replayed_ml=replayed, read_seconds=read_s)
+    doc = document(
+        fit.controls,
+        fit.is_hull,
+        labels,
+        fit.trajectory,
+        period if period is not None else DEFAULT_PERIOD_S,
+        source=source,
+        fit=fit_info,
+    )
+    return LearnResult(
+        series=series,
+        fit=fit,
+        document=doc,
+        measured_ml=measured,
+        replayed_ml=replayed,
+        read_seconds=read_s,
+    )

@@ -75,8 +75,10 @@ def series_paths(sources: Sequence[str | Path]) -> list[Path]:
 
 
 def _folder(folder: Path) -> list[Path]:
-    files = sorted((p for p in folder.iterdir()
-                    if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES), key=_natural_key)
+    files = sorted(
+        (p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in FRAME_SUFFIXES),
+        key=_natural_key,
+    )
     if not files:
         raise MedideformError(f"{folder}: holds no mesh files ({', '.join(FRAME_SUFFIXES)})")
     groups: dict[str, list[Path]] = {}
@@ -87,7 +89,8 @@ def _folder(folder: Path) -> list[Path]:
         names = ", ".join(f"{k}* ({len(v)})" for k, v in sorted(groups.items()))
         raise MedideformError(
             f"{folder}: holds {len(groups)} series ({names}); give one of them as files, "
-            f"e.g. {folder}/{sorted(groups)[0]}*")
+            f"e.g. {folder}/{sorted(groups)[0]}*"
+        )
     return files
 
 
@@ -104,7 +107,9 @@ def _pvd(path: Path) -> list[Path]:
         try:
             t = float(ds.get("timestep", len(entries)))
         except ValueError:
-            raise MedideformError(f"{path}: timestep {ds.get('timestep')!r} is not a number") from None
+            raise MedideformError(
+                f"{path}: timestep {ds.get('timestep')!r} is not a number"
+            ) from None
         entries.append((t, path.parent / name))
     if not entries:
         raise MedideformError(f"{path}: lists no DataSet files")
@@ -115,8 +120,9 @@ def _pvd(path: Path) -> list[Path]:
     return [p for _, p in entries]
 
 
-def read_series(sources: Sequence[str | Path],
-                progress: Callable[[int, int], bool] | None = None) -> Series:
+def read_series(
+    sources: Sequence[str | Path], progress: Callable[[int, int], bool] | None = None
+) -> Series:
     """Read every frame, checking that vertex count, order (triangles) agree with frame 0.
 
     Raises
@@ -145,8 +151,9 @@ def read_series(sources: Sequence[str | Path],
         for f in pending:
             f.cancel()
         pool.shutdown(wait=True)
-    return Series(frames=np.stack([f[0] for f in frames]), faces=np.asarray(frames[0][1]),
-                  paths=paths)
+    return Series(
+        frames=np.stack([f[0] for f in frames]), faces=np.asarray(frames[0][1]), paths=paths
+    )
 
 
 def _check_frame(k: int, p: Path, mesh, paths: list[Path], frames: list) -> None:
@@ -156,9 +163,11 @@ def _check_frame(k: int, p: Path, mesh, paths: list[Path], frames: list) -> None
         if len(mesh.points) != len(first_points):
             raise MedideformError(
                 f"frame {k} ({p.name}) has {len(mesh.points)} vertices, frame 0 "
-                f"({paths[0].name}) has {len(first_points)}: every frame needs the same vertices")
+                f"({paths[0].name}) has {len(first_points)}: every frame needs the same vertices"
+            )
         if mesh.faces.shape != faces.shape or not np.array_equal(mesh.faces, faces):
             raise MedideformError(
                 f"frame {k} ({p.name}) connects its vertices differently from frame 0 "
-                f"({paths[0].name}): the vertex order must be the same in every frame")
+                f"({paths[0].name}): the vertex order must be the same in every frame"
+            )
     frames.append((mesh.points, mesh.faces))

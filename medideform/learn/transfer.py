@@ -69,8 +69,9 @@ def landmark_arrays(auto_source: dict, auto_target: dict) -> tuple[NDArray, NDAr
     return src, dst
 
 
-def pair_markups(src_labels: list[str], src: ArrayLike, dst_labels: list[str], dst: ArrayLike
-                 ) -> tuple[NDArray, NDArray]:
+def pair_markups(
+    src_labels: list[str], src: ArrayLike, dst_labels: list[str], dst: ArrayLike
+) -> tuple[NDArray, NDArray]:
     """Landmark pairs: by label when both sets use the same labels, else by order."""
     s = np.asarray(src, dtype=np.float64)
     d = np.asarray(dst, dtype=np.float64)
@@ -78,8 +79,10 @@ def pair_markups(src_labels: list[str], src: ArrayLike, dst_labels: list[str], d
         order = [dst_labels.index(label) for label in src_labels]
         return s, d[order]
     if len(s) != len(d):
-        raise ValueError(f"the source has {len(s)} landmarks and the target {len(d)}, with "
-                         "different labels: give the same number, in the same order")
+        raise ValueError(
+            f"the source has {len(s)} landmarks and the target {len(d)}, with "
+            "different labels: give the same number, in the same order"
+        )
     return s, d
 
 
@@ -119,7 +122,9 @@ def fit_map(src: ArrayLike, dst: ArrayLike, kind: str = "similarity") -> Map:
     d = np.asarray(dst, dtype=np.float64).reshape(-1, 3)
     need = 3 if kind == "similarity" else 4
     if len(s) < need or len(s) != len(d):
-        raise ValueError(f"a {kind} map needs at least {need} landmark pairs, got {min(len(s), len(d))}")
+        raise ValueError(
+            f"a {kind} map needs at least {need} landmark pairs, got {min(len(s), len(d))}"
+        )
     cs, cd = s.mean(axis=0), d.mean(axis=0)
     xs, xd = s - cs, d - cd
     sv = np.linalg.svd(xs, compute_uv=False)
@@ -140,13 +145,21 @@ def fit_map(src: ArrayLike, dst: ArrayLike, kind: str = "similarity") -> Map:
         linear = sol[:3].T
     offset = cd - linear @ cs
     res = s @ linear.T + offset - d
-    return Map(linear=linear, offset=offset, kind=kind,
-               rms=float(np.sqrt(np.mean(np.einsum("ij,ij->i", res, res)))))
+    return Map(
+        linear=linear,
+        offset=offset,
+        kind=kind,
+        rms=float(np.sqrt(np.mean(np.einsum("ij,ij->i", res, res)))),
+    )
 
 
-def transfer_trajectory(controls: ArrayLike, is_hull: ArrayLike, trajectory: ArrayLike,
-                        target_points: ArrayLike, mapping: Map
-                        ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+def transfer_trajectory(
+    controls: ArrayLike,
+    is_hull: ArrayLike,
+    trajectory: ArrayLike,
+    target_points: ArrayLike,
+    mapping: Map,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """The target's rest controls, hull flags and trajectory for a source trajectory.
 
     Parameters
@@ -177,8 +190,13 @@ def transfer_trajectory(controls: ArrayLike, is_hull: ArrayLike, trajectory: Arr
     return rest, flags, out
 
 
-def resampled_frames(controls: ArrayLike, is_hull: ArrayLike, trajectory: ArrayLike,
-                     target_points: ArrayLike, mapping: Map) -> NDArray[np.float64]:
+def resampled_frames(
+    controls: ArrayLike,
+    is_hull: ArrayLike,
+    trajectory: ArrayLike,
+    target_points: ArrayLike,
+    mapping: Map,
+) -> NDArray[np.float64]:
     """The target's frames under the source's deformation field, mapped by ``mapping``.
 
     Each target vertex is taken back into the source (``mapping.inverse``; pulled inside the
@@ -196,8 +214,9 @@ def resampled_frames(controls: ArrayLike, is_hull: ArrayLike, trajectory: ArrayL
     hull = np.asarray(is_hull, dtype=bool)
     traj = np.asarray(trajectory, dtype=np.float64)
     tp = np.asarray(target_points, dtype=np.float64)
-    x = inside_hull(mapping.inverse(tp), v[hull], v[~hull].mean(axis=0) if (~hull).any()
-                    else v.mean(axis=0))
+    x = inside_hull(
+        mapping.inverse(tp), v[hull], v[~hull].mean(axis=0) if (~hull).any() else v.mean(axis=0)
+    )
     w = s_celestial_weights(x, v)
     disp = np.einsum("in,fnc->fic", w, traj - v[None], optimize=True)
     return tp[None] + disp @ mapping.linear.T

@@ -18,8 +18,9 @@ FIRST_DIVISIONS = 32
 MIN_DIVISIONS, MAX_DIVISIONS = 4, 512
 
 
-def _cluster(points: NDArray[np.float64], faces: NDArray[np.int64],
-             divisions: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def _cluster(
+    points: NDArray[np.float64], faces: NDArray[np.int64], divisions: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     import pyvista as pv
     import vtk
 
@@ -42,15 +43,19 @@ def _cluster(points: NDArray[np.float64], faces: NDArray[np.int64],
     loc = vtk.vtkStaticPointLocator()
     loc.SetDataSet(mesh)
     loc.BuildLocator()
-    rows = np.fromiter((loc.FindClosestPoint(p) for p in np.asarray(out.points, dtype=float)),
-                       dtype=np.int64, count=out.n_points)
+    rows = np.fromiter(
+        (loc.FindClosestPoint(p) for p in np.asarray(out.points, dtype=float)),
+        dtype=np.int64,
+        count=out.n_points,
+    )
     tri = out.faces.reshape(-1, 4)
     tri = tri[tri[:, 0] == 3][:, 1:]
     return rows, np.asarray(tri, dtype=np.int64)
 
 
-def vertex_subset_proxy(points: ArrayLike, faces: ArrayLike, target_vertices: int
-                        ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def vertex_subset_proxy(
+    points: ArrayLike, faces: ArrayLike, target_vertices: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """A coarse triangle mesh on a subset of ``points``, with about ``target_vertices`` vertices.
 
     Parameters

@@ -20,8 +20,7 @@ def check_video_path(path: str | Path, protect=()) -> Path:
 
     p = Path(path)
     if p.suffix.lower() not in VIDEO_SUFFIXES:
-        raise ExportError(f"video {p.name}: unknown format; use one of "
-                          f"{', '.join(VIDEO_SUFFIXES)}")
+        raise ExportError(f"video {p.name}: unknown format; use one of {', '.join(VIDEO_SUFFIXES)}")
     for q in protect:
         if same_file(p, q):
             raise ExportError(f"{p} is the input mesh; choose another video file")
@@ -42,6 +41,7 @@ def prepare_scene(session, options: SceneOptions, times) -> OffscreenScene:
 
 def scene_renderer(scene: OffscreenScene) -> Callable:
     """``render(points, controls, t) -> image`` for ``run_animation``."""
+
     def render(points, controls, t):
         scene.update(points, controls, t)
         return scene.render()
@@ -49,11 +49,19 @@ def scene_renderer(scene: OffscreenScene) -> Callable:
     return render
 
 
-def record_video(session, path: str | Path, *, fps: float | None = None, cycles: float = 1.0,
-                 frames: int | None = None, speed: float = 1.0,
-                 size: tuple[int, int] = (1280, 720),
-                 options: SceneOptions | None = None, progress: Progress | None = None,
-                 timings: Timings | None = None) -> int:
+def record_video(
+    session,
+    path: str | Path,
+    *,
+    fps: float | None = None,
+    cycles: float = 1.0,
+    frames: int | None = None,
+    speed: float = 1.0,
+    size: tuple[int, int] = (1280, 720),
+    options: SceneOptions | None = None,
+    progress: Progress | None = None,
+    timings: Timings | None = None,
+) -> int:
     """Render the session's motion into a video file lasting ``cycles * period / speed``, atomically.
 
     Parameters
@@ -80,8 +88,14 @@ def record_video(session, path: str | Path, *, fps: float | None = None, cycles:
 
     size = check_size(size)
     path = check_video_path(path, protect=(session.mesh_path,) if session.mesh_path else ())
-    clock = video_clock(session.period, cycles, fps=fps, frames=frames, speed=speed,
-                        fmt=path.suffix.lower().lstrip("."))
+    clock = video_clock(
+        session.period,
+        cycles,
+        fps=fps,
+        frames=frames,
+        speed=speed,
+        fmt=path.suffix.lower().lstrip("."),
+    )
     tm = timings or Timings()
     if not session.weights_ready:
         with tm.measure("weights"):
@@ -92,8 +106,15 @@ def record_video(session, path: str | Path, *, fps: float | None = None, cycles:
         scene = prepare_scene(session, opts, times)
     try:
         with VideoWriter(path, clock.fps, size, frames=clock.frames) as writer:
-            result = run_animation(session, times, metrics=False, render=scene_renderer(scene),
-                                   encode=writer.append, progress=progress, timings=tm)
+            result = run_animation(
+                session,
+                times,
+                metrics=False,
+                render=scene_renderer(scene),
+                encode=writer.append,
+                progress=progress,
+                timings=tm,
+            )
     finally:
         scene.close()
     return result.frames

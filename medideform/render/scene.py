@@ -26,8 +26,16 @@ from medideform.core.normals import NormalsMaker, vertex_normals  # noqa: F401
 ORGAN_COLOR = (0.83, 0.40, 0.38)
 #: Colours of the organs of a multi-organ mesh without colours of their own (a label map's
 #: segments usually carry theirs): tissue-like and far apart, the first one the organ colour.
-ORGAN_PALETTE = ((0.83, 0.40, 0.38), (0.93, 0.78, 0.45), (0.45, 0.62, 0.85), (0.56, 0.78, 0.52),
-                 (0.80, 0.55, 0.80), (0.95, 0.60, 0.35), (0.55, 0.80, 0.80), (0.75, 0.70, 0.60))
+ORGAN_PALETTE = (
+    (0.83, 0.40, 0.38),
+    (0.93, 0.78, 0.45),
+    (0.45, 0.62, 0.85),
+    (0.56, 0.78, 0.52),
+    (0.80, 0.55, 0.80),
+    (0.95, 0.60, 0.35),
+    (0.55, 0.80, 0.80),
+    (0.75, 0.70, 0.60),
+)
 
 
 def organ_point_colors(organs, n_points: int) -> NDArray[np.uint8] | None:
@@ -38,8 +46,10 @@ def organ_point_colors(organs, n_points: int) -> NDArray[np.uint8] | None:
     rgb = np.zeros((n_points, 3), dtype=np.uint8)
     for k, organ in enumerate(organs):
         color = getattr(organ, "color", None) or ORGAN_PALETTE[k % len(ORGAN_PALETTE)]
-        rgb[organ.vertex_start:organ.vertex_stop] = np.round(np.clip(color, 0, 1) * 255)
+        rgb[organ.vertex_start : organ.vertex_stop] = np.round(np.clip(color, 0, 1) * 255)
     return rgb
+
+
 #: Free control points.
 CONTROL_COLOR = (1.0, 0.85, 0.25)
 #: Hull control points (when shown).
@@ -122,7 +132,8 @@ def check_size(size: Sequence[int]) -> tuple[int, int]:
         if not MIN_SIZE <= v <= MAX_SIZE or v % 2:
             raise MedideformError(
                 f"frame size {w}x{h} not allowed: width and height must be even numbers "
-                f"from {MIN_SIZE} to {MAX_SIZE} (e.g. 1280x720)")
+                f"from {MIN_SIZE} to {MAX_SIZE} (e.g. 1280x720)"
+            )
     return w, h
 
 
@@ -150,9 +161,15 @@ class OffscreenScene:
     is_hull : (n,) bool, optional
     """
 
-    def __init__(self, rest_points: ArrayLike, faces: ArrayLike,
-                 options: SceneOptions | None = None, controls: ArrayLike | None = None,
-                 is_hull: ArrayLike | None = None, point_colors: ArrayLike | None = None) -> None:
+    def __init__(
+        self,
+        rest_points: ArrayLike,
+        faces: ArrayLike,
+        options: SceneOptions | None = None,
+        controls: ArrayLike | None = None,
+        is_hull: ArrayLike | None = None,
+        point_colors: ArrayLike | None = None,
+    ) -> None:
         if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
             # Headless: go straight to EGL instead of letting VTK try X first and print a
             # "bad X server connection" warning on every run.
@@ -166,8 +183,9 @@ class OffscreenScene:
         diag = float(np.linalg.norm(np.ptp(self._rest, axis=0))) or 1.0
         self._diag = diag
 
-        self.plotter = pl = pv.Plotter(off_screen=True, window_size=list(self.size),
-                                       lighting="light kit")
+        self.plotter = pl = pv.Plotter(
+            off_screen=True, window_size=list(self.size), lighting="light kit"
+        )
         bottom, top = opts.background
         pl.set_background(bottom, top=top)
         pl.ren_win.SetMultiSamples(int(opts.multi_samples))
@@ -179,21 +197,35 @@ class OffscreenScene:
 
         self._points_view = vtk_to_numpy(self.mesh.GetPoints().GetData())
         self._set_normals(self._rest)
-        kwargs = dict(smooth_shading=False, specular=0.35, specular_power=25.0, diffuse=0.85,
-                      ambient=0.12)
+        kwargs = dict(
+            smooth_shading=False, specular=0.35, specular_power=25.0, diffuse=0.85, ambient=0.12
+        )
         if opts.heatmap:
             self.mesh.point_data["displacement_mm"] = np.zeros(len(self._rest), dtype=np.float32)
             self.mesh.point_data.active_scalars_name = "displacement_mm"
             heat_max = opts.heat_max if opts.heat_max and opts.heat_max > 0 else 1.0
             self.actor = pl.add_mesh(
-                self.mesh, scalars="displacement_mm", cmap=HEAT_CMAP, clim=(0.0, heat_max),
+                self.mesh,
+                scalars="displacement_mm",
+                cmap=HEAT_CMAP,
+                clim=(0.0, heat_max),
                 # Horizontal along the bottom: the organ sits in the middle, and the title has
                 # room even in small frames.
-                scalar_bar_args=dict(title=HEAT_TITLE, vertical=False, position_x=0.3,
-                                     position_y=0.02, height=0.12, width=0.4, fmt="%.1f",
-                                     color="white", n_labels=3, title_font_size=14,
-                                     label_font_size=12),
-                **kwargs)
+                scalar_bar_args=dict(
+                    title=HEAT_TITLE,
+                    vertical=False,
+                    position_x=0.3,
+                    position_y=0.02,
+                    height=0.12,
+                    width=0.4,
+                    fmt="%.1f",
+                    color="white",
+                    n_labels=3,
+                    title_font_size=14,
+                    label_font_size=12,
+                ),
+                **kwargs,
+            )
         elif point_colors is not None:  # several organs, each in its colour
             self.mesh.point_data["organ_rgb"] = np.asarray(point_colors, dtype=np.uint8)
             self.actor = pl.add_mesh(self.mesh, scalars="organ_rgb", rgb=True, **kwargs)
@@ -205,16 +237,24 @@ class OffscreenScene:
 
         if opts.ghost:
             ghost = pv.PolyData(self._rest.copy(), _vtk_faces(self._faces))
-            pl.add_mesh(ghost, color=GHOST_COLOR, opacity=GHOST_OPACITY, smooth_shading=True,
-                        show_scalar_bar=False)
+            pl.add_mesh(
+                ghost,
+                color=GHOST_COLOR,
+                opacity=GHOST_OPACITY,
+                smooth_shading=True,
+                show_scalar_bar=False,
+            )
 
         self._controls = None
         self._control_mask = None
         self._fit_points = self._rest
         if controls is not None:
             c = np.asarray(controls, dtype=np.float64).reshape(-1, 3)
-            hull = (np.zeros(len(c), bool) if is_hull is None
-                    else np.asarray(is_hull, dtype=bool).reshape(-1))
+            hull = (
+                np.zeros(len(c), bool)
+                if is_hull is None
+                else np.asarray(is_hull, dtype=bool).reshape(-1)
+            )
             mask = np.zeros(len(c), bool)
             if opts.show_controls:
                 mask |= ~hull
@@ -226,12 +266,18 @@ class OffscreenScene:
                 colors = np.where(hull[mask][:, None], HULL_COLOR, CONTROL_COLOR)
                 self._controls.point_data["rgb"] = (255 * colors).astype(np.uint8)
                 radius = CONTROL_RADIUS_FRACTION * diag
-                glyphs = self._controls.glyph(geom=pv.Sphere(radius=radius), scale=False,
-                                              orient=False)
+                glyphs = self._controls.glyph(
+                    geom=pv.Sphere(radius=radius), scale=False, orient=False
+                )
                 self._glyph_src_radius = radius
                 self._glyph_actor = pl.add_mesh(
-                    glyphs, scalars="rgb", rgb=True, show_scalar_bar=False, smooth_shading=True,
-                    specular=0.4)
+                    glyphs,
+                    scalars="rgb",
+                    rgb=True,
+                    show_scalar_bar=False,
+                    smooth_shading=True,
+                    specular=0.4,
+                )
                 self._glyph_mesh = glyphs
                 self._glyph_base = np.array(glyphs.points)
                 # Each glyph vertex belongs to one control: index them once for fast updates.
@@ -243,8 +289,9 @@ class OffscreenScene:
 
         self._time_actor = None
         if opts.show_time:
-            self._time_actor = pl.add_text("", position="upper_left", font_size=11,
-                                           color="white", name="time")
+            self._time_actor = pl.add_text(
+                "", position="upper_left", font_size=11, color="white", name="time"
+            )
         self.set_camera(opts.camera)
         self._rendered = False
 
@@ -290,7 +337,8 @@ class OffscreenScene:
                 from medideform.errors import MedideformError
 
                 raise MedideformError(
-                    f"unknown camera {name!r}; choose one of: {', '.join(CAMERA_PRESETS)}")
+                    f"unknown camera {name!r}; choose one of: {', '.join(CAMERA_PRESETS)}"
+                )
             direction, up = (np.asarray(v, dtype=np.float64) for v in CAMERA_PRESETS[name])
             self._fit(direction, up)
         cam.parallel_projection = bool(self.options.parallel)
@@ -332,13 +380,18 @@ class OffscreenScene:
     def camera_dict(self) -> dict:
         """The current camera as a plain dict (position, focal_point, view_up, view_angle)."""
         cam = self.plotter.camera
-        return {"position": list(cam.position), "focal_point": list(cam.focal_point),
-                "view_up": list(cam.up), "view_angle": float(cam.view_angle),
-                "parallel_scale": float(cam.parallel_scale)}
+        return {
+            "position": list(cam.position),
+            "focal_point": list(cam.focal_point),
+            "view_up": list(cam.up),
+            "view_angle": float(cam.view_angle),
+            "parallel_scale": float(cam.parallel_scale),
+        }
 
     # ------------------------------------------------------------------ per frame
-    def update(self, points: ArrayLike, controls: ArrayLike | None = None,
-               t: float | None = None) -> None:
+    def update(
+        self, points: ArrayLike, controls: ArrayLike | None = None, t: float | None = None
+    ) -> None:
         """Show the mesh at ``points`` (N, 3) and the controls at ``controls`` (n, 3)."""
         p = np.asarray(points, dtype=np.float64)
         if p.shape != self._rest.shape:
@@ -392,6 +445,11 @@ class OffscreenScene:
     @classmethod
     def from_session(cls, session, options: SceneOptions | None = None) -> OffscreenScene:
         """A scene of ``session``'s mesh and controls at rest."""
-        return cls(session.rest_points, session.faces, options,
-                   controls=session.control_points, is_hull=session.is_hull,
-                   point_colors=organ_point_colors(session.organs, len(session.rest_points)))
+        return cls(
+            session.rest_points,
+            session.faces,
+            options,
+            controls=session.control_points,
+            is_hull=session.is_hull,
+            point_colors=organ_point_colors(session.organs, len(session.rest_points)),
+        )

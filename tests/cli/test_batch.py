@@ -42,8 +42,7 @@ def work(tmp_path_factory):
 
 
 def batch(work: Path, *args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "medideform", "batch", *args, "--cache-dir",
-           str(work / "cache")]
+    cmd = [sys.executable, "-m", "medideform", "batch", *args, "--cache-dir", str(work / "cache")]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
@@ -53,8 +52,11 @@ def summary(out: Path) -> dict[str, dict]:
 
 
 def tree_times(folder: Path) -> dict[str, int]:
-    return {p.relative_to(folder).as_posix(): p.stat().st_mtime_ns
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        p.relative_to(folder).as_posix(): p.stat().st_mtime_ns
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def read_vtp(path: Path) -> np.ndarray:
@@ -94,16 +96,33 @@ def no_staging_left(out: Path) -> bool:
 def test_mixed_inputs_then_a_resumed_run(work):
     out = work / "mixed"
     broken = work / "garbage.stl"
-    args = [str(work / "ball.vtp"), str(MESHES / "liver_sofa.vtk"), str(broken),
-            str(work / "missing.vtk"), str(work / "truncated.vtp"), "--motion", "breathing", "--frames", "4", "--metrics",
-            "--workers", "2", "--out", str(out)]
+    args = [
+        str(work / "ball.vtp"),
+        str(MESHES / "liver_sofa.vtk"),
+        str(broken),
+        str(work / "missing.vtk"),
+        str(work / "truncated.vtp"),
+        "--motion",
+        "breathing",
+        "--frames",
+        "4",
+        "--metrics",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    ]
     r = batch(work, *args)
     assert r.returncode == 1, r.stderr  # some cases failed
     assert "dashboard: http://" in r.stderr
     rows = summary(out)
     assert {k: v["status"] for k, v in rows.items()} == {
-        "ball": "ok", "liver_sofa": "ok", "garbage": "failed", "missing": "failed",
-        "truncated": "failed"}
+        "ball": "ok",
+        "liver_sofa": "ok",
+        "garbage": "failed",
+        "missing": "failed",
+        "truncated": "failed",
+    }
     assert "no such file" in rows["missing"]["reason"]
     assert "truncated.vtp" in rows["truncated"]["reason"]
     assert "garbage.stl" in rows["garbage"]["reason"] and "\n" not in rows["garbage"]["reason"]
@@ -121,8 +140,11 @@ def test_mixed_inputs_then_a_resumed_run(work):
     assert not any((out / n).exists() for n in ("garbage", "missing", "truncated"))
     assert no_staging_left(out)
     page = (out / "summary.html").read_text()
-    assert page.count("<svg") == 2 and "<script" not in page and "http" not in page.split(
-        "<svg", 1)[0].replace("http://www.w3.org", "")
+    assert (
+        page.count("<svg") == 2
+        and "<script" not in page
+        and "http" not in page.split("<svg", 1)[0].replace("http://www.w3.org", "")
+    )
     assert "volume change from rest (%)" in page and "failed" in page
 
     # Resume after fixing the broken file: the complete case is skipped and keeps its files
@@ -136,8 +158,12 @@ def test_mixed_inputs_then_a_resumed_run(work):
     assert r2.returncode == 1, r2.stderr
     rows2 = summary(out)
     assert {k: v["status"] for k, v in rows2.items()} == {
-        "ball": "skipped", "liver_sofa": "ok", "garbage": "ok", "missing": "failed",
-        "truncated": "failed"}
+        "ball": "skipped",
+        "liver_sofa": "ok",
+        "garbage": "ok",
+        "missing": "failed",
+        "truncated": "failed",
+    }
     assert tree_times(out / "ball") == before
     for name in ("liver_sofa", "garbage"):
         check_case(out, name, rows2[name])
@@ -149,9 +175,24 @@ def test_mixed_inputs_then_a_resumed_run(work):
 def test_a_worker_killed_mid_case_has_its_case_retried(work):
     out = work / "killed"
     meshes = [SYNTHETIC / f"{n}.vtp" for n in ("heart", "kidney", "liver", "stomach")]
-    cmd = [sys.executable, "-m", "medideform", "batch", *map(str, meshes), "--motion",
-           "breathing", "--frames", "3", "--decimate", "1500", "--no-cache", "--workers", "2",
-           "--out", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "medideform",
+        "batch",
+        *map(str, meshes),
+        "--motion",
+        "breathing",
+        "--frames",
+        "3",
+        "--decimate",
+        "1500",
+        "--no-cache",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed: tuple[str, int, str] | None = None
     lines = []
@@ -212,13 +253,34 @@ def test_a_case_that_crashes_every_worker_fails_and_the_others_go_on(work, tmp_p
     (tmp_path / "plugins").mkdir()
     (tmp_path / "plugins" / "crashy.py").write_text(CRASHY)
     pv.Sphere(radius=5000.0, theta_resolution=8, phi_resolution=8).triangulate().clean().save(
-        str(tmp_path / "giant.vtp"))
+        str(tmp_path / "giant.vtp")
+    )
     out = tmp_path / "out"
     env = {**os.environ, "MEDIDEFORM_PLUGIN_PATH": str(tmp_path / "plugins")}
-    r = subprocess.run([sys.executable, "-m", "medideform", "batch", str(tmp_path / "giant.vtp"),
-                        str(work / "ball.vtp"), "--motion", "crashy", "--frames", "2",
-                        "--workers", "2", "--out", str(out), "--cache-dir", str(work / "cache")],
-                       capture_output=True, text=True, timeout=240, env=env)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "medideform",
+            "batch",
+            str(tmp_path / "giant.vtp"),
+            str(work / "ball.vtp"),
+            "--motion",
+            "crashy",
+            "--frames",
+            "2",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(work / "cache"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=env,
+    )
     assert r.returncode == 1, r.stderr
     rows = summary(out)
     assert rows["ball"]["status"] == "ok"
@@ -235,23 +297,39 @@ def test_manifest_with_per_case_overrides(work):
 
     # Controls whose hull is far smaller than the ball: its vertices fall outside.
     tiny = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-    write_controls(work / "tiny.mrk.json",
-                   ControlPoints(points=tiny, labels=[f"H{k}" for k in range(8)],
-                                 is_hull=np.ones(8, bool)))
+    write_controls(
+        work / "tiny.mrk.json",
+        ControlPoints(points=tiny, labels=[f"H{k}" for k in range(8)], is_hull=np.ones(8, bool)),
+    )
     manifest = work / "cohort.csv"
     manifest.write_text(
         "path,case,motion,frames,format,ejection_fraction,rate,controls,video,size,decimate\n"
         "ball.vtp,beat,heartbeat,6,,0.5,,,,,\n"
         f"{MESHES / 'liver_sofa.vtk'},liver_a,,3,,,,,yes,96x64,300\n"
         "liver.stl,liver_b,,,stl,,20,,,,\n"
-        "ball.vtp,outside,,,,,,tiny.mrk.json,,,\n")
+        "ball.vtp,outside,,,,,,tiny.mrk.json,,,\n"
+    )
     out = work / "manifest"
-    r = batch(work, str(manifest), "--motion", "breathing", "--frames", "4", "--workers", "2",
-              "--out", str(out))
+    r = batch(
+        work,
+        str(manifest),
+        "--motion",
+        "breathing",
+        "--frames",
+        "4",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 1, r.stderr
     rows = summary(out)
     assert {k: v["status"] for k, v in rows.items()} == {
-        "beat": "ok", "liver_a": "ok", "liver_b": "ok", "outside": "failed"}
+        "beat": "ok",
+        "liver_a": "ok",
+        "liver_b": "ok",
+        "outside": "failed",
+    }
     assert "outside" in rows["outside"]["reason"] and "hull" in rows["outside"]["reason"]
     beat = rows["beat"]
     assert beat["motion"] == "heartbeat" and int(beat["frames"]) == 6
@@ -260,14 +338,30 @@ def test_manifest_with_per_case_overrides(work):
     assert int(rows["liver_a"]["frames"]) == 3 and rows["liver_a"]["motion"] == "breathing"
     assert len(list((out / "liver_b" / "frames").glob("*.stl"))) == 4
     b = check_case(out, "liver_b", rows["liver_b"])
-    assert b["parameters"]["set"] == {"rate": "20"} and b["parameters"]["outputs"]["format"] == "stl"
+    assert (
+        b["parameters"]["set"] == {"rate": "20"} and b["parameters"]["outputs"]["format"] == "stl"
+    )
     a = check_case(out, "liver_a", rows["liver_a"])
     assert a["parameters"]["options"] == {"decimate": "300", "frames": "3", "size": "96x64"}
     # Only liver_a asked for a video: 3 frames of 96x64, decoded by ffprobe.
     probe = subprocess.run(
-        ["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries",
-         "stream=nb_read_frames,width,height", "-of", "json", str(out / "liver_a" / "liver_a.mp4")],
-        capture_output=True, text=True, check=True).stdout
+        [
+            "ffprobe",
+            "-v",
+            "error",
+            "-count_frames",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=nb_read_frames,width,height",
+            "-of",
+            "json",
+            str(out / "liver_a" / "liver_a.mp4"),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     stream = json.loads(probe)["streams"][0]
     assert (int(stream["nb_read_frames"]), stream["width"], stream["height"]) == (3, 96, 64)
     assert not list((out / "liver_b").glob("*.mp4")) and not list((out / "beat").glob("*.mp4"))
@@ -282,9 +376,21 @@ def test_an_existing_scheduler_on_localhost(work):
     """--scheduler: a scheduler and one worker started here (127.0.0.1); no local workers."""
     dask = Path(sys.executable).with_name("dask")
     sched_file = work / "scheduler.json"
-    sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0",
-                              "--no-dashboard", "--scheduler-file", str(sched_file)],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sched = subprocess.Popen(
+        [
+            str(dask),
+            "scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--no-dashboard",
+            "--scheduler-file",
+            str(sched_file),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     worker = None
     try:
         deadline = time.monotonic() + 60
@@ -292,19 +398,45 @@ def test_an_existing_scheduler_on_localhost(work):
             time.sleep(0.2)
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
-        worker = subprocess.Popen([str(dask), "worker", "--scheduler-file", str(sched_file),
-                                   "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                                   "--host", "127.0.0.1"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        worker = subprocess.Popen(
+            [
+                str(dask),
+                "worker",
+                "--scheduler-file",
+                str(sched_file),
+                "--nthreads",
+                "1",
+                "--nworkers",
+                "1",
+                "--no-dashboard",
+                "--host",
+                "127.0.0.1",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         out = work / "remote"
-        r = batch(work, str(work / "ball.vtp"), str(work / "liver.stl"), "--motion",
-                  "breathing", "--frames", "3", "--gltf", "--scheduler", address, "--out", str(out))
+        r = batch(
+            work,
+            str(work / "ball.vtp"),
+            str(work / "liver.stl"),
+            "--motion",
+            "breathing",
+            "--frames",
+            "3",
+            "--gltf",
+            "--scheduler",
+            address,
+            "--out",
+            str(out),
+        )
         assert r.returncode == 0, r.stderr
         assert f"on the cluster at {address} (1 worker)" in r.stderr
         rows = summary(out)
         assert {k: v["status"] for k, v in rows.items()} == {"ball": "ok", "liver": "ok"}
         assert {row["worker"] for row in rows.values()} <= {
-            w for w in r.stderr.split() if w.startswith("tcp://127.0.0.1:")}
+            w for w in r.stderr.split() if w.startswith("tcp://127.0.0.1:")
+        }
         for name, row in rows.items():
             check_case(out, name, row)
             # --gltf: each case's animation as one binary glTF, read back by pygltflib.
@@ -322,14 +454,17 @@ def test_an_existing_scheduler_on_localhost(work):
                     p.kill()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["{ball}", "--motion", "nosuch"], "unknown motion 'nosuch'"),
-    (["{ball}", "--motion", "breathing", "--set", "rate=999"], "rate"),
-    (["{work}/*.nomesh", "--motion", "breathing"], "matches no mesh file"),
-    (["{ball}", "--motion", "breathing", "--frames", "abc"], "--frames"),
-    (["{ball}", "--motion", "breathing", "--format", "obj"], "--format 'obj'"),
-    (["{bad_csv}"], "row 2"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["{ball}", "--motion", "nosuch"], "unknown motion 'nosuch'"),
+        (["{ball}", "--motion", "breathing", "--set", "rate=999"], "rate"),
+        (["{work}/*.nomesh", "--motion", "breathing"], "matches no mesh file"),
+        (["{ball}", "--motion", "breathing", "--frames", "abc"], "--frames"),
+        (["{ball}", "--motion", "breathing", "--format", "obj"], "--format 'obj'"),
+        (["{bad_csv}"], "row 2"),
+    ],
+)
 def test_usage_errors_exit_2_and_write_nothing(work, argv, message, capsys):
     from medideform.cli import main
 
@@ -366,11 +501,25 @@ def test_clashing_stems_get_stable_hashed_names(work, tmp_path):
         shutil.copy(work / "ball.vtp", tmp_path / sub / "ball.vtp")
     shutil.copy(work / "ball.vtp", tmp_path / "kidney.vtp")
     d = Defaults(motion="breathing")
-    one = plan_cohort([str(tmp_path / "a" / "ball.vtp"), str(tmp_path / "b" / "ball.vtp"),
-                       str(tmp_path / "kidney.vtp")], d, tmp_path / "out")
-    two = plan_cohort([str(tmp_path / "kidney.vtp"), str(tmp_path / "b" / "ball.vtp"),
-                       str(tmp_path / "a" / "ball.vtp"), str(tmp_path / "a" / "ball.vtp")], d,
-                      tmp_path / "out")
+    one = plan_cohort(
+        [
+            str(tmp_path / "a" / "ball.vtp"),
+            str(tmp_path / "b" / "ball.vtp"),
+            str(tmp_path / "kidney.vtp"),
+        ],
+        d,
+        tmp_path / "out",
+    )
+    two = plan_cohort(
+        [
+            str(tmp_path / "kidney.vtp"),
+            str(tmp_path / "b" / "ball.vtp"),
+            str(tmp_path / "a" / "ball.vtp"),
+            str(tmp_path / "a" / "ball.vtp"),
+        ],
+        d,
+        tmp_path / "out",
+    )
     names = {Path(s.source).parent.name + "/" + Path(s.source).name: s.name for s in one}
     assert names == {Path(s.source).parent.name + "/" + Path(s.source).name: s.name for s in two}
     assert len(two) == 3  # the same file twice with the same parameters is one case

@@ -51,10 +51,26 @@ def work(tmp_path_factory):
 
 
 def animate(work: Path, *args: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "medideform", "animate", str(work / "ball.vtp"), "--motion",
-           "keyframes", "--controls", str(work / "controls.mrk.json"), "--set",
-           f"keyframes={(work / 'keys.json').read_text()}", "--set", f"period={PERIOD}",
-           "--frames", "40", "--cache-dir", str(work / "cache"), *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "medideform",
+        "animate",
+        str(work / "ball.vtp"),
+        "--motion",
+        "keyframes",
+        "--controls",
+        str(work / "controls.mrk.json"),
+        "--set",
+        f"keyframes={(work / 'keys.json').read_text()}",
+        "--set",
+        f"period={PERIOD}",
+        "--frames",
+        "40",
+        "--cache-dir",
+        str(work / "cache"),
+        *args,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
 
 
@@ -64,8 +80,17 @@ def files(d: Path) -> list[Path]:
 
 def test_refused_with_the_number_needed_and_nothing_written(work):
     out = work / "refused"
-    r = animate(work, "--gltf", str(out / "a.glb"), "--html", str(out / "a.html"),
-                "--export-dir", str(out / "frames"), "--metrics", str(out / "m.csv"))
+    r = animate(
+        work,
+        "--gltf",
+        str(out / "a.glb"),
+        "--html",
+        str(out / "a.html"),
+        "--export-dir",
+        str(out / "frames"),
+        "--metrics",
+        str(out / "m.csv"),
+    )
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len([ln for ln in lines if ln.startswith("medideform: error:")]) == 1
@@ -79,12 +104,16 @@ def test_forced_targets_write_and_report_the_error(work):
     from medideform.session import Session
 
     out = work / "forced"
-    r = animate(work, "--targets", "8", "--gltf", str(out / "a.glb"), "--export-dir",
-                str(out / "frames"))
+    r = animate(
+        work, "--targets", "8", "--gltf", str(out / "a.glb"), "--export-dir", str(out / "frames")
+    )
     assert r.returncode == 0, r.stderr
     (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("morph targets:")]
-    m = re.match(r"morph targets: 8 \(.*forced\), worst vertex error ([0-9.e+-]+) of the "
-                 r"([0-9.]+) mm", line)
+    m = re.match(
+        r"morph targets: 8 \(.*forced\), worst vertex error ([0-9.e+-]+) of the "
+        r"([0-9.]+) mm",
+        line,
+    )
     assert m, line
     err = float(m.group(1))
     assert err > 1e-3  # what the default refused
@@ -99,20 +128,26 @@ def test_forced_targets_write_and_report_the_error(work):
     assert np.abs(frame0 - g.rest()).max() > 1e-4  # > 0.1 mm
     t, w = g.keys()
     diag = float(m.group(2)) / 1000.0
-    worst = max(np.linalg.norm(g.rest() + np.einsum("r,rij->ij", w[k], g.targets())
-                               - to_gltf(read_vtp(p)), axis=1).max()
-                for k, p in enumerate(sorted((out / "frames").glob("*.vtp"))))
+    worst = max(
+        np.linalg.norm(
+            g.rest() + np.einsum("r,rij->ij", w[k], g.targets()) - to_gltf(read_vtp(p)), axis=1
+        ).max()
+        for k, p in enumerate(sorted((out / "frames").glob("*.vtp")))
+    )
     # The error reported is the error of the file (to float32 rounding).
     assert worst == pytest.approx(err * diag, rel=0.02, abs=2e-6)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--gltf", "a.gltf"], "--gltf"),
-    (["--html", "a.txt"], "--html"),
-    (["--gltf", "a.glb", "--targets", "0"], "--targets 0"),
-    (["--targets", "3"], "--targets needs --gltf"),
-    (["--gltf", "adir.glb"], "is a folder"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--gltf", "a.gltf"], "--gltf"),
+        (["--html", "a.txt"], "--html"),
+        (["--gltf", "a.glb", "--targets", "0"], "--targets 0"),
+        (["--targets", "3"], "--targets needs --gltf"),
+        (["--gltf", "adir.glb"], "is a folder"),
+    ],
+)
 def test_bad_flags_one_line_nothing_written(work, args, needle):
     (work / "adir.glb").mkdir(exist_ok=True)
     args = [str(work / a) if a.startswith(("a.", "adir")) else a for a in args]

@@ -19,7 +19,9 @@ MESHES = HERE.parents[1] / "data" / "meshes"
 LIVER = MESHES / "liver_sofa.vtk"
 ATRIUM = MESHES / "left_atrium_ls-prior.ply"
 
-_spec = importlib.util.spec_from_file_location("hostile_corpus_cli", HERE.parents[1] / "io" / "hostile_corpus.py")
+_spec = importlib.util.spec_from_file_location(
+    "hostile_corpus_cli", HERE.parents[1] / "io" / "hostile_corpus.py"
+)
 corpus = importlib.util.module_from_spec(_spec)
 sys.modules[_spec.name] = corpus  # dataclasses look their module up there
 _spec.loader.exec_module(corpus)
@@ -29,7 +31,11 @@ def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run the real console entry point in a fresh interpreter."""
     env = dict(os.environ, PYTHONIOENCODING="utf-8")
     return subprocess.run(
-        [sys.executable, "-m", "medideform", *args], capture_output=True, text=True, timeout=timeout, env=env
+        [sys.executable, "-m", "medideform", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
     )
 
 
@@ -46,7 +52,9 @@ def test_info_prints_the_report_and_exits_0() -> None:
     done = _cli("info", str(LIVER))
     assert done.returncode == 0, done.stderr
     out = done.stdout.splitlines()
-    assert "vertices: 5,008" in out and "components: 4" in out and "holes (boundary loops): 0" in out
+    assert (
+        "vertices: 5,008" in out and "components: 4" in out and "holes (boundary loops): 0" in out
+    )
     assert "normals: were inward, flipped outward" in out
     assert any(line.startswith("file unit: mm") for line in out)
     assert any(line.startswith("volume: ") and " mL " in line for line in out)
@@ -66,7 +74,9 @@ def test_info_on_a_segfaulting_file_is_one_stderr_line_and_exit_2(tmp_path: Path
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("case", corpus.CASES, ids=[c.name for c in corpus.CASES])
-def test_info_on_every_corpus_file(corpus_dir: dict[str, Path], case, capsys: pytest.CaptureFixture) -> None:
+def test_info_on_every_corpus_file(
+    corpus_dir: dict[str, Path], case, capsys: pytest.CaptureFixture
+) -> None:
     code = main(["info", str(corpus_dir[case.name])])
     out, err = capsys.readouterr()
     if case.error:
@@ -79,7 +89,9 @@ def test_info_on_every_corpus_file(corpus_dir: dict[str, Path], case, capsys: py
     else:
         # Nothing on stderr but, for a guessed unit other than mm, its one-line announcement.
         notes = [ln for ln in err.splitlines() if ln]
-        assert code == 0 and all(ln.startswith("medideform: note: ") and "unit guessed as" in ln for ln in notes)
+        assert code == 0 and all(
+            ln.startswith("medideform: note: ") and "unit guessed as" in ln for ln in notes
+        )
         assert len(notes) <= 1
         assert any(line.startswith("vertices: ") for line in out.splitlines())
 
@@ -95,7 +107,9 @@ def test_convert_decimates_and_the_output_opens_in_vtk(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".stl", ".ply", ".obj"])
-def test_convert_between_formats_keeps_the_mesh(tmp_path: Path, suffix: str, capsys: pytest.CaptureFixture) -> None:
+def test_convert_between_formats_keeps_the_mesh(
+    tmp_path: Path, suffix: str, capsys: pytest.CaptureFixture
+) -> None:
     out = tmp_path / f"liver{suffix}"
     assert main(["convert", str(LIVER), str(out)]) == 0
     capsys.readouterr()
@@ -118,14 +132,18 @@ def test_convert_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     assert _sha(src) == before
 
 
-def test_convert_rejects_an_unknown_output_format(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_convert_rejects_an_unknown_output_format(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     assert main(["convert", str(LIVER), str(tmp_path / "x.fbx")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "choose one of .stl" in err[0]
     assert not (tmp_path / "x.fbx").exists()
 
 
-def test_convert_of_a_broken_input_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_convert_of_a_broken_input_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     bad = tmp_path / "cut.stl"
     bad.write_bytes(corpus.binary_stl(corpus.TETRA_POINTS, corpus.TETRA_FACES)[:100])
     out = tmp_path / "out.stl"

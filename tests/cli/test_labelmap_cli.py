@@ -21,8 +21,14 @@ TOTALSEG = DATA / "totalsegmentator_example_seg.nii.gz"
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "medideform", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=600, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "medideform", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def read_vtp(path: Path) -> np.ndarray:
@@ -34,9 +40,27 @@ def read_vtp(path: Path) -> np.ndarray:
 
 def test_two_organs_one_motion_exports_per_organ(tmp_path):
     cache = tmp_path / "cache"
-    r = run("animate", str(TOTALSEG), "--label", "liver", "--label", "kidney_right",
-            "--motion", "breathing", "--frames", "4", "--export-dir", "out", "--metrics", "m.csv",
-            "--controls-out", "used.mrk.json", "--cache-dir", str(cache), cwd=tmp_path)
+    r = run(
+        "animate",
+        str(TOTALSEG),
+        "--label",
+        "liver",
+        "--label",
+        "kidney_right",
+        "--motion",
+        "breathing",
+        "--frames",
+        "4",
+        "--export-dir",
+        "out",
+        "--metrics",
+        "m.csv",
+        "--controls-out",
+        "used.mrk.json",
+        "--cache-dir",
+        str(cache),
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     mesh = load_mesh(TOTALSEG, labels=["liver", "kidney_right"])
     organs = mesh.report.organs
@@ -45,7 +69,7 @@ def test_two_organs_one_motion_exports_per_organ(tmp_path):
         files = sorted(out.glob(f"frame_{organ.slug}_*.vtp"))
         assert len(files) == 4, organ.slug
         assert (out / f"frame_{organ.slug}.pvd").is_file()
-        rest = mesh.points[organ.vertex_start:organ.vertex_stop]
+        rest = mesh.points[organ.vertex_start : organ.vertex_stop]
         first = read_vtp(files[0])
         assert first.shape == rest.shape
         np.testing.assert_allclose(first, rest, atol=1e-3)  # breathing starts at rest
@@ -69,8 +93,12 @@ def test_stl_exports_and_a_mesh_file_per_organ(tmp_path):
     session.compute_weights()
     written = session.export_series(tmp_path / "stl", fmt="stl", times=[0.0, 1.0])
     names = sorted(p.name for p in written)
-    assert names == ["frame_left_lung_0000.stl", "frame_left_lung_0001.stl",
-                     "frame_overlapping_sphere_0000.stl", "frame_overlapping_sphere_0001.stl"]
+    assert names == [
+        "frame_left_lung_0000.stl",
+        "frame_left_lung_0001.stl",
+        "frame_overlapping_sphere_0000.stl",
+        "frame_overlapping_sphere_0001.stl",
+    ]
     assert (tmp_path / "stl" / "frame_left_lung.stl.series").is_file()
     first = session.export_mesh(tmp_path / "organ.vtp", t=1.0)
     assert first.name == "organ_left_lung.vtp"
@@ -94,15 +122,25 @@ def test_session_file_keeps_the_chosen_labels(tmp_path):
 
 
 def test_a_label_map_of_several_labels_needs_a_choice_on_the_cli(tmp_path):
-    r = run("animate", str(LAYERED), "--motion", "breathing", "--frames", "2", "--metrics", "m.csv",
-            cwd=tmp_path)
+    r = run(
+        "animate",
+        str(LAYERED),
+        "--motion",
+        "breathing",
+        "--frames",
+        "2",
+        "--metrics",
+        "m.csv",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "--label NAME|VALUE" in r.stderr
     assert not (tmp_path / "m.csv").exists()
 
 
-@pytest.mark.parametrize("bad", [{"labels": "liver"}, {"labels": [3]}, {"target_vertices": "many"},
-                                 {"label_table": ""}])
+@pytest.mark.parametrize(
+    "bad", [{"labels": "liver"}, {"labels": [3]}, {"target_vertices": "many"}, {"label_table": ""}]
+)
 def test_malformed_label_options_in_a_session_are_one_line(tmp_path, bad):
     session = Session(cache_dir=False)
     session.open_mesh(LAYERED, labels=["overlapping sphere"], target_vertices=2000)
@@ -110,6 +148,15 @@ def test_malformed_label_options_in_a_session_are_one_line(tmp_path, bad):
     doc = json.loads(path.read_text())
     doc["extra"]["load_options"].update(bad)
     path.write_text(json.dumps(doc))
-    r = run("animate", str(path), "--frames", "2", "--metrics", "m.csv", "--motion", "breathing",
-            cwd=tmp_path)
+    r = run(
+        "animate",
+        str(path),
+        "--frames",
+        "2",
+        "--metrics",
+        "m.csv",
+        "--motion",
+        "breathing",
+        cwd=tmp_path,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "load_options" in r.stderr

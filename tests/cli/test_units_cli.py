@@ -31,7 +31,9 @@ RTOL = 1e-6
 
 
 def _save(path: Path, points: np.ndarray, faces: np.ndarray, space: str | None = None) -> Path:
-    poly = pv.PolyData(np.asarray(points, np.float64), faces=np.column_stack([np.full(len(faces), 3), faces]))
+    poly = pv.PolyData(
+        np.asarray(points, np.float64), faces=np.column_stack([np.full(len(faces), 3), faces])
+    )
     if space is not None:
         poly.field_data["SPACE"] = np.array([space])  # as 3D Slicer tags a VTP
     poly.save(str(path))
@@ -52,8 +54,21 @@ def _max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def _animate(mesh: Path, out: Path, motion: str, *extra: str, cache: Path) -> None:
-    code = main(["animate", str(mesh), "--motion", motion, "--frames", "5", "--metrics", str(out),
-                 "--cache-dir", str(cache), *extra])
+    code = main(
+        [
+            "animate",
+            str(mesh),
+            "--motion",
+            motion,
+            "--frames",
+            "5",
+            "--metrics",
+            str(out),
+            "--cache-dir",
+            str(cache),
+            *extra,
+        ]
+    )
     assert code == 0
 
 
@@ -64,13 +79,21 @@ def _vtp(path: Path):
     poly = r.GetOutput()
     space = poly.GetFieldData().GetAbstractArray("SPACE")
     unit = poly.GetFieldData().GetAbstractArray("UNITS")
-    return (vtk_to_numpy(poly.GetPoints().GetData()).astype(np.float64), space.GetValue(0), unit.GetValue(0))
+    return (
+        vtk_to_numpy(poly.GetPoints().GetData()).astype(np.float64),
+        space.GetValue(0),
+        unit.GetValue(0),
+    )
 
 
-@pytest.mark.parametrize(("source", "motion"), [(LIVER, "breathing"), (HEART, "heartbeat")],
-                         ids=["real liver", "synthetic heart"])
-def test_the_same_organ_in_mm_cm_and_m_gives_the_same_csv(tmp_path: Path, source: Path, motion: str,
-                                                          capsys) -> None:
+@pytest.mark.parametrize(
+    ("source", "motion"),
+    [(LIVER, "breathing"), (HEART, "heartbeat")],
+    ids=["real liver", "synthetic heart"],
+)
+def test_the_same_organ_in_mm_cm_and_m_gives_the_same_csv(
+    tmp_path: Path, source: Path, motion: str, capsys
+) -> None:
     ref = load_mesh(source)
     cache = tmp_path / "cache"
     tables = {}
@@ -103,10 +126,26 @@ def test_a_ras_tagged_mirror_gives_the_same_metrics_and_mirrored_exports(tmp_pat
     lps = _save(tmp_path / "liver_lps.vtp", ref.points, ref.faces)
     ras = _save(tmp_path / "liver_ras.vtp", ref.points * [-1.0, -1.0, 1.0], ref.faces, space="RAS")
     cache = tmp_path / "cache"
-    _animate(lps, tmp_path / "lps.csv", "breathing", "--export-dir", str(tmp_path / "lps"), cache=cache)
-    _animate(ras, tmp_path / "ras.csv", "breathing", "--export-dir", str(tmp_path / "ras"), cache=cache)
-    _animate(ras, tmp_path / "ras2.csv", "breathing", "--export-dir", str(tmp_path / "ras_stl_lps"),
-             "--format", "stl", "--export-space", "lps", "--export-unit", "cm", cache=cache)
+    _animate(
+        lps, tmp_path / "lps.csv", "breathing", "--export-dir", str(tmp_path / "lps"), cache=cache
+    )
+    _animate(
+        ras, tmp_path / "ras.csv", "breathing", "--export-dir", str(tmp_path / "ras"), cache=cache
+    )
+    _animate(
+        ras,
+        tmp_path / "ras2.csv",
+        "breathing",
+        "--export-dir",
+        str(tmp_path / "ras_stl_lps"),
+        "--format",
+        "stl",
+        "--export-space",
+        "lps",
+        "--export-unit",
+        "cm",
+        cache=cache,
+    )
     head, a = _csv(tmp_path / "lps.csv")
     _, b = _csv(tmp_path / "ras.csv")
     diff = _max_rel_diff(a, b)
@@ -139,8 +178,13 @@ def test_info_and_convert_state_their_units(tmp_path: Path) -> None:
     ref = load_mesh(LIVER)
     cm = _save(tmp_path / "liver_cm.vtp", ref.points / 10.0, ref.faces)
     env = dict(os.environ, PYTHONIOENCODING="utf-8")
-    done = subprocess.run([sys.executable, "-m", "medideform", "info", str(cm)], capture_output=True,
-                          text=True, timeout=120, env=env)
+    done = subprocess.run(
+        [sys.executable, "-m", "medideform", "info", str(cm)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert done.returncode == 0, done.stderr
     out = done.stdout.splitlines()
     assert any(ln.startswith("volume: 1477.21 mL") for ln in out), out
@@ -150,14 +194,18 @@ def test_info_and_convert_state_their_units(tmp_path: Path) -> None:
     assert any(ln.startswith("file unit: cm (guessed") for ln in out)
     assert [ln for ln in done.stderr.splitlines() if ln.strip()] == [
         "medideform: note: liver_cm.vtp: unit guessed as cm (bounding-box diagonal 29.3 is organ-sized only "
-        "in centimetres); converted to mm. Give --unit mm|cm|m to override"]
+        "in centimetres); converted to mm. Give --unit mm|cm|m to override"
+    ]
     # --unit mm takes it at its word: 29 mm across, 1.5 mL.
     assert main(["info", str(cm), "--unit", "mm"]) == 0
     # convert keeps the input's unit unless told, and tags the file.
     out_default = tmp_path / "same.ply"
     out_m_ras = tmp_path / "m_ras.obj"
     assert main(["convert", str(cm), str(out_default)]) == 0
-    assert main(["convert", str(cm), str(out_m_ras), "--export-unit", "m", "--export-space", "ras"]) == 0
+    assert (
+        main(["convert", str(cm), str(out_m_ras), "--export-unit", "m", "--export-space", "ras"])
+        == 0
+    )
     assert b"comment UNITS=cm" in out_default.read_bytes()[:300]
     assert out_m_ras.read_text().splitlines()[0] == "# medideform output. UNITS=m SPACE=RAS"
     for path in (out_default, out_m_ras):

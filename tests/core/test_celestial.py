@@ -54,7 +54,9 @@ def assert_valid_rows(w: np.ndarray, points: np.ndarray, controls: np.ndarray) -
     assert np.abs(w @ controls - points).max() <= 1e-10 * diag
 
 
-@pytest.mark.parametrize("mesh", ["colon_GCA_100k.vtk", "left_atrium_ls-prior.ply", "liver_sofa.vtk"])
+@pytest.mark.parametrize(
+    "mesh", ["colon_GCA_100k.vtk", "left_atrium_ls-prior.ply", "liver_sofa.vtk"]
+)
 @pytest.mark.parametrize("scheme", SCHEMES, ids=["S", "T"])
 def test_every_vertex_of_the_real_meshes(shared_meshes, mesh, scheme):
     points = read_vertices(shared_meshes / mesh)

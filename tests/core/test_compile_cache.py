@@ -23,12 +23,18 @@ def test_the_install_step_fills_the_cache_and_the_next_launch_loads_it(tmp_path)
     next process (the window) finds every kernel there, and says so (it shows "compiling
     (first run only)" only when ``kernels_cached()`` is False)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    first = subprocess.run([sys.executable, "-m", "medideform.core.compile_kernels"], env=env,
-                           capture_output=True, text=True, check=True)
+    first = subprocess.run(
+        [sys.executable, "-m", "medideform.core.compile_kernels"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert first.stdout.startswith("medideform: kernels compiled in "), "a fresh cache compiles"
     assert any(p.suffix == ".nbi" for p in tmp_path.rglob("*"))
-    second = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
-                            text=True, check=True)
+    second = subprocess.run(
+        [sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True
+    )
     hits, misses, cached = map(int, second.stdout.split())
     assert cached == 1
     assert misses == 0 and hits >= 3, "the second launch must load every kernel from disk"

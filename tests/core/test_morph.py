@@ -95,5 +95,6 @@ def test_lps_to_gltf_is_a_proper_rotation_to_metres():
     assert np.linalg.det(LPS_TO_GLTF) == pytest.approx(1.0)
     np.testing.assert_allclose(LPS_TO_GLTF @ LPS_TO_GLTF.T, np.eye(3))
     # left (+x) -> +X, superior (+z) -> +Y, anterior (-y) -> +Z; millimetres -> metres.
-    np.testing.assert_allclose(lps_mm_to_gltf([[1000, 0, 0], [0, 0, 1000], [0, -1000, 0]]),
-                               np.eye(3))
+    np.testing.assert_allclose(
+        lps_mm_to_gltf([[1000, 0, 0], [0, 0, 1000], [0, -1000, 0]]), np.eye(3)
+    )

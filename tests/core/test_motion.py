@@ -34,22 +34,34 @@ def swell(rest, is_hull, t, params):
 
 def make(positions=swell, **extra) -> Motion:
     module = types.SimpleNamespace(
-        NAME="swell", TITLE="Swell", DESCRIPTION="Test motion.", PERIOD=2.0,
+        NAME="swell",
+        TITLE="Swell",
+        DESCRIPTION="Test motion.",
+        PERIOD=2.0,
         PARAMETERS=[
             Parameter("gain", 0.5, 0.0, 1.0, "", "How much."),
             {"name": "count", "default": 3, "minimum": 1, "maximum": 9, "kind": "int"},
             Parameter("flag", False, kind="bool"),
             Parameter("side", "left", kind="choice", choices=("left", "right")),
         ],
-        positions=positions, **extra,
+        positions=positions,
+        **extra,
     )
     return Motion.from_module(module, source="test")
 
 
 def test_validate_fills_defaults_and_parses_strings():
     m = make()
-    assert m.validate(None) == {"gain": 0.5, "count": 3, "flag": False, "side": "left", "amplitude": 1.0}
-    got = m.validate({"gain": "0.25", "count": "7", "flag": "yes", "side": "right", "amplitude": "2"})
+    assert m.validate(None) == {
+        "gain": 0.5,
+        "count": 3,
+        "flag": False,
+        "side": "left",
+        "amplitude": 1.0,
+    }
+    got = m.validate(
+        {"gain": "0.25", "count": "7", "flag": "yes", "side": "right", "amplitude": "2"}
+    )
     assert got == {"gain": 0.25, "count": 7, "flag": True, "side": "right", "amplitude": 2.0}
     assert m.validate(got) == got  # idempotent
 
@@ -79,7 +91,13 @@ def test_bad_parameters_give_one_actionable_line(params, fragment):
 def test_unknown_parameter_lists_every_allowed_name():
     with pytest.raises(MotionParameterError) as info:
         make().validate({"nope": 1})
-    for name in ("gain", "count (1..9)", "flag (true/false)", "side (left|right)", "amplitude (0..2)"):
+    for name in (
+        "gain",
+        "count (1..9)",
+        "flag (true/false)",
+        "side (left|right)",
+        "amplitude (0..2)",
+    ):
         assert name in str(info.value)
 
 
@@ -100,8 +118,12 @@ def test_a_plugin_declaring_amplitude_scales_itself():
         return rest + params["amplitude"] * 0.1
 
     module = types.SimpleNamespace(
-        NAME="own", TITLE="Own", DESCRIPTION="d", PERIOD=1.0,
-        PARAMETERS=[Parameter("amplitude", 1.0, 0.0, 5.0)], positions=own,
+        NAME="own",
+        TITLE="Own",
+        DESCRIPTION="d",
+        PERIOD=1.0,
+        PARAMETERS=[Parameter("amplitude", 1.0, 0.0, 5.0)],
+        positions=own,
     )
     m = Motion.from_module(module)
     assert [p.name for p in m.parameters] == ["amplitude"]
@@ -133,8 +155,11 @@ def test_the_plugin_gets_copies_and_cannot_change_the_callers_arrays():
         (lambda r, h, t, p: r * np.nan, MotionContractError, "non-finite"),
         (lambda r, h, t, p: "abc", MotionContractError, "returned"),
         (lambda r, h, t, p: 1 / 0, MotionContractError, "positions() raised ZeroDivisionError"),
-        (lambda r, h, t, p: (_ for _ in ()).throw(ValueError("needs 5 controls\nat least")),
-         MotionParameterError, "motion 'swell': needs 5 controls at least"),
+        (
+            lambda r, h, t, p: (_ for _ in ()).throw(ValueError("needs 5 controls\nat least")),
+            MotionParameterError,
+            "motion 'swell': needs 5 controls at least",
+        ),
     ],
 )
 def test_contract_breaches_at_run_time_are_project_errors(positions, error, fragment):
@@ -176,8 +201,12 @@ def test_missing_attributes_are_named():
 
 def test_period_function_and_suggest_are_checked():
     module = types.SimpleNamespace(
-        NAME="p", TITLE="P", DESCRIPTION="d", PARAMETERS=[Parameter("rate", 60.0, 1.0, 120.0)],
-        period=lambda params: 60.0 / params["rate"], positions=swell,
+        NAME="p",
+        TITLE="P",
+        DESCRIPTION="d",
+        PARAMETERS=[Parameter("rate", 60.0, 1.0, 120.0)],
+        period=lambda params: 60.0 / params["rate"],
+        positions=swell,
         suggest_controls=lambda pts: pts[:2] * 0.5,
     )
     m = Motion.from_module(module)

@@ -17,5 +17,6 @@ def open_and_wait(qtbot, win, path: Path, **kw) -> None:
 
 
 def wait_weights(qtbot, win) -> None:
-    qtbot.waitUntil(lambda: win.session.weights_ready and not win.weights.busy,
-                    timeout=WEIGHTS_TIMEOUT_MS)
+    qtbot.waitUntil(
+        lambda: win.session.weights_ready and not win.weights.busy, timeout=WEIGHTS_TIMEOUT_MS
+    )

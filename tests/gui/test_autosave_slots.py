@@ -39,12 +39,19 @@ CRASHED_OWNER = textwrap.dedent("""
 """)
 
 
-def crash_with_autosave(state_dir: Path, mesh: Path, cache: Path, label: str = "tumour",
-                        project: Path | None = None) -> None:
+def crash_with_autosave(
+    state_dir: Path, mesh: Path, cache: Path, label: str = "tumour", project: Path | None = None
+) -> None:
     env = dict(os.environ, MEDIDEFORM_STATE_DIR=str(state_dir))
-    proc = subprocess.run([sys.executable, "-c", CRASHED_OWNER, str(mesh), str(cache), label,
-                           str(project or "")], env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", CRASHED_OWNER, str(mesh), str(cache), label, str(project or "")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 3, proc.stderr
+
 
 #: A window that autosaves one edit, says so, and then waits (alive) until it is killed.
 LIVE_RUN = textwrap.dedent("""
@@ -119,10 +126,17 @@ def test_two_crashed_windows_are_both_offered(qtbot, new_window, state_dir, live
     assert list((state_dir / "autosave").iterdir()) == []
 
 
-def test_a_running_window_keeps_its_slot_until_it_is_killed(qtbot, new_window, state_dir, liver, tmp_path):
+def test_a_running_window_keeps_its_slot_until_it_is_killed(
+    qtbot, new_window, state_dir, liver, tmp_path
+):
     env = dict(os.environ, MEDIDEFORM_STATE_DIR=str(state_dir))
-    proc = subprocess.Popen([sys.executable, "-c", LIVE_RUN, str(liver), str(tmp_path / "cache")],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", LIVE_RUN, str(liver), str(tmp_path / "cache")],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     try:
         assert proc.stdout.readline().strip() == "saved"
         win = new_window()
@@ -203,7 +217,8 @@ def _broken_state(kind: str, tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("kind", ["a file", "read-only", "autosave is a file", "corrupt slot"])
 def test_a_broken_state_folder_gives_one_warning_and_a_working_window(
-        qtbot, new_window, tmp_path, monkeypatch, liver, kind):
+    qtbot, new_window, tmp_path, monkeypatch, liver, kind
+):
     from gui_helpers import open_and_wait
 
     state = _broken_state(kind, tmp_path)

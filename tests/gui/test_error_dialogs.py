@@ -53,7 +53,9 @@ def test_a_load_error_stays_until_dismissed(qtbot, interactive_window, tmp_path)
 
 
 @pytest.mark.parametrize("kind", ["fifo", "device", "folder"])
-def test_fifos_devices_and_folders_are_refused_in_a_dialog(qtbot, interactive_window, tmp_path, kind):
+def test_fifos_devices_and_folders_are_refused_in_a_dialog(
+    qtbot, interactive_window, tmp_path, kind
+):
     win = interactive_window
     path = {"fifo": tmp_path / "pipe.vtk", "device": Path("/dev/zero"), "folder": tmp_path}[kind]
     if kind == "fifo":
@@ -64,7 +66,9 @@ def test_fifos_devices_and_folders_are_refused_in_a_dialog(qtbot, interactive_wi
     assert box is not None and "not a regular file" in box.text()
 
 
-def test_a_session_whose_keyframes_path_is_a_fifo_opens_with_one_warning(qtbot, window, liver, tmp_path):
+def test_a_session_whose_keyframes_path_is_a_fifo_opens_with_one_warning(
+    qtbot, window, liver, tmp_path
+):
     from gui_helpers import open_and_wait
 
     open_and_wait(qtbot, window, liver)
@@ -88,9 +92,23 @@ def test_a_scripted_run_that_cannot_open_its_file_exits_2(tmp_path):
     bad = tmp_path / "broken.stl"
     bad.write_bytes(b"solid x\nfacet normal 0 0 1\n outer loop\n vertex 1 2\n")
     env = dict(os.environ, MEDIDEFORM_STATE_DIR=str(tmp_path / "state"))
-    out = subprocess.run([sys.executable, "-m", "medideform", "gui", str(bad), "--screenshot",
-                          str(tmp_path / "shot.png"), "--quit-after", "60"], capture_output=True,
-                         text=True, timeout=120, env=env)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "medideform",
+            "gui",
+            str(bad),
+            "--screenshot",
+            str(tmp_path / "shot.png"),
+            "--quit-after",
+            "60",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert out.returncode == 2, out.stderr
     errors = [ln for ln in out.stderr.splitlines() if ln.startswith("medideform: error:")]
     assert len(errors) == 1 and "broken.stl" in errors[0] and "Traceback" not in out.stderr

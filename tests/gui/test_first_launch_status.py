@@ -23,8 +23,14 @@ def status_with_cache(cache_dir) -> str:
     env.pop("NUMBA_CACHE_DIR", None)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = str(cache_dir)
-    done = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True,
-                          text=True, timeout=300, check=True)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
     return done.stdout.strip().splitlines()[-1]
 
 
@@ -33,7 +39,11 @@ def test_status_says_compiling_only_when_the_cache_is_missing(tmp_path):
     # numba's default cache, filled by make's install step (the module it runs; quick when
     # the suite has already compiled the kernels there):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-    subprocess.run([sys.executable, "-m", "medideform.core.compile_kernels"], check=True,
-                   env=env, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "medideform.core.compile_kernels"],
+        check=True,
+        env=env,
+        capture_output=True,
+    )
     status = status_with_cache(None)
     assert "compiling" not in status and "weights kernel" in status.lower()

@@ -266,8 +266,12 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     assert len(frames) == round(s.period / 0.5 * 10)
     assert frames[0].shape[:2] == (240, 320)
     assert dlg.job.total_frames == len(frames)
-    probe = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
-                            "csv=p=0", str(out)], capture_output=True, text=True, check=True)
+    probe = subprocess.run(
+        ["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of", "csv=p=0", str(out)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert float(probe.stdout) == pytest.approx(s.period / 0.5, abs=1e-3)  # real time / 0.5
     dlg.speed.setValue(1.0)
 
@@ -297,6 +301,7 @@ def test_window_shows_the_mesh_ejecting_what_was_asked(qtbot, window):
     produced, requested = s.ejection_fraction()
     assert produced == pytest.approx(requested, abs=0.01)
     s.set_motion_param("ejection_fraction", 0.5)
-    qtbot.waitUntil(lambda: win.plot.note.startswith("ejection fraction 50 % (asked 50 %"),
-                    timeout=180_000)
+    qtbot.waitUntil(
+        lambda: win.plot.note.startswith("ejection fraction 50 % (asked 50 %"), timeout=180_000
+    )
     assert s.ejection_fraction()[0] == pytest.approx(0.5, abs=0.01)

@@ -14,29 +14,38 @@ TOTALSEG = DATA / "totalsegmentator_example_seg.nii.gz"
 
 
 def test_two_organs_each_in_its_colour_moved_by_one_motion(qtbot, window) -> None:
-    open_and_wait(qtbot, window, TOTALSEG, motion="breathing", suggested=True,
-                  load_options={"labels": ["liver", "spleen"], "target_vertices": 6000})
+    open_and_wait(
+        qtbot,
+        window,
+        TOTALSEG,
+        motion="breathing",
+        suggested=True,
+        load_options={"labels": ["liver", "spleen"], "target_vertices": 6000},
+    )
     s = window.session
     assert [o.name for o in s.organs] == ["liver", "spleen"]
     mesh = window.viewport.mesh
     rgb = np.asarray(mesh.point_data["organ_rgb"])
     liver, spleen = s.organs
     # Each organ in the colour its file gives it (TotalSegmentator's label table).
-    assert len({tuple(c) for c in rgb[liver.vertex_start:liver.vertex_stop]}) == 1
+    assert len({tuple(c) for c in rgb[liver.vertex_start : liver.vertex_stop]}) == 1
     assert tuple(rgb[liver.vertex_start]) != tuple(rgb[spleen.vertex_start])
     mapper = window.viewport._mapper
     assert mapper.GetScalarVisibility() and mapper.GetColorMode() == VTK_COLOR_MODE_DIRECT_SCALARS
     assert mapper.GetArrayName() == "organ_rgb"
     window.viewport.set_heatmap(True)  # the heat map wins while it is on
-    assert mapper.GetColorMode() == VTK_COLOR_MODE_MAP_SCALARS and mapper.GetArrayName() == "displacement"
+    assert (
+        mapper.GetColorMode() == VTK_COLOR_MODE_MAP_SCALARS
+        and mapper.GetArrayName() == "displacement"
+    )
     window.viewport.set_heatmap(False)
     assert mapper.GetColorMode() == VTK_COLOR_MODE_DIRECT_SCALARS
     # One motion moves both organs.
     window.timeline.seek(2.0)
     qtbot.wait(200)
     moved = np.asarray(mesh.points) - s.rest_points
-    assert np.abs(moved[liver.vertex_start:liver.vertex_stop]).max() > 1.0
-    assert np.abs(moved[spleen.vertex_start:spleen.vertex_stop]).max() > 1.0
+    assert np.abs(moved[liver.vertex_start : liver.vertex_stop]).max() > 1.0
+    assert np.abs(moved[spleen.vertex_start : spleen.vertex_stop]).max() > 1.0
 
 
 def test_opening_a_label_map_asks_which_organs(qtbot, window) -> None:

@@ -63,8 +63,9 @@ def test_pause_switches_to_full_detail(qtbot, window, liver) -> None:
     window.play(False)
     assert vp.detail == "full" and _drawn_points(vp) == n
     # The full mesh caught up with the frame only the proxy was drawing.
-    np.testing.assert_allclose(np.asarray(vp.mesh.points), s.deformed_points(t=window.timeline.t),
-                               rtol=1e-10, atol=0)
+    np.testing.assert_allclose(
+        np.asarray(vp.mesh.points), s.deformed_points(t=window.timeline.t), rtol=1e-10, atol=0
+    )
 
 
 def test_screenshots_show_full_detail(qtbot, window, liver) -> None:
@@ -121,11 +122,13 @@ def test_dragging_draws_the_proxy_then_full_detail(qtbot, window, liver) -> None
     target = s.controls.points[free] + np.array([0.0, 0.0, 15.0])
     vp.drag_to(target)
     assert vp.detail == "proxy" and not vp.full_current
-    np.testing.assert_allclose(np.asarray(vp.proxy.points), s.deformed_points(s.pose)[rows],
-                               rtol=1e-10, atol=0)
+    np.testing.assert_allclose(
+        np.asarray(vp.proxy.points), s.deformed_points(s.pose)[rows], rtol=1e-10, atol=0
+    )
     vp.end_drag()
     qtbot.waitUntil(lambda: vp.full_current and vp.detail == "full", timeout=5_000)
     assert _drawn_points(vp) == n
-    np.testing.assert_allclose(np.asarray(vp.mesh.points), s.deformed_points(s.pose),
-                               rtol=1e-10, atol=0)
+    np.testing.assert_allclose(
+        np.asarray(vp.mesh.points), s.deformed_points(s.pose), rtol=1e-10, atol=0
+    )
     assert np.abs(np.asarray(vp.mesh.points) - s.rest_points).max() > 1.0

@@ -17,13 +17,20 @@ from motion_helpers import GOOD, write  # noqa: E402
 STUCK = GOOD.format(name="stuck").replace(
     "    out = rest_controls.copy()",
     "    if (t % PERIOD) > 0.5 * PERIOD:\n        while True:\n            pass\n"
-    "    out = rest_controls.copy()")
+    "    out = rest_controls.copy()",
+)
 
 
 @pytest.fixture
 def hostile(tmp_path, monkeypatch):
-    folder = write(tmp_path / "plugins", {"stuck": STUCK, "hangs": "while True:\n    pass\n",
-                                          "interrupts": "raise KeyboardInterrupt\n"})
+    folder = write(
+        tmp_path / "plugins",
+        {
+            "stuck": STUCK,
+            "hangs": "while True:\n    pass\n",
+            "interrupts": "raise KeyboardInterrupt\n",
+        },
+    )
     monkeypatch.setenv("MEDIDEFORM_PLUGIN_PATH", str(folder))
     monkeypatch.setenv("MEDIDEFORM_PLUGIN_TIMEOUT_S", "4")
     monkeypatch.setenv("MEDIDEFORM_MOTION_TIMEOUT_S", "0.5")

@@ -32,12 +32,18 @@ CRASHING_RUN = textwrap.dedent("""
 """)
 
 
-def crash_with_autosave(state_dir: Path, mesh: Path, cache: Path, label: str = "tumour",
-                        project: Path | None = None) -> subprocess.CompletedProcess:
+def crash_with_autosave(
+    state_dir: Path, mesh: Path, cache: Path, label: str = "tumour", project: Path | None = None
+) -> subprocess.CompletedProcess:
     """A real window in another process that autosaves one edit and dies without cleaning up."""
     env = dict(os.environ, MEDIDEFORM_STATE_DIR=str(state_dir))
-    proc = subprocess.run([sys.executable, "-c", CRASHING_RUN, str(mesh), str(cache), label,
-                           str(project or "")], env=env, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", CRASHING_RUN, str(mesh), str(cache), label, str(project or "")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 3, proc.stderr
     return proc
 

@@ -11,10 +11,14 @@ from gui_helpers import open_and_wait
 from medideform.io.meshes import load_mesh
 
 
-def test_a_metre_liver_is_announced_and_shown_in_mm(qtbot, window, liver: Path, tmp_path: Path) -> None:
+def test_a_metre_liver_is_announced_and_shown_in_mm(
+    qtbot, window, liver: Path, tmp_path: Path
+) -> None:
     ref = load_mesh(liver)
     metre = tmp_path / "liver_m.vtp"
-    pv.PolyData(ref.points / 1000.0, faces=np.column_stack([np.full(len(ref.faces), 3), ref.faces])).save(str(metre))
+    pv.PolyData(
+        ref.points / 1000.0, faces=np.column_stack([np.full(len(ref.faces), 3), ref.faces])
+    ).save(str(metre))
     open_and_wait(qtbot, window, metre)
     text = window.report_view.toPlainText()
     assert "file unit: m (guessed: bounding-box diagonal 0.293" in text and "--unit" in text

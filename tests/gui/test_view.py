@@ -13,8 +13,14 @@ def test_camera_presets_follow_lps(qtbot, window, liver):
     open_and_wait(qtbot, win, liver)
     centre = np.asarray(win.session.rest_points).mean(axis=0)
     # LPS: left = +x, posterior = +y, superior = +z; the camera sits on the named side.
-    for name, axis, sign in (("anterior", 1, -1), ("posterior", 1, 1), ("left", 0, 1),
-                             ("right", 0, -1), ("superior", 2, 1), ("inferior", 2, -1)):
+    for name, axis, sign in (
+        ("anterior", 1, -1),
+        ("posterior", 1, 1),
+        ("left", 0, 1),
+        ("right", 0, -1),
+        ("superior", 2, 1),
+        ("inferior", 2, -1),
+    ):
         win.camera_actions[name].trigger()
         pos = np.array(vp.renderer.GetActiveCamera().GetPosition())
         d = pos - centre
@@ -53,8 +59,9 @@ def test_heatmap_ghost_hull_and_keyframes(qtbot, window, liver):
     vp.drag_to(s.controls.points[i] + [0.0, 0.0, 0.08 * diag])
     vp.end_drag()
     disp = np.asarray(vp.mesh.point_data["displacement"])
-    np.testing.assert_allclose(disp, np.linalg.norm(np.asarray(vp.mesh.points) - rest, axis=1),
-                               atol=1e-3)
+    np.testing.assert_allclose(
+        disp, np.linalg.norm(np.asarray(vp.mesh.points) - rest, axis=1), atol=1e-3
+    )
     assert disp.max() > 0.01 * diag
     win.timeline.seek(0.5 * win.timeline.period)
     win.record_keyframe()
@@ -74,12 +81,14 @@ def test_drop_and_recent_files(qtbot, window, liver, tmp_path):
     mime = QtCore.QMimeData()
     mime.setUrls([QtCore.QUrl.fromLocalFile(str(liver))])
     pos = QtCore.QPointF(win.rect().center())
-    enter = QtGui.QDragEnterEvent(pos.toPoint(), QtCore.Qt.CopyAction, mime,
-                                  QtCore.Qt.LeftButton, QtCore.Qt.NoModifier)
+    enter = QtGui.QDragEnterEvent(
+        pos.toPoint(), QtCore.Qt.CopyAction, mime, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier
+    )
     win.dragEnterEvent(enter)
     assert enter.isAccepted()
-    drop = QtGui.QDropEvent(pos, QtCore.Qt.CopyAction, mime, QtCore.Qt.LeftButton,
-                            QtCore.Qt.NoModifier)
+    drop = QtGui.QDropEvent(
+        pos, QtCore.Qt.CopyAction, mime, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier
+    )
     win.dropEvent(drop)
     qtbot.waitUntil(lambda: not win.loading, timeout=60_000)
     assert win.session.has_mesh and win.session.mesh_path.name == "liver.vtk"

@@ -38,8 +38,12 @@ class Glb:
         view = self.doc.bufferViews[a.bufferView]
         width = {"SCALAR": 1, "VEC3": 3}[a.type]
         dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}[a.componentType]
-        out = np.frombuffer(self.blob, dtype=dtype, count=a.count * width,
-                            offset=view.byteOffset + (a.byteOffset or 0))
+        out = np.frombuffer(
+            self.blob,
+            dtype=dtype,
+            count=a.count * width,
+            offset=view.byteOffset + (a.byteOffset or 0),
+        )
         return out.reshape(a.count, width) if width > 1 else out
 
     @property
@@ -50,8 +54,14 @@ class Glb:
         return self.accessor(self.primitive.attributes.POSITION).astype(float)
 
     def targets(self, attr: str = "POSITION") -> np.ndarray:
-        return np.stack([self.accessor(getattr(t, attr) if not isinstance(t, dict) else t[attr])
-                         .astype(float) for t in self.primitive.targets])
+        return np.stack(
+            [
+                self.accessor(getattr(t, attr) if not isinstance(t, dict) else t[attr]).astype(
+                    float
+                )
+                for t in self.primitive.targets
+            ]
+        )
 
     def keys(self) -> tuple[np.ndarray, np.ndarray]:
         s = self.doc.animations[0].samplers[0]

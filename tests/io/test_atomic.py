@@ -61,7 +61,8 @@ def test_sweep_removes_only_provably_stale_leftovers(tmp_path):
     stale = tmp_path / stale_name
     stale.write_text("left by a killed run")
     stale_dir = tmp_path / temp_name("frames.stage").replace(
-        me.split("-", 1)[0] + "-", f"{dead}-", 1)
+        me.split("-", 1)[0] + "-", f"{dead}-", 1
+    )
     stale_dir.mkdir()
     (stale_dir / "frame_0000.vtp").write_text("x")
     young = tmp_path / temp_name("young.vtp").replace(me.split("-", 1)[0] + "-", f"{dead}-", 1)

@@ -13,9 +13,7 @@ import pytest
 from medideform.errors import ControlsFileError
 from medideform.io.controls import MARKUPS_SCHEMA_URL, ControlPoints, read_controls, write_controls
 
-SCHEMA = Path(__file__).resolve().parents[1] / "data" / "schemas" / (
-    "markups-schema-v1.0.3.json"
-)
+SCHEMA = Path(__file__).resolve().parents[1] / "data" / "schemas" / ("markups-schema-v1.0.3.json")
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +26,7 @@ def _controls() -> ControlPoints:
     rng = np.random.default_rng(3)
     hull = rng.uniform(-100, 100, (8, 3))
     free = np.array([[1.5, -2.25, 3.0], [0.1, 0.2, 0.3], [-0.0, 1e-7, 123456.789]])
-    return ControlPoints.from_hull_and_free(hull, free, free_labels=["apex", "Ünïcode, \"q\"", ""])
+    return ControlPoints.from_hull_and_free(hull, free, free_labels=["apex", 'Ünïcode, "q"', ""])
 
 
 def test_markups_written_validate_against_slicer_schema(tmp_path, validator):
@@ -49,7 +47,7 @@ def test_markups_roundtrip_keeps_points_labels_hull_exactly(tmp_path):
     write_controls(path, cp)
     back = read_controls(path)
     assert back == cp
-    assert back.labels[8:] == ["apex", "Ünïcode, \"q\"", ""]
+    assert back.labels[8:] == ["apex", 'Ünïcode, "q"', ""]
     assert back.is_hull.tolist() == [True] * 8 + [False] * 3
     # read -> write gives the same bytes
     path2 = tmp_path / "c2.mrk.json"
@@ -73,20 +71,39 @@ def test_reads_a_slicer_written_file(tmp_path):
     doc = {
         "@schema": "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/"
         "Markups/Resources/Schema/markups-schema-v1.0.3.json#",
-        "markups": [{
-            "type": "Fiducial", "coordinateSystem": "RAS", "coordinateUnits": "mm",
-            "locked": False, "labelFormat": "%N-%d", "lastUsedControlPointNumber": 2,
-            "controlPoints": [
-                {"id": "1", "label": "F-1", "description": "", "associatedNodeID": "",
-                 "position": [10.0, -20.5, 30.25],
-                 "orientation": [-1.0, -0.0, -0.0, -0.0, -1.0, -0.0, 0.0, 0.0, 1.0],
-                 "selected": True, "locked": False, "visibility": True,
-                 "positionStatus": "defined"},
-                {"id": "2", "label": "F-2", "description": "medideform:hull",
-                 "position": [1, 2, 3], "positionStatus": "defined"},
-            ],
-            "measurements": [], "display": {"visibility": True, "opacity": 1.0},
-        }],
+        "markups": [
+            {
+                "type": "Fiducial",
+                "coordinateSystem": "RAS",
+                "coordinateUnits": "mm",
+                "locked": False,
+                "labelFormat": "%N-%d",
+                "lastUsedControlPointNumber": 2,
+                "controlPoints": [
+                    {
+                        "id": "1",
+                        "label": "F-1",
+                        "description": "",
+                        "associatedNodeID": "",
+                        "position": [10.0, -20.5, 30.25],
+                        "orientation": [-1.0, -0.0, -0.0, -0.0, -1.0, -0.0, 0.0, 0.0, 1.0],
+                        "selected": True,
+                        "locked": False,
+                        "visibility": True,
+                        "positionStatus": "defined",
+                    },
+                    {
+                        "id": "2",
+                        "label": "F-2",
+                        "description": "medideform:hull",
+                        "position": [1, 2, 3],
+                        "positionStatus": "defined",
+                    },
+                ],
+                "measurements": [],
+                "display": {"visibility": True, "opacity": 1.0},
+            }
+        ],
     }
     path = tmp_path / "slicer.mrk.json"
     path.write_text(json.dumps(doc))
@@ -97,8 +114,16 @@ def test_reads_a_slicer_written_file(tmp_path):
 
 
 def test_micrometre_units_are_scaled(tmp_path):
-    doc = {"@schema": MARKUPS_SCHEMA_URL, "markups": [{"type": "Fiducial", "coordinateUnits": "um",
-                                        "controlPoints": [{"position": [1000, 2000, -500]}]}]}
+    doc = {
+        "@schema": MARKUPS_SCHEMA_URL,
+        "markups": [
+            {
+                "type": "Fiducial",
+                "coordinateUnits": "um",
+                "controlPoints": [{"position": [1000, 2000, -500]}],
+            }
+        ],
+    }
     path = tmp_path / "um.mrk.json"
     path.write_text(json.dumps(doc))
     np.testing.assert_allclose(read_controls(path).points, [[1.0, 2.0, -0.5]])
@@ -276,30 +301,45 @@ def _slicer_doc(schema: str, lists: list) -> dict:
 
 def _point_list(name: str, points: list, status: list | None = None) -> dict:
     status = status or ["defined"] * len(points)
-    return {"type": "Fiducial", "name": name, "coordinateSystem": "LPS", "coordinateUnits": "mm",
-            "controlPoints": [{"id": str(i + 1), "label": f"{name}-{i + 1}", "position": p,
-                               "positionStatus": st}
-                              for i, (p, st) in enumerate(zip(points, status, strict=True))]}
+    return {
+        "type": "Fiducial",
+        "name": name,
+        "coordinateSystem": "LPS",
+        "coordinateUnits": "mm",
+        "controlPoints": [
+            {"id": str(i + 1), "label": f"{name}-{i + 1}", "position": p, "positionStatus": st}
+            for i, (p, st) in enumerate(zip(points, status, strict=True))
+        ],
+    }
 
 
-@pytest.mark.parametrize("schema", [
-    MARKUPS_SCHEMA_URL,
-    "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
-    "Schema/markups-schema-v1.0.0.json#",
-    "https://raw.githubusercontent.com/Slicer/Slicer/main/Modules/Loadable/Markups/Resources/"
-    "Schema/markups-schema-v1.1.0.json#",
-    "https://example.org/MARKUPS-SCHEMA-V1.12.7.json",  # Slicer lower-cases before matching
-    "markups-schema-v1.0.3.json##",
-])
+@pytest.mark.parametrize(
+    "schema",
+    [
+        MARKUPS_SCHEMA_URL,
+        "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/"
+        "Schema/markups-schema-v1.0.0.json#",
+        "https://raw.githubusercontent.com/Slicer/Slicer/main/Modules/Loadable/Markups/Resources/"
+        "Schema/markups-schema-v1.1.0.json#",
+        "https://example.org/MARKUPS-SCHEMA-V1.12.7.json",  # Slicer lower-cases before matching
+        "markups-schema-v1.0.3.json##",
+    ],
+)
 def test_any_v1_schema_slicer_accepts_is_read(tmp_path, schema):
     path = tmp_path / "p.mrk.json"
     path.write_text(json.dumps(_slicer_doc(schema, [_point_list("F", [[1, 2, 3]])])))
     assert read_controls(path).points.tolist() == [[1.0, 2.0, 3.0]]
 
 
-@pytest.mark.parametrize("schema", [
-    "https://x/markups-schema-v2.0.0.json#", "https://x/markups-schema-v1.0.json#",
-    "https://x/markups-schema-v1.0.3.json#/extra", "x"])
+@pytest.mark.parametrize(
+    "schema",
+    [
+        "https://x/markups-schema-v2.0.0.json#",
+        "https://x/markups-schema-v1.0.json#",
+        "https://x/markups-schema-v1.0.3.json#/extra",
+        "x",
+    ],
+)
 def test_schemas_slicer_refuses_are_refused_in_one_line(tmp_path, schema):
     path = tmp_path / "p.mrk.json"
     path.write_text(json.dumps(_slicer_doc(schema, [_point_list("F", [[1, 2, 3]])])))
@@ -309,8 +349,11 @@ def test_schemas_slicer_refuses_are_refused_in_one_line(tmp_path, schema):
 
 
 def test_missing_points_are_skipped_with_one_note(tmp_path):
-    lst = _point_list("L", [[1, 2, 3], [0, 0, 0], [4, 5, 6], [0, 0, 0]],
-                      ["defined", "missing", "defined", "missing"])
+    lst = _point_list(
+        "L",
+        [[1, 2, 3], [0, 0, 0], [4, 5, 6], [0, 0, 0]],
+        ["defined", "missing", "defined", "missing"],
+    )
     lst["controlPoints"][1].pop("position")  # Slicer may leave the position out
     path = tmp_path / "landmarks.mrk.json"
     path.write_text(json.dumps(_slicer_doc(MARKUPS_SCHEMA_URL, [lst])))
@@ -324,10 +367,14 @@ def test_missing_points_are_skipped_with_one_note(tmp_path):
 
 
 def test_several_lists_need_markups_index(tmp_path):
-    doc = _slicer_doc(MARKUPS_SCHEMA_URL, [
-        _point_list("A", [[1, 2, 3]]),
-        {"type": "Line", "name": "ruler", "controlPoints": []},
-        _point_list("B", [[7, 8, 9], [10, 11, 12]])])
+    doc = _slicer_doc(
+        MARKUPS_SCHEMA_URL,
+        [
+            _point_list("A", [[1, 2, 3]]),
+            {"type": "Line", "name": "ruler", "controlPoints": []},
+            _point_list("B", [[7, 8, 9], [10, 11, 12]]),
+        ],
+    )
     path = tmp_path / "scene.mrk.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(ControlsFileError) as info:

@@ -31,28 +31,53 @@ MARKUPS_CASES = 300
 END_TO_END_CASES = 6
 COUNT = {"session": 0, "markups": 0, "open_session": 0, "errors": 0}
 
-json_leaf = (st.none() | st.booleans()
-             | st.integers(min_value=-(10**420), max_value=10**420)
-             | st.sampled_from([0, 1, -1, 2**31, 2**63, 10**400, -(10**400)])
-             | st.floats(allow_nan=True, allow_infinity=True)
-             | st.text(max_size=12)
-             | st.sampled_from(["", "mm", "um", "RAS", "LPS", "Fiducial", "wide", "heartbeat",
-                                "keyframes", "\x00", "../../etc/passwd", "defined",
-                                "undefined", "medideform:hull"]))
+json_leaf = (
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(10**420), max_value=10**420)
+    | st.sampled_from([0, 1, -1, 2**31, 2**63, 10**400, -(10**400)])
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=12)
+    | st.sampled_from(
+        [
+            "",
+            "mm",
+            "um",
+            "RAS",
+            "LPS",
+            "Fiducial",
+            "wide",
+            "heartbeat",
+            "keyframes",
+            "\x00",
+            "../../etc/passwd",
+            "defined",
+            "undefined",
+            "medideform:hull",
+        ]
+    )
+)
 json_value = st.recursive(
     json_leaf,
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8),
-                                                                     children, max_size=4),
-    max_leaves=8)
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
+    max_leaves=8,
+)
 
 
 @st.composite
 def mutations(draw) -> list[tuple[list[int], str, object]]:
     """A few edits, each a path of child choices, an operation and a value."""
     n = draw(st.integers(min_value=1, max_value=3))
-    return [(draw(st.lists(st.integers(min_value=0, max_value=50), min_size=0, max_size=6)),
-             draw(st.sampled_from(["replace", "delete", "insert"])), draw(json_value))
-            for _ in range(n)]
+    return [
+        (
+            draw(st.lists(st.integers(min_value=0, max_value=50), min_size=0, max_size=6)),
+            draw(st.sampled_from(["replace", "delete", "insert"])),
+            draw(json_value),
+        )
+        for _ in range(n)
+    ]
 
 
 def apply(doc: object, edits) -> object:
@@ -103,8 +128,11 @@ def damage(data: bytes, how) -> bytes:
 
 
 def snapshot(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.iterdir()) if p.is_file()}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.iterdir())
+        if p.is_file()
+    }
 
 
 def expect_one_line(fn) -> object:
@@ -130,16 +158,22 @@ def folder(tmp_path_factory):
     s.open_mesh(root / "ball.vtp")
     s.set_motion("heartbeat")
     s.use_suggested_controls()
-    s.camera = {"position": [0.0, -100.0, 0.0], "focal_point": [0.0, 0.0, 0.0],
-                "view_up": [0.0, 0.0, 1.0], "view_angle": 30.0}
+    s.camera = {
+        "position": [0.0, -100.0, 0.0],
+        "focal_point": [0.0, 0.0, 0.0],
+        "view_up": [0.0, 0.0, 1.0],
+        "view_angle": 30.0,
+    }
     s.save_session(root / "base.mdf.json")
     write_controls(root / "base.mrk.json", s.controls)
     (root / "precious.txt").write_text("the user's own file")
     yield root, s
     total = COUNT["session"] + COUNT["markups"] + COUNT["open_session"]
-    print(f"\nfuzz cases: {COUNT['session']} session files, {COUNT['markups']} markups files, "
-          f"{COUNT['open_session']} sessions opened end to end ({total} in all; "
-          f"{COUNT['errors']} ended in a one-line error, the rest loaded)")
+    print(
+        f"\nfuzz cases: {COUNT['session']} session files, {COUNT['markups']} markups files, "
+        f"{COUNT['open_session']} sessions opened end to end ({total} in all; "
+        f"{COUNT['errors']} ended in a one-line error, the rest loaded)"
+    )
 
 
 def _use_session_doc(session: Session, path: Path) -> None:
@@ -154,8 +188,12 @@ def _use_session_doc(session: Session, path: Path) -> None:
         session.controls_at(0.37 * session.period)
 
 
-@settings(max_examples=SESSION_CASES, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=SESSION_CASES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(edits=mutations(), how=byte_damage)
 def test_fuzzed_session_files(folder, edits, how):
     root, session = folder
@@ -168,8 +206,12 @@ def test_fuzzed_session_files(folder, edits, how):
     COUNT["session"] += 1
 
 
-@settings(max_examples=MARKUPS_CASES, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=MARKUPS_CASES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(edits=mutations(), how=byte_damage)
 def test_fuzzed_markups_files(folder, edits, how):
     root, session = folder
@@ -189,8 +231,12 @@ def test_fuzzed_markups_files(folder, edits, how):
     COUNT["markups"] += 1
 
 
-@settings(max_examples=END_TO_END_CASES, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=END_TO_END_CASES,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(edits=mutations())
 def test_fuzzed_sessions_opened_end_to_end(folder, edits):
     root, _ = folder

@@ -21,6 +21,8 @@ WEB = REPO / "web"
 FPS = 30.0
 #: The heartbeat's 0.833 s cycle at 30 fps.
 FRAMES = 25
+
+
 def egg():
     """A small closed, asymmetric mesh away from the origin (so axes and offsets show)."""
     import pyvista as pv
@@ -33,8 +35,7 @@ def egg():
 
 
 def animate(work: Path, *args: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "medideform", "animate", *args, "--cache-dir",
-           str(work / "cache")]
+    cmd = [sys.executable, "-m", "medideform", "animate", *args, "--cache-dir", str(work / "cache")]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=300)
 
 
@@ -44,9 +45,22 @@ def run(tmp_path_factory):
     work = tmp_path_factory.mktemp("gltf")
     egg().save(str(work / "egg.vtp"))
     out = work / "out"
-    r = animate(work, str(work / "egg.vtp"), "--motion", "heartbeat", "--fps", str(FPS), "--export-dir", str(out / "frames"), "--metrics",
-                str(out / "m.csv"), "--gltf", str(out / "egg.glb"), "--html",
-                str(out / "egg.html"))
+    r = animate(
+        work,
+        str(work / "egg.vtp"),
+        "--motion",
+        "heartbeat",
+        "--fps",
+        str(FPS),
+        "--export-dir",
+        str(out / "frames"),
+        "--metrics",
+        str(out / "m.csv"),
+        "--gltf",
+        str(out / "egg.glb"),
+        "--html",
+        str(out / "egg.html"),
+    )
     assert r.returncode == 0, r.stderr
     return work, out, r
 
@@ -55,8 +69,9 @@ def test_one_line_says_targets_and_error(run):
     _, out, r = run
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("morph targets:")]
     assert len(lines) == 1
-    m = re.match(r"morph targets: (\d+) .*worst vertex error ([0-9.e+-]+) of the ([0-9.]+) mm",
-                 lines[0])
+    m = re.match(
+        r"morph targets: (\d+) .*worst vertex error ([0-9.e+-]+) of the ([0-9.]+) mm", lines[0]
+    )
     assert m, lines[0]
     assert 1 <= int(m.group(1)) <= 8 and float(m.group(2)) <= 1e-3
     assert f"wrote {out / 'egg.glb'}" in r.stdout and f"wrote {out / 'egg.html'}" in r.stdout
@@ -64,13 +79,22 @@ def test_one_line_says_targets_and_error(run):
 
 def test_khronos_validator_reports_no_errors(run):
     _, out, _ = run
-    script = ("const v=require('gltf-validator');const fs=require('fs');"
-              "v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))"
-              ".then(r=>console.log(JSON.stringify(r.issues)))")
-    assert (WEB / "node_modules" / "gltf-validator").is_dir(), \
+    script = (
+        "const v=require('gltf-validator');const fs=require('fs');"
+        "v.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))"
+        ".then(r=>console.log(JSON.stringify(r.issues)))"
+    )
+    assert (WEB / "node_modules" / "gltf-validator").is_dir(), (
         "npm packages of web/ missing: run scripts/web-deps.sh (make test does)"
-    p = subprocess.run(["node", "-e", script, str(out / "egg.glb")], cwd=WEB,
-                       capture_output=True, text=True, timeout=120, check=True)
+    )
+    p = subprocess.run(
+        ["node", "-e", script, str(out / "egg.glb")],
+        cwd=WEB,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     issues = json.loads(p.stdout)
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
 
@@ -84,8 +108,10 @@ def test_pygltflib_rebuilds_every_vtp_frame(run):
     diag = np.linalg.norm(source.max(0) - source.min(0)) / 1000.0
     # The rest mesh is the input, vertex for vertex, in metres on glTF's axes.
     np.testing.assert_allclose(g.rest(), to_gltf(source), atol=1e-6)
-    assert np.array_equal(g.accessor(g.primitive.indices).reshape(-1, 3),
-                          np.asarray(egg().faces.reshape(-1, 4)[:, 1:]))
+    assert np.array_equal(
+        g.accessor(g.primitive.indices).reshape(-1, 3),
+        np.asarray(egg().faces.reshape(-1, 4)[:, 1:]),
+    )
     t, w = g.keys()
     # Keys: the frame times in seconds, and the loop end (= the next cycle's frame 0).
     np.testing.assert_allclose(t, np.arange(FRAMES + 1) / FPS, atol=1e-6)
@@ -125,9 +151,9 @@ def test_axes_superior_up_anterior_front_left_right(run):
     _, out, _ = run
     source = np.array(egg().points, dtype=float)
     rest = Glb(out / "egg.glb").rest()
-    assert np.argmax(rest[:, 1]) == np.argmax(source[:, 2])   # superior: +z LPS -> +Y
-    assert np.argmax(rest[:, 2]) == np.argmin(source[:, 1])   # anterior: -y LPS -> +Z
-    assert np.argmax(rest[:, 0]) == np.argmax(source[:, 0])   # left: +x LPS -> +X
+    assert np.argmax(rest[:, 1]) == np.argmax(source[:, 2])  # superior: +z LPS -> +Y
+    assert np.argmax(rest[:, 2]) == np.argmin(source[:, 1])  # anterior: -y LPS -> +Z
+    assert np.argmax(rest[:, 0]) == np.argmax(source[:, 0])  # left: +x LPS -> +X
 
 
 BLENDER_PROBE = r"""
@@ -155,9 +181,22 @@ def test_blender_imports_and_plays_one_frame(run, tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text(BLENDER_PROBE)
     # Blender plays at 24 fps: its frame 4 is t = 1/6 s, our frame 5 at 30 fps.
-    p = subprocess.run(["blender", "-b", "--factory-startup", "--python", str(probe), "--",
-                        str(out / "egg.glb"), str(tmp_path / "o.json"), "4"],
-                       capture_output=True, text=True, timeout=300)
+    p = subprocess.run(
+        [
+            "blender",
+            "-b",
+            "--factory-startup",
+            "--python",
+            str(probe),
+            "--",
+            str(out / "egg.glb"),
+            str(tmp_path / "o.json"),
+            "4",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert (tmp_path / "o.json").is_file(), p.stdout[-2000:] + p.stderr[-2000:]
     got = json.loads((tmp_path / "o.json").read_text())
     assert got["fps"] == 24
@@ -173,9 +212,19 @@ def test_blender_imports_and_plays_one_frame(run, tmp_path):
 def chromium(url: str, profile: Path, *extra: str) -> subprocess.CompletedProcess:
     assert shutil.which("chromium"), "Debian's chromium is missing: run scripts/system-deps.sh"
     # No network at all: a proxy that nothing listens on would fail any fetch.
-    cmd = ["chromium", "--headless", "--no-sandbox", "--disable-gpu",
-           "--disable-background-networking", "--no-first-run", f"--user-data-dir={profile}",
-           "--proxy-server=127.0.0.1:9", "--virtual-time-budget=2000", *extra, url]
+    cmd = [
+        "chromium",
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        "--proxy-server=127.0.0.1:9",
+        "--virtual-time-budget=2000",
+        *extra,
+        url,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
 
 
@@ -199,13 +248,15 @@ def test_page_opens_offline_and_moves_in_chromium(run, tmp_path):
     dom = chromium(url, tmp_path / "prof", "--dump-dom").stdout
     assert re.search(r'<button id="play"[^>]*>Pause</button>', dom)
     clock = re.search(r'<span id="clock">([0-9.]+) s / ([0-9.]+) s</span>', dom)
-    assert clock and float(clock.group(1)) > 0 and float(clock.group(2)) == pytest.approx(
-        FRAMES / FPS, abs=0.01)
+    assert (
+        clock
+        and float(clock.group(1)) > 0
+        and float(clock.group(2)) == pytest.approx(FRAMES / FPS, abs=0.01)
+    )
     shots = []
     for t in ("0", "0.3"):
         png = tmp_path / f"t{t}.png"
-        chromium(f"{url}?t={t}", tmp_path / "prof", "--window-size=800,600",
-                 f"--screenshot={png}")
+        chromium(f"{url}?t={t}", tmp_path / "prof", "--window-size=800,600", f"--screenshot={png}")
         shots.append(iio.imread(png)[..., :3].astype(int))
     a, b = shots
     from scipy.ndimage import binary_dilation
@@ -225,6 +276,12 @@ def test_page_opens_offline_and_moves_in_chromium(run, tmp_path):
 def test_viewer_bundle_is_the_locked_npm_build(tmp_path):
     """The committed bundle is exactly what scripts/build-viewer.sh makes from web/'s lock."""
     built = tmp_path / "three-viewer.min.js"
-    subprocess.run(["bash", str(REPO / "scripts" / "build-viewer.sh"), str(built)], check=True,
-                   capture_output=True, timeout=300)
-    assert built.read_bytes() == (REPO / "medideform" / "viewer" / "three-viewer.min.js").read_bytes()
+    subprocess.run(
+        ["bash", str(REPO / "scripts" / "build-viewer.sh"), str(built)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    assert (
+        built.read_bytes() == (REPO / "medideform" / "viewer" / "three-viewer.min.js").read_bytes()
+    )

@@ -35,7 +35,9 @@ def test_the_corpus_is_big_enough() -> None:
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("case", HOSTILE, ids=[c.name for c in HOSTILE])
-def test_hostile_file_gives_its_one_line_error(corpus_dir: dict[str, Path], case: corpus.Case) -> None:
+def test_hostile_file_gives_its_one_line_error(
+    corpus_dir: dict[str, Path], case: corpus.Case
+) -> None:
     with pytest.raises(MeshLoadError) as info:
         load_mesh(corpus_dir[case.name], timeout=20.0)
     message = str(info.value)
@@ -62,11 +64,21 @@ def test_odd_but_valid_file_loads_correctly(corpus_dir: dict[str, Path], case: c
 def test_the_tetra_comes_back_as_the_same_solid(corpus_dir: dict[str, Path]) -> None:
     # Whatever the format, the tetrahedron is the same solid with outward normals. It is 10 mm
     # across, which the size alone would take for centimetres: its unit is given.
-    for name in ("TETRA.STL", "relative.obj", "inward.ply", "big_endian.ply", "legacy51_bin.vtk", "tetra.vtu",
-                 "colour.off", "Leber Prüfung ü 肝臓/mesh with spaces.obj"):
+    for name in (
+        "TETRA.STL",
+        "relative.obj",
+        "inward.ply",
+        "big_endian.ply",
+        "legacy51_bin.vtk",
+        "tetra.vtu",
+        "colour.off",
+        "Leber Prüfung ü 肝臓/mesh with spaces.obj",
+    ):
         m = load_mesh(corpus_dir[name], unit="mm")
         assert m.report.volume == pytest.approx(corpus.TETRA_VOLUME, rel=1e-6), name
-        np.testing.assert_allclose(np.sort(m.points, axis=0), np.sort(corpus.TETRA_POINTS, axis=0), err_msg=name)
+        np.testing.assert_allclose(
+            np.sort(m.points, axis=0), np.sort(corpus.TETRA_POINTS, axis=0), err_msg=name
+        )
 
 
 def test_a_mismatched_extension_is_noted_in_the_report(corpus_dir: dict[str, Path]) -> None:

@@ -51,7 +51,9 @@ def physical(ijk: np.ndarray) -> np.ndarray:
 
 def sphere_labels(center_lps: np.ndarray, radius: float, value: int = 3) -> np.ndarray:
     """(I, J, K) label array: ``value`` where the voxel centre lies in the sphere."""
-    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in SHAPE_IJK], indexing="ij"), axis=-1).reshape(-1, 3)
+    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in SHAPE_IJK], indexing="ij"), axis=-1).reshape(
+        -1, 3
+    )
     inside = np.linalg.norm(physical(ijk) - center_lps, axis=1) <= radius
     return np.where(inside, value, 0).reshape(SHAPE_IJK).astype(np.uint8)
 
@@ -73,7 +75,9 @@ def in_voxels(offset_lps: np.ndarray) -> np.ndarray:
     return np.abs(DIRECTION.T @ offset_lps) / SPACING
 
 
-def write_nifti(path: Path, lab: np.ndarray, version: int = 1, extension_xml: bytes | None = None) -> Path:
+def write_nifti(
+    path: Path, lab: np.ndarray, version: int = 1, extension_xml: bytes | None = None
+) -> Path:
     import nibabel as nib
 
     affine = np.eye(4)
@@ -89,12 +93,20 @@ def write_nifti(path: Path, lab: np.ndarray, version: int = 1, extension_xml: by
     return path
 
 
-def write_nrrd(path: Path, lab: np.ndarray, space: str = "right-anterior-superior", extra: dict | None = None) -> Path:
+def write_nrrd(
+    path: Path, lab: np.ndarray, space: str = "right-anterior-superior", extra: dict | None = None
+) -> Path:
     import nrrd
 
     frame = FLIP if space.startswith("right") else np.eye(3)
-    header = {"space": space, "space directions": (frame @ DIRECTION @ np.diag(SPACING)).T,
-              "space origin": frame @ ORIGIN, "kinds": ["domain"] * 3, "encoding": "gzip", **(extra or {})}
+    header = {
+        "space": space,
+        "space directions": (frame @ DIRECTION @ np.diag(SPACING)).T,
+        "space origin": frame @ ORIGIN,
+        "kinds": ["domain"] * 3,
+        "encoding": "gzip",
+        **(extra or {}),
+    }
     nrrd.write(str(path), lab, header=header, index_order="F")
     return path
 
@@ -172,16 +184,23 @@ def test_bounds_are_the_voxels_outer_faces(tmp_path):
 
 
 def test_names_from_nifti_extension_and_user_table(tmp_path, sphere):
-    xml = (b'<?xml version="1.0"?><CaretExtension><VolumeInformation Index="0"><LabelTable>'
-           b'<Label Key="3" Red="1" Green="0" Blue="0" Alpha="1"><![CDATA[liver]]></Label>'
-           b'</LabelTable></VolumeInformation></CaretExtension>')
+    xml = (
+        b'<?xml version="1.0"?><CaretExtension><VolumeInformation Index="0"><LabelTable>'
+        b'<Label Key="3" Red="1" Green="0" Blue="0" Alpha="1"><![CDATA[liver]]></Label>'
+        b"</LabelTable></VolumeInformation></CaretExtension>"
+    )
     path = write_nifti(tmp_path / "named.nii.gz", sphere, 1, xml)
     assert labelmaps.read_labelmap(path).segments[0].label == "liver"
     table = tmp_path / "names.csv"
     table.write_text("value,name\n3,left kidney\n")
     seg = labelmaps.read_labelmap(path, label_table=table).segments[0]
     assert seg.label == "left kidney"
-    assert labelmaps.choose_segments(labelmaps.read_labelmap(path, label_table=table), ["LEFT KIDNEY"])[0] is not None
+    assert (
+        labelmaps.choose_segments(
+            labelmaps.read_labelmap(path, label_table=table), ["LEFT KIDNEY"]
+        )[0]
+        is not None
+    )
     ctbl = tmp_path / "colors.txt"
     ctbl.write_text("# Slicer colour table\n0 background 0 0 0 0\n3 spleen 200 10 10 255\n")
     seg = labelmaps.read_labelmap(path, label_table=ctbl).segments[0]
@@ -191,13 +210,20 @@ def test_names_from_nifti_extension_and_user_table(tmp_path, sphere):
 def test_slicer_segmentation_names_and_geometry():
     lm = labelmaps.read_labelmap(SLICER)
     names = [s.label for s in lm.segments]
-    assert names == ["ribs", "cervical vertebral column", "thoracic vertebral column",
-                     "lumbar vertebral column", "right lung", "left lung", "tissue"]
+    assert names == [
+        "ribs",
+        "cervical vertebral column",
+        "thoracic vertebral column",
+        "lumbar vertebral column",
+        "right lung",
+        "left lung",
+        "tissue",
+    ]
     assert lm.spacing == pytest.approx([3.04687595367432, 3.04687595367432, 10.0])
     # LPS file, directions (-1, -1, 1): the voxel (0, 0, 0) centre is the origin, +i goes right (-x).
     assert lm.direction == pytest.approx([-1, 0, 0, 0, -1, 0, 0, 0, 1])
     lung = next(s for s in lm.segments if s.label == "right lung")
-    assert lung.volume_ml == pytest.approx(lung.voxels * 3.04687595367432 ** 2 * 10.0 / 1000.0)
+    assert lung.volume_ml == pytest.approx(lung.voxels * 3.04687595367432**2 * 10.0 / 1000.0)
     # The right lung lies on the patient's right: negative x in LPS.
     assert lung.centroid_mm[0] < 0
 
@@ -212,11 +238,13 @@ def test_layered_slicer_segmentation_two_organs_one_mesh():
     spacing = np.array(lm.spacing)
     for organ in organs:
         seg = next(s for s in lm.segments if s.label == organ.name)
-        f = mesh.faces[organ.face_start:organ.face_stop]
+        f = mesh.faces[organ.face_start : organ.face_stop]
         vol, centroid = surface_facts(mesh.points, f)
         assert vol / 1000.0 == pytest.approx(seg.volume_ml, rel=0.01), organ.name
         d = np.asarray(lm.direction).reshape(3, 3)
-        assert np.all(np.abs(d.T @ (centroid - np.asarray(seg.centroid_mm))) / spacing <= 0.25), organ.name
+        assert np.all(np.abs(d.T @ (centroid - np.asarray(seg.centroid_mm))) / spacing <= 0.25), (
+            organ.name
+        )
     with pytest.raises(MeshLoadError, match="2 layers"):
         load_mesh(SLICER_LAYERED, labels=["1"])
 
@@ -230,7 +258,9 @@ def test_totalsegmentator_organs(label):
     vol, centroid = surface_facts(surf.points, surf.faces)
     assert vol / 1000.0 == pytest.approx(seg.volume_ml, rel=0.01)
     d = np.asarray(lm.direction).reshape(3, 3)
-    assert np.all(np.abs(d.T @ (centroid - np.asarray(seg.centroid_mm))) / np.asarray(lm.spacing) <= 0.25)
+    assert np.all(
+        np.abs(d.T @ (centroid - np.asarray(seg.centroid_mm))) / np.asarray(lm.spacing) <= 0.25
+    )
     # NIfTI stores RAS; the file's direction is RAS identity, so LPS has x and y mirrored.
     assert lm.direction == pytest.approx([-1, 0, 0, 0, -1, 0, 0, 0, 1])
 
@@ -255,12 +285,23 @@ def _nrrd_header_only(path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("name,content,message", [
-    ("huge.nrrd", "NRRD0004\ntype: unsigned char\ndimension: 3\nsizes: 100000 100000 100000\n"
-                  "encoding: raw\n", "voxels"),
-    ("flat.nrrd", "NRRD0004\ntype: unsigned char\ndimension: 2\nsizes: 10 10\nencoding: raw\n", "2D"),
-    ("junk.nii.gz", None, "could not parse"),
-])
+@pytest.mark.parametrize(
+    "name,content,message",
+    [
+        (
+            "huge.nrrd",
+            "NRRD0004\ntype: unsigned char\ndimension: 3\nsizes: 100000 100000 100000\n"
+            "encoding: raw\n",
+            "voxels",
+        ),
+        (
+            "flat.nrrd",
+            "NRRD0004\ntype: unsigned char\ndimension: 2\nsizes: 10 10\nencoding: raw\n",
+            "2D",
+        ),
+        ("junk.nii.gz", None, "could not parse"),
+    ],
+)
 def test_hostile_label_maps_are_one_line(tmp_path, name, content, message):
     path = tmp_path / name
     if content is None:
@@ -276,7 +317,9 @@ def test_hostile_label_maps_are_one_line(tmp_path, name, content, message):
 def test_intensity_image_is_refused(tmp_path):
     import SimpleITK as sitk
 
-    img = sitk.GetImageFromArray(np.random.default_rng(0).normal(size=(8, 9, 10)).astype(np.float32))
+    img = sitk.GetImageFromArray(
+        np.random.default_rng(0).normal(size=(8, 9, 10)).astype(np.float32)
+    )
     sitk.WriteImage(img, str(tmp_path / "ct.mha"))
     with pytest.raises(MeshLoadError, match="non-integer"):
         labelmaps.read_labelmap(tmp_path / "ct.mha")
@@ -295,8 +338,13 @@ def test_empty_label_map_and_non_files(tmp_path):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "medideform", *args], capture_output=True, text=True,
-                          timeout=300, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "medideform", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def test_info_lists_labels_with_units_and_json():

@@ -54,7 +54,12 @@ def _vtk_faces(poly) -> np.ndarray:
 
 
 def _euler(m: LoadedMesh) -> int:
-    e = np.unique(np.sort(np.concatenate([m.faces[:, [0, 1]], m.faces[:, [1, 2]], m.faces[:, [2, 0]]]), axis=1), axis=0)
+    e = np.unique(
+        np.sort(
+            np.concatenate([m.faces[:, [0, 1]], m.faces[:, [1, 2]], m.faces[:, [2, 0]]]), axis=1
+        ),
+        axis=0,
+    )
     return len(m.points) - len(e) + len(m.faces)
 
 
@@ -80,7 +85,13 @@ def _outside_fraction(m: LoadedMesh, n_samples: int = 400) -> float:
 
 def test_colon_loads_closed_genus_one_with_the_file_vertex_order(colon: LoadedMesh) -> None:
     r = colon.report
-    assert (r.vertices, r.faces, r.components, r.holes, r.non_manifold_edges) == (48_577, 97_154, 1, 0, 0)
+    assert (r.vertices, r.faces, r.components, r.holes, r.non_manifold_edges) == (
+        48_577,
+        97_154,
+        1,
+        0,
+        0,
+    )
     assert r.closed and r.volume > 0 and not r.flipped
     assert _euler(colon) == 0  # genus 1: V - E + F = 2 - 2g
     ref = pv.read(COLON)
@@ -113,7 +124,9 @@ def test_liver_inward_normals_are_flipped_to_positive_volume(liver: LoadedMesh) 
     assert _outside_fraction(liver) > 0.97
 
 
-def test_an_open_surface_with_inward_normals_is_turned_outward(tmp_path: Path, atrium: LoadedMesh) -> None:
+def test_an_open_surface_with_inward_normals_is_turned_outward(
+    tmp_path: Path, atrium: LoadedMesh
+) -> None:
     path = tmp_path / "atrium_inward.ply"
     write_mesh(path, atrium.points, atrium.faces[:, [0, 2, 1]])
     m = load_mesh(path)
@@ -121,7 +134,9 @@ def test_an_open_surface_with_inward_normals_is_turned_outward(tmp_path: Path, a
     np.testing.assert_array_equal(m.faces, atrium.faces)
 
 
-def test_inconsistent_winding_is_made_consistent_and_outward(tmp_path: Path, colon: LoadedMesh) -> None:
+def test_inconsistent_winding_is_made_consistent_and_outward(
+    tmp_path: Path, colon: LoadedMesh
+) -> None:
     rng = np.random.default_rng(7)
     flip = rng.random(len(colon.faces)) < 0.3
     scrambled = colon.faces.copy()
@@ -192,16 +207,21 @@ def test_bad_options_are_one_line_errors() -> None:
 
 
 def _read_vtk(path: Path):
-    reader = {".stl": vtkSTLReader, ".ply": vtkPLYReader, ".obj": vtkOBJReader, ".vtp": vtkXMLPolyDataReader}[
-        path.suffix
-    ]()
+    reader = {
+        ".stl": vtkSTLReader,
+        ".ply": vtkPLYReader,
+        ".obj": vtkOBJReader,
+        ".vtp": vtkXMLPolyDataReader,
+    }[path.suffix]()
     reader.SetFileName(str(path))
     reader.Update()
     return pv.wrap(reader.GetOutput())
 
 
 @pytest.mark.parametrize("suffix", [".stl", ".vtp", ".ply", ".obj"])
-def test_write_round_trips_through_vtk_and_our_loader(tmp_path: Path, atrium: LoadedMesh, suffix: str) -> None:
+def test_write_round_trips_through_vtk_and_our_loader(
+    tmp_path: Path, atrium: LoadedMesh, suffix: str
+) -> None:
     out = tmp_path / f"atrium{suffix}"
     write_mesh(out, atrium.points, atrium.faces)
     ref = _read_vtk(out)
@@ -232,7 +252,11 @@ def _pymeshlab_read(path: Path) -> tuple[int, int, float]:
     # pymeshlab bundles its own Qt and cannot be imported next to PyQt5 (which pytest-qt loads),
     # so it reads the file in a fresh interpreter.
     out = subprocess.run(
-        [sys.executable, "-c", _PYMESHLAB_PROBE, str(path)], capture_output=True, text=True, timeout=120, check=True
+        [sys.executable, "-c", _PYMESHLAB_PROBE, str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
     )
     return tuple(json.loads(out.stdout.strip().splitlines()[-1]))
 
@@ -257,7 +281,9 @@ def test_write_refuses_the_input_file(tmp_path: Path) -> None:
     assert hashlib.sha256(src.read_bytes()).hexdigest() == before
 
 
-def test_write_rejects_unknown_formats_and_bad_arrays_without_touching_the_target(tmp_path: Path) -> None:
+def test_write_rejects_unknown_formats_and_bad_arrays_without_touching_the_target(
+    tmp_path: Path,
+) -> None:
     with pytest.raises(ExportError, match="choose one of .stl"):
         write_mesh(tmp_path / "x.fbx", corpus.TETRA_POINTS, corpus.TETRA_FACES)
     target = tmp_path / "keep.ply"

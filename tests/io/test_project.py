@@ -166,6 +166,7 @@ def _mutations():
             for k in keys[:-1]:
                 node = node[k]
             del node[keys[-1]]
+
         return f
 
     def set_(value, *keys):
@@ -174,6 +175,7 @@ def _mutations():
             for k in keys[:-1]:
                 node = node[k]
             node[keys[-1]] = value
+
         return f
 
     return {
@@ -208,10 +210,18 @@ def test_bad_sessions_one_line_error(tmp_path, mesh, case):
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("content", [
-    b"", b"{", b"[]", b"\x80\x81\xff", b"[" * 200000, b'{"format": "medideform-session", "version": NaN}',
-    pickle.dumps({"format": "medideform-session"}),
-])
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"",
+        b"{",
+        b"[]",
+        b"\x80\x81\xff",
+        b"[" * 200000,
+        b'{"format": "medideform-session", "version": NaN}',
+        pickle.dumps({"format": "medideform-session"}),
+    ],
+)
 def test_unparseable_sessions(tmp_path, content):
     path = tmp_path / "x.mdf.json"
     path.write_bytes(content)
@@ -291,8 +301,17 @@ def test_cache_roundtrip_and_keys(tmp_path, weights):
     assert cache.get(sha, moved, len(pts)) is None
     assert cache.get("cd" * 32, controls, len(pts)) is None
     assert cache.get(sha, controls, len(pts), scheme="t") is None
-    assert len({cache.key(sha, controls, 300), cache.key(sha, moved, 300),
-                cache.key(sha, controls, 301), cache.key(sha, controls, 300, "t")}) == 4
+    assert (
+        len(
+            {
+                cache.key(sha, controls, 300),
+                cache.key(sha, moved, 300),
+                cache.key(sha, controls, 301),
+                cache.key(sha, controls, 300, "t"),
+            }
+        )
+        == 4
+    )
     # the file is a plain .npy any numpy reads without pickle
     f = cache.path(cache.key(sha, controls, len(pts)))
     np.testing.assert_array_equal(np.load(f, allow_pickle=False), W)
@@ -322,6 +341,7 @@ def _damage_cases(W):
         def f(path: Path):
             with open(path, "wb") as fh:
                 np.save(fh, arr, **kw)
+
         return f
 
     def truncate(path: Path):
@@ -482,5 +502,7 @@ def test_crafted_matrix_is_caught_by_resolving_rows(tmp_path, weights):
     t0 = time.perf_counter()
     s_celestial_weights(pts, controls)
     full = time.perf_counter() - t0
-    print(f"\ncache load re-solving all {len(pts)} rows: {1e3 * with_check:.1f} ms; "
-          f"full solve of {len(pts)} rows: {1e3 * full:.1f} ms")
+    print(
+        f"\ncache load re-solving all {len(pts)} rows: {1e3 * with_check:.1f} ms; "
+        f"full solve of {len(pts)} rows: {1e3 * full:.1f} ms"
+    )

@@ -63,14 +63,16 @@ def test_vtp_series_and_pvd(tmp_path, mesh):
     m = block[0] if isinstance(block, pv.MultiBlock) else block
     np.testing.assert_array_equal(np.asarray(m.points), expected[5])
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(
-        [f.name for f in files] + ["frame.pvd"])
+        [f.name for f in files] + ["frame.pvd"]
+    )
 
 
 def test_stl_series_read_back(tmp_path, mesh):
     points, faces = mesh
     n = 4
-    files = write_frame_series(tmp_path, _frames(points, n), faces, [0, 0.5, 1, 1.5], fmt="stl",
-                               prefix="beat")
+    files = write_frame_series(
+        tmp_path, _frames(points, n), faces, [0, 0.5, 1, 1.5], fmt="stl", prefix="beat"
+    )
     assert [f.name for f in files] == [f"beat_{k:04d}.stl" for k in range(n)]
     assert not (tmp_path / "beat.pvd").exists()
     for f, exp in zip(files, _frames(points, n), strict=True):
@@ -130,24 +132,29 @@ def test_failure_midway_removes_written_files(tmp_path, mesh):
     assert list(tmp_path.iterdir()) == []
 
     with pytest.raises(KeyboardInterrupt):
+
         def interrupted():
             yield points
             raise KeyboardInterrupt
+
         write_frame_series(tmp_path, interrupted(), faces, [0, 1])
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"times": [0, 1, 1]},
-    {"times": [0, float("nan"), 2]},
-    {"times": []},
-    {"fmt": "obj"},
-    {"prefix": "../x"},
-    {"faces": np.array([[0, 1, 99999]])},
-    {"faces": np.array([[0, 1, -2]])},
-    {"faces": np.zeros((3, 4), dtype=int)},
-    {"times": [0, 1, 2, 3, 4]},  # more times than frames
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"times": [0, 1, 1]},
+        {"times": [0, float("nan"), 2]},
+        {"times": []},
+        {"fmt": "obj"},
+        {"prefix": "../x"},
+        {"faces": np.array([[0, 1, 99999]])},
+        {"faces": np.array([[0, 1, -2]])},
+        {"faces": np.zeros((3, 4), dtype=int)},
+        {"times": [0, 1, 2, 3, 4]},  # more times than frames
+    ],
+)
 def test_bad_arguments_one_line_nothing_written(tmp_path, mesh, kwargs):
     points, faces = mesh
     args = {"times": [0, 1, 2], "faces": faces, **kwargs}
@@ -172,8 +179,10 @@ def test_write_pvd_relative_paths(tmp_path):
     files = [tmp_path / "sub" / "a.vtp", tmp_path / "sub" / "b.vtp"]
     write_pvd(tmp_path / "c.pvd", files, [0.0, 0.25])
     sets = ET.parse(tmp_path / "c.pvd").getroot().iter("DataSet")
-    assert [(d.get("file"), d.get("timestep")) for d in sets] == [("sub/a.vtp", "0.0"),
-                                                                  ("sub/b.vtp", "0.25")]
+    assert [(d.get("file"), d.get("timestep")) for d in sets] == [
+        ("sub/a.vtp", "0.0"),
+        ("sub/b.vtp", "0.25"),
+    ]
     with pytest.raises(ExportError):
         write_pvd(tmp_path / "d.pvd", files, [0.0])
 
@@ -197,8 +206,15 @@ def test_reexport_replaces_the_whole_old_series_and_keeps_everything_else(tmp_pa
     (out / "frame_0003.stl").write_text("an older stl series frame")
     _series(out, 3, scale=2.0)
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["frame.pvd", "frame_0000.vtp", "frame_0001.vtp", "frame_0002.vtp",
-                     "link", "notes.txt", "sub"]
+    assert names == [
+        "frame.pvd",
+        "frame_0000.vtp",
+        "frame_0001.vtp",
+        "frame_0002.vtp",
+        "link",
+        "notes.txt",
+        "sub",
+    ]
     assert (out / "sub" / "a.txt").read_text() == "mine too"
     assert os.readlink(out / "link") == "notes.txt"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".medideform-tmp-")]
@@ -215,8 +231,12 @@ def test_commit_without_folder_exchange_and_recovery_after_a_kill(tmp_path, monk
     (out / "notes.txt").write_text("mine")
     monkeypatch.setattr(series, "_exchange", lambda a, b: False)
     _series(out, 2, scale=3.0)
-    assert sorted(p.name for p in out.iterdir()) == ["frame.pvd", "frame_0000.vtp",
-                                                     "frame_0001.vtp", "notes.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "frame.pvd",
+        "frame_0000.vtp",
+        "frame_0001.vtp",
+        "notes.txt",
+    ]
     # The state a kill between the two renames leaves: the folder aside, a complete stage.
     stage = make_temp_dir(tmp_path, "s" + series.STAGE_SUFFIX)
     aside = tmp_path / (stage.name[: -len(series.STAGE_SUFFIX)] + series.OLD_SUFFIX)
@@ -233,8 +253,12 @@ def test_commit_without_folder_exchange_and_recovery_after_a_kill(tmp_path, monk
         os.utime(renamed, (1e9, 1e9))
     sweep_stale(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
-    assert sorted(q.name for q in out.iterdir()) == ["frame.pvd", "frame_0000.vtp",
-                                                     "frame_0001.vtp", "notes.txt"]
+    assert sorted(q.name for q in out.iterdir()) == [
+        "frame.pvd",
+        "frame_0000.vtp",
+        "frame_0001.vtp",
+        "notes.txt",
+    ]
 
 
 def test_input_inside_the_series_is_refused(tmp_path):
@@ -254,8 +278,11 @@ def test_a_symlinked_series_folder_is_written_through_the_link(tmp_path):
     _series(tmp_path / "link", 4)
     _series(tmp_path / "link", 2)
     assert (tmp_path / "link").is_symlink()
-    assert sorted(p.name for p in real.iterdir()) == ["frame.pvd", "frame_0000.vtp",
-                                                      "frame_0001.vtp"]
+    assert sorted(p.name for p in real.iterdir()) == [
+        "frame.pvd",
+        "frame_0000.vtp",
+        "frame_0001.vtp",
+    ]
 
 
 def _point_array(path, name):
@@ -272,8 +299,9 @@ def test_vtp_frames_carry_normals_and_displacement_from_rest(tmp_path, mesh):
 
     points, faces = mesh
     n = 5
-    files = write_frame_series(tmp_path, _frames(points, n), faces, [0.2 * k for k in range(n)],
-                               rest=points)
+    files = write_frame_series(
+        tmp_path, _frames(points, n), faces, [0.2 * k for k in range(n)], rest=points
+    )
     for f, exp in zip(files, _frames(points, n), strict=True):
         pts, _ = _read_vtp(f)
         disp = _point_array(f, "displacement")
@@ -312,8 +340,7 @@ def test_stl_series_has_a_paraview_time_index_in_seconds(tmp_path, mesh):
 
     points, faces = mesh
     times = [0.0, 0.25, 0.5, 0.75]
-    files = write_frame_series(tmp_path, _frames(points, 4), faces, times, fmt="stl",
-                               prefix="beat")
+    files = write_frame_series(tmp_path, _frames(points, 4), faces, times, fmt="stl", prefix="beat")
     index = series_index_path(tmp_path, "beat", "stl")
     assert index.name == "beat.stl.series" and index.is_file()
     doc = json.loads(index.read_text())
@@ -331,8 +358,7 @@ def test_stl_series_has_a_paraview_time_index_in_seconds(tmp_path, mesh):
 def test_rest_pose_of_another_mesh_is_refused(tmp_path, mesh):
     points, faces = mesh
     with pytest.raises(ExportError, match="rest pose"):
-        write_frame_series(tmp_path / "x", _frames(points, 2), faces, [0, 1],
-                           rest=points[:-1])
+        write_frame_series(tmp_path / "x", _frames(points, 2), faces, [0, 1], rest=points[:-1])
     assert not list((tmp_path / "x").glob("*.vtp"))
 
 
@@ -358,11 +384,20 @@ def test_every_frame_after_the_first_is_what_vtk_writes_for_it(tmp_path, mesh):
     rest = both.copy()
     n = 4
     frames = [both * (1.0 + 0.03 * k) + [0.0, 0.0, 2.0 * k] for k in range(n)]
-    parts = [("liver", 0, len(points), 0, len(faces)),
-             ("kidney", len(points), len(both), len(faces), len(tri))]
+    parts = [
+        ("liver", 0, len(points), 0, len(faces)),
+        ("kidney", len(points), len(both), len(faces), len(tri)),
+    ]
     ras_m = FileFrame("m", "RAS")
-    files = write_frame_series(tmp_path, iter(frames), tri, [0.1 * k for k in range(n)],
-                               rest=rest, parts=parts, file_frame=ras_m)
+    files = write_frame_series(
+        tmp_path,
+        iter(frames),
+        tri,
+        [0.1 * k for k in range(n)],
+        rest=rest,
+        parts=parts,
+        file_frame=ras_m,
+    )
     assert len(files) == 2 * n
     flip = np.array([-1.0, -1.0, 1.0])  # LPS -> RAS
     for k in range(n):
@@ -388,4 +423,4 @@ def test_every_frame_after_the_first_is_what_vtk_writes_for_it(tmp_path, mesh):
     np.testing.assert_allclose(reader.time_values, [0.1 * k for k in range(n)])
     reader.set_active_time_value(reader.time_values[3])
     block = reader.read()[0]
-    np.testing.assert_allclose(block.points, frames[3][len(points):] * flip / 1000.0, rtol=1e-15)
+    np.testing.assert_allclose(block.points, frames[3][len(points) :] * flip / 1000.0, rtol=1e-15)

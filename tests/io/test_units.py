@@ -103,7 +103,9 @@ def test_the_real_meshes_are_guessed_millimetres() -> None:
     # in mm only (in cm the liver would be 2.9 m across and hold 1.5 m^3).
     for path in REAL:
         m = load_mesh(path)
-        assert (m.report.unit, m.report.unit_source, m.report.space) == ("mm", "guess", "LPS"), path.name
+        assert (m.report.unit, m.report.unit_source, m.report.space) == ("mm", "guess", "LPS"), (
+            path.name
+        )
         assert m.frame.is_internal
 
 
@@ -112,7 +114,9 @@ def test_the_same_real_organ_in_cm_and_m_loads_as_the_same_mm(tmp_path: Path, pa
     ref = load_mesh(path)
     for unit, scale in (("cm", 0.1), ("m", 0.001)):
         # Written by pyvista, untagged: the loader must guess the unit from the size alone.
-        mesh = pv.PolyData(ref.points * scale, faces=np.column_stack([np.full(len(ref.faces), 3), ref.faces]))
+        mesh = pv.PolyData(
+            ref.points * scale, faces=np.column_stack([np.full(len(ref.faces), 3), ref.faces])
+        )
         out = tmp_path / f"{path.stem}_{unit}.vtp"
         mesh.save(str(out))
         m = load_mesh(out)
@@ -145,7 +149,11 @@ def test_a_ras_tagged_mirror_loads_as_the_same_lps_mesh(tmp_path: Path, kidney) 
     out = tmp_path / "kidney_ras.vtp"
     poly.save(str(out))
     m = load_mesh(out)
-    assert (m.report.space, m.report.space_source, m.report.unit_source) == ("RAS", "file tag", "Slicer tag")
+    assert (m.report.space, m.report.space_source, m.report.unit_source) == (
+        "RAS",
+        "file tag",
+        "Slicer tag",
+    )
     assert np.array_equal(m.points, ref.points)  # negation is exact
     assert m.report.volume == ref.report.volume  # a rotation: winding and volume unchanged
     assert not m.report.flipped
@@ -153,17 +161,25 @@ def test_a_ras_tagged_mirror_loads_as_the_same_lps_mesh(tmp_path: Path, kidney) 
 
 @pytest.mark.parametrize("suffix", WRITE_SUFFIXES)
 @pytest.mark.parametrize(("unit", "space"), [("mm", "LPS"), ("cm", "RAS"), ("m", "LPS")])
-def test_every_format_is_written_in_its_frame_and_tagged(tmp_path: Path, kidney, suffix: str, unit: str,
-                                                         space: str) -> None:
+def test_every_format_is_written_in_its_frame_and_tagged(
+    tmp_path: Path, kidney, suffix: str, unit: str, space: str
+) -> None:
     ref = kidney
     out = tmp_path / f"kidney{suffix}"
     write_mesh(out, ref.points, ref.faces, frame=FileFrame(unit, space))
     assert _tags_read_by_vtk(out) == (space, unit)
-    reader = {".stl": vtkSTLReader, ".ply": vtkPLYReader, ".obj": vtkOBJReader, ".vtp": vtkXMLPolyDataReader,
-              ".vtk": vtkPolyDataReader}[suffix]()
+    reader = {
+        ".stl": vtkSTLReader,
+        ".ply": vtkPLYReader,
+        ".obj": vtkOBJReader,
+        ".vtp": vtkXMLPolyDataReader,
+        ".vtk": vtkPolyDataReader,
+    }[suffix]()
     raw = _vtk_points(reader, out)
     # What VTK reads is the mesh in the file's frame: mirrored in x and y for RAS, scaled.
-    expected = ref.points * ([-1, -1, 1] if space == "RAS" else 1) / {"mm": 1, "cm": 10, "m": 1000}[unit]
+    expected = (
+        ref.points * ([-1, -1, 1] if space == "RAS" else 1) / {"mm": 1, "cm": 10, "m": 1000}[unit]
+    )
     scale = np.abs(expected).max()
     for fn in (np.min, np.max, np.mean):
         np.testing.assert_allclose(fn(raw, axis=0), fn(expected, axis=0), rtol=0, atol=2e-6 * scale)
@@ -181,18 +197,24 @@ def test_slicer_header_tags_are_read_from_every_format_slicer_writes(tmp_path: P
     p, f = corpus.TETRA_POINTS * 10, corpus.TETRA_FACES
     files = {
         "a.stl": corpus.binary_stl(p, f, header=b"3D Slicer output. SPACE=RAS"),
-        "b.ply": corpus.binary_ply(p, f).replace(b"format binary_little_endian 1.0\n",
-                                                  b"format binary_little_endian 1.0\ncomment SPACE=RAS\n"),
+        "b.ply": corpus.binary_ply(p, f).replace(
+            b"format binary_little_endian 1.0\n",
+            b"format binary_little_endian 1.0\ncomment SPACE=RAS\n",
+        ),
         "c.obj": b"# 3D Slicer output. SPACE=RAS\n" + corpus.obj_text(p, f),
         # The title, the second line of a legacy VTK file.
-        "d.vtk": corpus.vtk_ascii(p, f).replace(b"\ncorpus\n", b"\n3D Slicer output. SPACE=RAS\n", 1),
+        "d.vtk": corpus.vtk_ascii(p, f).replace(
+            b"\ncorpus\n", b"\n3D Slicer output. SPACE=RAS\n", 1
+        ),
     }
     for name, data in files.items():
         path = tmp_path / name
         path.write_bytes(data)
         m = load_mesh(path)
         assert (m.report.space, m.report.unit) == ("RAS", "mm"), name
-        np.testing.assert_allclose(np.sort(m.points, axis=0), np.sort(p * [-1, -1, 1], axis=0), err_msg=name)
+        np.testing.assert_allclose(
+            np.sort(m.points, axis=0), np.sort(p * [-1, -1, 1], axis=0), err_msg=name
+        )
 
 
 def _mni_sphere(path: Path, binary: bool) -> pv.PolyData:
@@ -233,7 +255,7 @@ def test_binary_junk_in_a_broken_vtk_is_escaped_and_cut_short(tmp_path: Path) ->
     # A keyword overwritten with control bytes and a terminal escape sequence.
     i = data.find(b"POLYGONS")
     evil = tmp_path / "evil.vtk"
-    evil.write_bytes(data[:i] + b"\x8f\x01\x1b[31mPOLY\x07" + data[i + 8:])
+    evil.write_bytes(data[:i] + b"\x8f\x01\x1b[31mPOLY\x07" + data[i + 8 :])
     for path in (bad, evil):
         with pytest.raises(MeshLoadError) as info:
             load_mesh(path)

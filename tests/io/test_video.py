@@ -22,23 +22,39 @@ def _frame(i: int, w: int, h: int) -> np.ndarray:
     """Left half red, right half blue, a white square that moves right with i."""
     f = np.zeros((h, w, 3), np.uint8)
     f[:, : w // 2] = (220, 30, 30)
-    f[:, w // 2:] = (30, 30, 220)
+    f[:, w // 2 :] = (30, 30, 220)
     x = 2 + 2 * i
-    f[4:14, x:x + 10] = 255
+    f[4:14, x : x + 10] = 255
     return f
 
 
 def _probe(path: Path) -> dict:
     out = subprocess.run(
-        [FFPROBE, "-v", "error", "-select_streams", "v:0", "-count_frames", "-show_entries",
-         "stream=codec_name,pix_fmt,width,height,nb_read_frames,r_frame_rate", "-of", "json",
-         str(path)], capture_output=True, check=True)
+        [
+            FFPROBE,
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-count_frames",
+            "-show_entries",
+            "stream=codec_name,pix_fmt,width,height,nb_read_frames,r_frame_rate",
+            "-of",
+            "json",
+            str(path),
+        ],
+        capture_output=True,
+        check=True,
+    )
     return json.loads(out.stdout)["streams"][0]
 
 
 def _decode(path: Path, w: int, h: int) -> np.ndarray:
-    out = subprocess.run([FFMPEG, "-v", "error", "-i", str(path), "-f", "rawvideo",
-                          "-pix_fmt", "rgb24", "-"], capture_output=True, check=True)
+    out = subprocess.run(
+        [FFMPEG, "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
+        capture_output=True,
+        check=True,
+    )
     return np.frombuffer(out.stdout, np.uint8).reshape(-1, h, w, 3)
 
 
@@ -204,8 +220,12 @@ def test_finished_file_has_normal_permissions(tmp_path):
 
 # ------------------------------------------------------------------ real-time clock
 def _duration(path: Path) -> float:
-    out = subprocess.run([FFPROBE, "-v", "error", "-show_entries", "format=duration", "-of",
-                          "csv=p=0", str(path)], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [FFPROBE, "-v", "error", "-show_entries", "format=duration", "-of", "csv=p=0", str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return float(out.stdout)
 
 
@@ -218,17 +238,21 @@ def _gif_delays_ms(path: Path) -> list[int]:
     return delays
 
 
-@pytest.mark.parametrize("period, cycles, frames, fps, speed, n, rate", [
-    (4.0, 1, 20, None, 1.0, 20, Fraction(5)),        # the issue's breathing --frames 20
-    (4.0, 1, None, None, 1.0, 120, Fraction(30)),
-    (4.0, 2, None, 12, 1.0, 96, Fraction(12)),
-    (60 / 72, 2, 7, None, 1.0, 7, Fraction(21, 5)),
-    (4.0, 1, 40, None, 0.5, 40, Fraction(5)),        # slow motion: 8 s of video
-    (4.0, 1, None, None, 2.0, 60, Fraction(30)),
-    (60 / 70, 1, None, None, 1.0, 26, Fraction(91, 3)),  # the rate follows the rounded count
-])
-def test_video_clock_lasts_cycles_times_period_over_speed(period, cycles, frames, fps, speed,
-                                                          n, rate):
+@pytest.mark.parametrize(
+    "period, cycles, frames, fps, speed, n, rate",
+    [
+        (4.0, 1, 20, None, 1.0, 20, Fraction(5)),  # the issue's breathing --frames 20
+        (4.0, 1, None, None, 1.0, 120, Fraction(30)),
+        (4.0, 2, None, 12, 1.0, 96, Fraction(12)),
+        (60 / 72, 2, 7, None, 1.0, 7, Fraction(21, 5)),
+        (4.0, 1, 40, None, 0.5, 40, Fraction(5)),  # slow motion: 8 s of video
+        (4.0, 1, None, None, 2.0, 60, Fraction(30)),
+        (60 / 70, 1, None, None, 1.0, 26, Fraction(91, 3)),  # the rate follows the rounded count
+    ],
+)
+def test_video_clock_lasts_cycles_times_period_over_speed(
+    period, cycles, frames, fps, speed, n, rate
+):
     c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed)
     assert c.frames == n and c.fps == rate
     assert c.duration_s == pytest.approx(cycles * period / speed, rel=1e-12)
@@ -238,27 +262,33 @@ def test_video_clock_lasts_cycles_times_period_over_speed(period, cycles, frames
     assert t[-1] + t[1] - t[0] == pytest.approx(cycles * period, rel=1e-12) if n > 1 else True
 
 
-@pytest.mark.parametrize("kwargs, expect", [
-    ({"frames": 20, "fps": 10}, "not both"),
-    ({"frames": 1000}, "at most 240"),                       # 250 fps over 4 s
-    ({"frames": 201, "fmt": "gif"}, "GIF plays at most 50"),  # 50.25 fps
-    ({"fps": 60, "fmt": "gif"}, "GIF"),
-    ({"speed": 0}, "speed"),
-])
+@pytest.mark.parametrize(
+    "kwargs, expect",
+    [
+        ({"frames": 20, "fps": 10}, "not both"),
+        ({"frames": 1000}, "at most 240"),  # 250 fps over 4 s
+        ({"frames": 201, "fmt": "gif"}, "GIF plays at most 50"),  # 50.25 fps
+        ({"fps": 60, "fmt": "gif"}, "GIF"),
+        ({"speed": 0}, "speed"),
+    ],
+)
 def test_video_clock_refuses_what_cannot_play_in_real_time(kwargs, expect):
     with pytest.raises(ExportError) as e:
         video_clock(4.0, 1, **kwargs)
     assert expect in str(e.value) and "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("period, cycles, frames, fps, speed", [
-    (4.0, 1, 20, None, 1.0),
-    (60 / 72, 2, None, None, 1.0),   # 30 fps: delays of 3 and 4 cs
-    (60 / 72, 2, 7, None, 1.0),
-    (4.0, 1, None, 45, 1.0),
-    (60 / 70, 3, None, None, 1.0),
-    (4.0, 1, None, None, 2.5),
-])
+@pytest.mark.parametrize(
+    "period, cycles, frames, fps, speed",
+    [
+        (4.0, 1, 20, None, 1.0),
+        (60 / 72, 2, None, None, 1.0),  # 30 fps: delays of 3 and 4 cs
+        (60 / 72, 2, 7, None, 1.0),
+        (4.0, 1, None, 45, 1.0),
+        (60 / 70, 3, None, None, 1.0),
+        (4.0, 1, None, None, 2.5),
+    ],
+)
 def test_gif_delays_add_up_to_the_clip(tmp_path, period, cycles, frames, fps, speed):
     """GIF delays are whole centiseconds: their sum is the clip's length to half of one."""
     c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed, fmt="gif")
@@ -273,20 +303,41 @@ def test_gif_delays_add_up_to_the_clip(tmp_path, period, cycles, frames, fps, sp
     assert abs(_duration(path) - c.duration_s) <= 0.005 + 1e-9
 
 
-@pytest.mark.parametrize("period, cycles, frames, fps, speed", [
-    (4.0, 1, 20, None, 1.0), (60 / 72, 2, 7, None, 1.0), (60 / 70, 1, None, None, 1.0),
-    (4.0, 1, 10, None, 0.5)])
-def test_mp4_lasts_the_clip_and_frames_sit_on_the_clock(tmp_path, period, cycles, frames,
-                                                       fps, speed):
+@pytest.mark.parametrize(
+    "period, cycles, frames, fps, speed",
+    [
+        (4.0, 1, 20, None, 1.0),
+        (60 / 72, 2, 7, None, 1.0),
+        (60 / 70, 1, None, None, 1.0),
+        (4.0, 1, 10, None, 0.5),
+    ],
+)
+def test_mp4_lasts_the_clip_and_frames_sit_on_the_clock(
+    tmp_path, period, cycles, frames, fps, speed
+):
     c = video_clock(period, cycles, frames=frames, fps=fps, speed=speed)
     path = tmp_path / "clock.mp4"
     with VideoWriter(path, c.fps, frames=c.frames) as vw:
         for k in range(c.frames):
             vw.append(_frame(k % 20, 64, 48))
     assert _duration(path) == pytest.approx(c.duration_s, abs=1e-3)
-    out = subprocess.run([FFPROBE, "-v", "error", "-select_streams", "v:0", "-show_entries",
-                          "frame=pts_time", "-of", "csv=p=0", str(path)],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [
+            FFPROBE,
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "frame=pts_time",
+            "-of",
+            "csv=p=0",
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     shown = np.array([float(v.strip(",")) for v in out.stdout.split()])
     # Frame k is shown at video time k / fps: the motion time it carries divided by the speed.
     np.testing.assert_allclose(shown * c.speed, c.frame_times(), atol=1e-3 * c.speed)

@@ -80,11 +80,30 @@ def known_series(lv, tmp_path: Path):
 def test_a_known_motion_is_recovered_from_its_series(lv, tmp_path, capsys):
     controls, is_hull, traj, frames = known_series(lv, tmp_path)
     ctl = tmp_path / "known.mrk.json"
-    write_controls(ctl, ControlPoints(controls, [f"H{i + 1}" for i in range(8)]
-                                      + [f"P{i + 1}" for i in range(12)], is_hull))
+    write_controls(
+        ctl,
+        ControlPoints(
+            controls, [f"H{i + 1}" for i in range(8)] + [f"P{i + 1}" for i in range(12)], is_hull
+        ),
+    )
     out = tmp_path / "known.json"
-    assert main(["learn", str(tmp_path / "series" / "frame.pvd"), "--controls", str(ctl),
-                 "--smooth", "0", "--period", "2", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "learn",
+                str(tmp_path / "series" / "frame.pvd"),
+                "--controls",
+                str(ctl),
+                "--smooth",
+                "0",
+                "--period",
+                "2",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     doc = json.loads(out.read_text())
     got = motionfile.parse(doc)
     diag = fitmod.diagonal(frames[0])
@@ -111,9 +130,11 @@ def test_smoothing_keeps_frame_0_at_rest_and_costs_little(lv):
     smooth = fitmod.fit_controls(lv.frames, v, hull, smooth=1.0, weights=w)
     for fit in (exact, smooth):
         np.testing.assert_array_equal(fit.trajectory[0], v)
+
     # Smoothing trades a little error for a calmer trajectory (smaller second differences).
     def roughness(t):
         return np.abs(np.roll(t, 1, 0) - 2 * t + np.roll(t, -1, 0)).sum()
+
     assert roughness(smooth.trajectory) < roughness(exact.trajectory)
     assert exact.worst()[0] <= smooth.worst()[0] < 1.5 * exact.worst()[0]
 
@@ -124,7 +145,9 @@ def test_bivme_lv_fit_reaches_the_targets(learned_lv, lv):
     fit = doc["fit"]
     print("\nbivme LV sweep (free controls: worst-frame mean, max, fractions of the diagonal):")
     for row in fit["sweep"]:
-        print(f"  {row['free_controls']:3d}: {100 * row['mean_error']:.2f} %  {100 * row['max_error']:.2f} %")
+        print(
+            f"  {row['free_controls']:3d}: {100 * row['mean_error']:.2f} %  {100 * row['max_error']:.2f} %"
+        )
     assert max(fit["mean_error"]) <= 0.01 and max(fit["max_error"]) <= 0.04
     means = [row["mean_error"] for row in fit["sweep"]]
     assert means == sorted(means, reverse=True) and len(means) >= 2  # more controls, less error
@@ -135,9 +158,25 @@ def test_bivme_lv_fit_reaches_the_targets(learned_lv, lv):
 def test_bivme_replay_through_animate_matches_each_frame(learned_lv, lv, tmp_path, capsys):
     path, doc = learned_lv
     out = tmp_path / "replay"
-    assert main(["animate", str(surface("LV_ENDOCARDIAL")[0]), "--motion", "learned",
-                 "--set", f"file={path}", "--frames", str(N_FRAMES), "--export-dir", str(out),
-                 "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert (
+        main(
+            [
+                "animate",
+                str(surface("LV_ENDOCARDIAL")[0]),
+                "--motion",
+                "learned",
+                "--set",
+                f"file={path}",
+                "--frames",
+                str(N_FRAMES),
+                "--export-dir",
+                str(out),
+                "--cache-dir",
+                str(tmp_path / "cache"),
+            ]
+        )
+        == 0
+    )
     assert f"{len(doc['controls']['points'])} controls" in capsys.readouterr().out
     files = sorted(out.glob("frame_*.vtp"))
     assert len(files) == N_FRAMES
@@ -152,8 +191,10 @@ def test_bivme_replay_through_animate_matches_each_frame(learned_lv, lv, tmp_pat
     measured, replayed = capped_ml(meter, lv.frames), capped_ml(meter, replay)
     ef_m, ef_r = ejection_fraction(measured), ejection_fraction(replayed)
     corr = float(np.corrcoef(measured, replayed)[0, 1])
-    print(f"\nLV cavity (valves capped): measured EF {ef_m:.1f} %, replayed EF {ef_r:.1f} %, "
-          f"volume curves r = {corr:.5f}")
+    print(
+        f"\nLV cavity (valves capped): measured EF {ef_m:.1f} %, replayed EF {ef_r:.1f} %, "
+        f"volume curves r = {corr:.5f}"
+    )
     print("  measured ml:", " ".join(f"{v:.1f}" for v in measured))
     print("  replayed ml:", " ".join(f"{v:.1f}" for v in replayed))
     assert abs(ef_m - ef_r) <= 3.0 and corr > 0.999
@@ -170,15 +211,24 @@ def test_learned_motion_plays_like_a_motion(learned_lv):
     period = motion.period(params)
     assert period == got.period_s
     for k in (0, 7, 24):
-        np.testing.assert_allclose(motion.positions(rest, hull, k * period / N_FRAMES, params),
-                                   got.trajectory[k], atol=1e-9)
+        np.testing.assert_allclose(
+            motion.positions(rest, hull, k * period / N_FRAMES, params),
+            got.trajectory[k],
+            atol=1e-9,
+        )
     # Loops, half amplitude halves the displacement, rate sets the period.
     t = 0.37 * period
-    np.testing.assert_allclose(motion.positions(rest, hull, t, params),
-                               motion.positions(rest, hull, t + period, params), atol=1e-9)
+    np.testing.assert_allclose(
+        motion.positions(rest, hull, t, params),
+        motion.positions(rest, hull, t + period, params),
+        atol=1e-9,
+    )
     half = motion.validate({"file": str(path), "amplitude": "0.5"})
-    np.testing.assert_allclose(motion.positions(rest, hull, t, half) - rest,
-                               0.5 * (motion.positions(rest, hull, t, params) - rest), atol=1e-9)
+    np.testing.assert_allclose(
+        motion.positions(rest, hull, t, half) - rest,
+        0.5 * (motion.positions(rest, hull, t, params) - rest),
+        atol=1e-9,
+    )
     assert motion.period(motion.validate({"file": str(path), "rate": "75"})) == pytest.approx(0.8)
 
 
@@ -191,14 +241,32 @@ def test_transfer_onto_the_bundled_heart_keeps_the_volume_curve(tmp_path, capsys
     assert main(["transfer", str(epi), str(HEART), "--out", str(heart)]) == 0
     assert "by a similarity (automatic landmarks" in capsys.readouterr().out
     metrics = tmp_path / "heart.csv"
-    assert main(["animate", str(HEART), "--motion", "learned", "--set", f"file={heart}",
-                 "--frames", str(N_FRAMES), "--metrics", str(metrics),
-                 "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert (
+        main(
+            [
+                "animate",
+                str(HEART),
+                "--motion",
+                "learned",
+                "--set",
+                f"file={heart}",
+                "--frames",
+                str(N_FRAMES),
+                "--metrics",
+                str(metrics),
+                "--cache-dir",
+                str(tmp_path / "cache"),
+            ]
+        )
+        == 0
+    )
     with metrics.open() as fh:
         vols = np.array([float(r["volume_ml"]) for r in csv.DictReader(fh)])
     corr = float(np.corrcoef(measured, vols)[0, 1])
-    print(f"\nbundled heart with the patient's epicardial motion: volume {vols.min():.0f}.."
-          f"{vols.max():.0f} ml, correlation with the patient's curve r = {corr:.4f}")
+    print(
+        f"\nbundled heart with the patient's epicardial motion: volume {vols.min():.0f}.."
+        f"{vols.max():.0f} ml, correlation with the patient's curve r = {corr:.4f}"
+    )
     assert corr > 0.98
     assert np.argmin(vols) == np.argmin(measured)  # end-systole at the same frame
     assert abs(vols[0] - vols.max()) < 0.02 * vols.max()  # frame 0 is (near) end-diastole
@@ -208,8 +276,10 @@ def test_transfer_with_landmark_files_equals_the_same_landmarks_automatic(tmp_pa
     from medideform.io.meshes import load_mesh
 
     target = load_mesh(HEART).points
-    marks = {"src": transfer.auto_landmarks(read_series(surface("LV_ENDOCARDIAL")).frames[0]),
-             "dst": transfer.auto_landmarks(target)}
+    marks = {
+        "src": transfer.auto_landmarks(read_series(surface("LV_ENDOCARDIAL")).frames[0]),
+        "dst": transfer.auto_landmarks(target),
+    }
     files = {}
     for key, lm in marks.items():
         files[key] = tmp_path / f"{key}.mrk.json"
@@ -266,14 +336,33 @@ def test_frames_with_other_vertices_are_refused_naming_the_frame(tmp_path, capsy
 
 def test_a_learned_motion_on_another_mesh_asks_for_a_transfer(learned_lv, tmp_path, capsys):
     path, _ = learned_lv
-    assert main(["animate", str(HEART), "--motion", "learned", "--set", f"file={path}",
-                 "--frames", "2", "--metrics", str(tmp_path / "m.csv")]) == 2
+    assert (
+        main(
+            [
+                "animate",
+                str(HEART),
+                "--motion",
+                "learned",
+                "--set",
+                f"file={path}",
+                "--frames",
+                "2",
+                "--metrics",
+                str(tmp_path / "m.csv"),
+            ]
+        )
+        == 2
+    )
     assert "medideform transfer" in one_line_error(capsys)
     assert not (tmp_path / "m.csv").exists()
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"format": "something else"}))
-    assert main(["animate", str(HEART), "--motion", "learned", "--set", f"file={bad}",
-                 "--frames", "2"]) == 2
+    assert (
+        main(
+            ["animate", str(HEART), "--motion", "learned", "--set", f"file={bad}", "--frames", "2"]
+        )
+        == 2
+    )
     assert "not a learned motion" in one_line_error(capsys)
 
 
@@ -288,10 +377,12 @@ def test_the_fitting_modules_load_no_vtk_or_qt():
     import subprocess
     import sys
 
-    code = ("import sys, medideform.learn.fit, medideform.learn.transfer, "
-            "medideform.learn.motionfile, medideform.learn.run\n"
-            "print(','.join(m for m in sys.modules if m.split('.')[0] in "
-            "('vtk', 'vtkmodules', 'pyvista', 'PyQt5')))")
+    code = (
+        "import sys, medideform.learn.fit, medideform.learn.transfer, "
+        "medideform.learn.motionfile, medideform.learn.run\n"
+        "print(','.join(m for m in sys.modules if m.split('.')[0] in "
+        "('vtk', 'vtkmodules', 'pyvista', 'PyQt5')))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
 
@@ -304,23 +395,58 @@ def test_transfer_cli_with_landmark_files(learned_lv, tmp_path, capsys):
     files = []
     for key, lm in (("src", doc["source"]["landmarks"]), ("dst", transfer.auto_landmarks(target))):
         f = tmp_path / f"{key}.mrk.json"
-        write_controls(f, ControlPoints(np.array([lm[k] for k in transfer.AUTO_LANDMARKS]),
-                                        list(transfer.AUTO_LANDMARKS)))
+        write_controls(
+            f,
+            ControlPoints(
+                np.array([lm[k] for k in transfer.AUTO_LANDMARKS]), list(transfer.AUTO_LANDMARKS)
+            ),
+        )
         files.append(f)
     outs = {}
-    for how, extra in (("files", ["--source-landmarks", str(files[0]),
-                                  "--target-landmarks", str(files[1])]), ("auto", [])):
+    for how, extra in (
+        ("files", ["--source-landmarks", str(files[0]), "--target-landmarks", str(files[1])]),
+        ("auto", []),
+    ):
         outs[how] = tmp_path / f"{how}.json"
-        assert main(["transfer", str(path), str(HEART), "--out", str(outs[how]),
-                     "--method", "controls", "--map", "affine", *extra]) == 0
+        assert (
+            main(
+                [
+                    "transfer",
+                    str(path),
+                    str(HEART),
+                    "--out",
+                    str(outs[how]),
+                    "--method",
+                    "controls",
+                    "--map",
+                    "affine",
+                    *extra,
+                ]
+            )
+            == 0
+        )
     assert "5 landmark pairs from files" in capsys.readouterr().out
     a, b = (json.loads(outs[k].read_text()) for k in ("files", "auto"))
-    np.testing.assert_allclose(a["source"]["map"]["linear"], b["source"]["map"]["linear"], atol=1e-6)
+    np.testing.assert_allclose(
+        a["source"]["map"]["linear"], b["source"]["map"]["linear"], atol=1e-6
+    )
     moved = motionfile.parse(a)
     # The target's own hull, the source's free controls mapped inside it.
     np.testing.assert_allclose(moved.controls[:8], hull_points(target))
     assert len(moved.controls) == len(doc["controls"]["points"])
-    assert main(["transfer", str(path), str(HEART), "--out", str(tmp_path / "x.json"),
-                 "--source-landmarks", str(files[0])]) == 2
+    assert (
+        main(
+            [
+                "transfer",
+                str(path),
+                str(HEART),
+                "--out",
+                str(tmp_path / "x.json"),
+                "--source-landmarks",
+                str(files[0]),
+            ]
+        )
+        == 2
+    )
     assert "give both --source-landmarks and --target-landmarks" in one_line_error(capsys)
     assert not (tmp_path / "x.json").exists()

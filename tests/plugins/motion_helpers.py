@@ -137,10 +137,9 @@ def keyframe_params(rig_controls: np.ndarray, is_hull: np.ndarray) -> dict:
     }
 
 
-
 BUILTINS = {"breathing", "heartbeat", "keyframes", "learned", "stomach"}
 
-GOOD = '''
+GOOD = """
 import numpy as np
 NAME = "{name}"
 TITLE = "Wobble"
@@ -153,13 +152,15 @@ def positions(rest_controls, is_hull, t, params):
     out = rest_controls.copy()
     out[~is_hull, 0] += params["sway"] * np.sin(2 * np.pi * t / PERIOD)
     return out
-'''
+"""
 
 BROKEN = {
     "syntax_error": "NAME = 'syntax_error'\ndef positions(:\n",
     "no_positions": "NAME = 'no_positions'\nTITLE = 'T'\nDESCRIPTION = 'D'\nPERIOD = 1.0\n",
     "wrong_shape": GOOD.format(name="wrong_shape").replace("return out", "return out[:2]"),
-    "raises": GOOD.format(name="raises").replace("out = rest_controls.copy()", "raise RuntimeError('boom')"),
+    "raises": GOOD.format(name="raises").replace(
+        "out = rest_controls.copy()", "raise RuntimeError('boom')"
+    ),
     "import_fails": "import numpy_that_does_not_exist\n",
     "exits": "raise SystemExit(3)\n",
     "bad_param": GOOD.format(name="bad_param").replace('"maximum": 10.0', '"maximum": 1.0'),
@@ -183,7 +184,9 @@ def write(folder: Path, files: dict[str, str]) -> Path:
     return folder
 
 
-def wave_delay(rig: Rig, u: np.ndarray, params: dict, samples: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wave_delay(
+    rig: Rig, u: np.ndarray, params: dict, samples: int = 20
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """When in the cycle each slice of the mesh contracts, in cycles, along a known centre line.
 
     Parameters
@@ -198,12 +201,14 @@ def wave_delay(rig: Rig, u: np.ndarray, params: dict, samples: int = 20) -> tupl
     """
     levels = np.unique(u)
     period = rig.motion.period(params)
-    profiles = np.array([
-        [d[u == x].mean() for x in levels]
-        for d in (
-            np.linalg.norm(rig.mesh_at(k * period / samples, params) - rig.points, axis=1)
-            for k in range(samples)
-        )
-    ])
+    profiles = np.array(
+        [
+            [d[u == x].mean() for x in levels]
+            for d in (
+                np.linalg.norm(rig.mesh_at(k * period / samples, params) - rig.points, axis=1)
+                for k in range(samples)
+            )
+        ]
+    )
     harmonic = (profiles * np.exp(-2j * np.pi * np.arange(samples) / samples)[:, None]).sum(axis=0)
     return levels, -np.unwrap(np.angle(harmonic)) / (2 * np.pi), profiles.max(axis=0)

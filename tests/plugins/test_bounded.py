@@ -24,7 +24,8 @@ from medideform.plugins import PLUGIN_PATH_ENV, PLUGIN_TIME_LIMIT_ENV, discover_
 STUCK_MID_CYCLE = GOOD.format(name="stuck").replace(
     "    out = rest_controls.copy()",
     "    if (t % PERIOD) > 0.5 * PERIOD:\n        while True:\n            pass\n"
-    "    out = rest_controls.copy()")
+    "    out = rest_controls.copy()",
+)
 
 HOSTILE = {
     "loops": "while True:\n    pass\n",
@@ -61,9 +62,11 @@ def test_a_plugins_own_keyboard_interrupt_is_a_failure_in_process_too(tmp_path, 
     """Should a plugin pass the child's check and then raise on the real import, it is still
     a reported failure (a plugin that behaves differently the second time)."""
     flag = tmp_path / "second"
-    code = (f"import pathlib\np = pathlib.Path({str(flag)!r})\n"
-            "if p.exists():\n    raise KeyboardInterrupt\np.write_text('x')\n"
-            + GOOD.format(name="twice"))
+    code = (
+        f"import pathlib\np = pathlib.Path({str(flag)!r})\n"
+        "if p.exists():\n    raise KeyboardInterrupt\np.write_text('x')\n"
+        + GOOD.format(name="twice")
+    )
     folder = write(tmp_path / "mine", {"twice": code})
     # The child creates the flag file and passes; the in-process import then raises.
     motions, problems = discover_motions([folder])
@@ -76,11 +79,15 @@ def test_a_motion_stuck_mid_cycle_is_stopped(tmp_path, short_limits):
     motions, problems = discover_motions([folder])
     assert problems == [] and time_limit_s() == 0.5
     stuck = motions["stuck"]
-    rest = np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float)
+    rest = np.array(
+        [[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float
+    )
     hull = np.arange(9) < 8
     assert stuck.positions(rest, hull, 0.1).shape == (9, 3)
     t0 = time.monotonic()
-    with pytest.raises(MotionTimeoutError, match=r"positions\(\) ran longer than 0.5 s .*stuck\.py"):
+    with pytest.raises(
+        MotionTimeoutError, match=r"positions\(\) ran longer than 0.5 s .*stuck\.py"
+    ):
         stuck.positions(rest, hull, 2.0)
     assert time.monotonic() - t0 < 30  # stopped, not hung (a generous bound, not a benchmark)
     # From now on it fails at once, with the same message, at any time of the cycle.
@@ -91,7 +98,9 @@ def test_a_motion_stuck_mid_cycle_is_stopped(tmp_path, short_limits):
 def test_a_motion_stuck_on_a_worker_thread_is_stopped(tmp_path, short_limits):
     folder = write(tmp_path / "mine", {"stuck": STUCK_MID_CYCLE})
     stuck = discover_motions([folder])[0]["stuck"]
-    rest = np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float)
+    rest = np.array(
+        [[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float
+    )
     hull = np.arange(9) < 8
     caught: list[BaseException] = []
 
@@ -109,27 +118,43 @@ def test_a_motion_stuck_on_a_worker_thread_is_stopped(tmp_path, short_limits):
 
 
 def test_get_motion_says_why_a_motion_is_unavailable(tmp_path, short_limits):
-    folder = write(tmp_path / "mine", {**HOSTILE, "raises_on_import": "raise RuntimeError('no licence')\n"})
+    folder = write(
+        tmp_path / "mine", {**HOSTILE, "raises_on_import": "raise RuntimeError('no licence')\n"}
+    )
     with pytest.raises(MotionError) as info:
         get_motion("loops", [folder])
     assert "motion 'loops' could not be loaded: took longer than 4 s" in str(info.value)
     assert "loops.py" in str(info.value)
     with pytest.raises(MotionError, match="could not be loaded: RuntimeError: no licence"):
         get_motion("raises_on_import", [folder])
-    with pytest.raises(MotionError, match=r"unknown motion 'heartbeet' \(did you mean 'heartbeat'\?\)"):
+    with pytest.raises(
+        MotionError, match=r"unknown motion 'heartbeet' \(did you mean 'heartbeat'\?\)"
+    ):
         get_motion("heartbeet", [folder])
 
 
-def run_cli(*args: str, env: dict | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "medideform", *args], capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, **(env or {})})
+def run_cli(
+    *args: str, env: dict | None = None, timeout: float = 300
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "medideform", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def test_cli_motions_and_animate_survive_hostile_plugins(tmp_path):
-    folder = write(tmp_path / "mine", {"loops": HOSTILE["loops"], "interrupts": HOSTILE["interrupts"],
-                                       "stuck": STUCK_MID_CYCLE})
-    env = {PLUGIN_PATH_ENV: str(folder), PLUGIN_TIME_LIMIT_ENV: "4",
-           "MEDIDEFORM_MOTION_TIMEOUT_S": "0.5"}
+    folder = write(
+        tmp_path / "mine",
+        {"loops": HOSTILE["loops"], "interrupts": HOSTILE["interrupts"], "stuck": STUCK_MID_CYCLE},
+    )
+    env = {
+        PLUGIN_PATH_ENV: str(folder),
+        PLUGIN_TIME_LIMIT_ENV: "4",
+        "MEDIDEFORM_MOTION_TIMEOUT_S": "0.5",
+    }
     out = run_cli("motions", env=env)
     assert out.returncode == 0, out.stderr
     assert "heartbeat" in out.stdout and "stuck" in out.stdout
@@ -143,8 +168,21 @@ def test_cli_motions_and_animate_survive_hostile_plugins(tmp_path):
     assert "motion 'loops' could not be loaded: took longer than 4 s" in out.stderr
 
     series = tmp_path / "series"
-    out = run_cli("animate", str(mesh), "--motion", "stuck", "--frames", "4", "--controls", "auto",
-                  "--export-dir", str(series), "--cache-dir", str(tmp_path / "cache"), env=env)
+    out = run_cli(
+        "animate",
+        str(mesh),
+        "--motion",
+        "stuck",
+        "--frames",
+        "4",
+        "--controls",
+        "auto",
+        "--export-dir",
+        str(series),
+        "--cache-dir",
+        str(tmp_path / "cache"),
+        env=env,
+    )
     assert out.returncode == 2, out.stderr
     errors = [ln for ln in out.stderr.splitlines() if ln.startswith("medideform: error:")]
     assert len(errors) == 1 and "Traceback" not in out.stderr
@@ -155,8 +193,11 @@ def test_cli_motions_and_animate_survive_hostile_plugins(tmp_path):
 def test_system_exit_from_positions_is_a_plugin_failure(tmp_path):
     code = GOOD.format(name="quitter").replace(
         "    out = rest_controls.copy()",
-        "    if (t % PERIOD) > 2.0:\n        raise SystemExit(4)\n    out = rest_controls.copy()")
+        "    if (t % PERIOD) > 2.0:\n        raise SystemExit(4)\n    out = rest_controls.copy()",
+    )
     quitter = discover_motions([write(tmp_path / "mine", {"quitter": code})])[0]["quitter"]
-    rest = np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float)
+    rest = np.array(
+        [[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)] + [[0, 0, 0]], float
+    )
     with pytest.raises(MotionContractError, match=r"positions\(\) raised SystemExit: 4"):
         quitter.positions(rest, np.arange(9) < 8, 2.5)

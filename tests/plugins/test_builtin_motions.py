@@ -103,7 +103,10 @@ def test_heartbeat_changes_the_ventricle_volume(motions):
     params = rig.motion.validate(None)
     period = rig.motion.period(params)
     ratios = np.array(
-        [enclosed_volume(rig.mesh_at(p * period, params), faces) / v0 for p in np.linspace(0, 1, 50)]
+        [
+            enclosed_volume(rig.mesh_at(p * period, params), faces) / v0
+            for p in np.linspace(0, 1, 50)
+        ]
     )
     ef_mesh = 1 - ratios.min()
     # The control configuration loses 60 %; the mesh, tied to the fixed hull, gets a good part.
@@ -215,7 +218,10 @@ def test_stomach_wave_travels_toward_the_pylorus(rigs):
     # Deeper toward the antrum: relative to the tube's radius (45 - 30 u mm), distal slices
     # contract more than those just after the onset.
     depth = peaks / (45 - 30 * levels)
-    assert depth[(levels > 0.75) & (levels < 0.95)].mean() > 1.5 * depth[(levels > 0.3) & (levels < 0.45)].mean()
+    assert (
+        depth[(levels > 0.75) & (levels < 0.95)].mean()
+        > 1.5 * depth[(levels > 0.3) & (levels < 0.45)].mean()
+    )
 
 
 def test_stomach_pylorus_found_from_the_controls_alone(rigs):
@@ -298,7 +304,9 @@ def test_breathing_excursion_and_pause(rigs):
 
 def test_breathing_axes_are_parameters(rigs):
     rig, _ = rigs["breathing"]
-    params = rig.motion.validate({"superior_axis": "+y", "anterior_axis": "+x", "anterior_ratio": 0})
+    params = rig.motion.validate(
+        {"superior_axis": "+y", "anterior_axis": "+x", "anterior_ratio": 0}
+    )
     moved = rig.controls_at(rig.motion.period(params) / 2, params)[~rig.is_hull]
     delta = moved - rig.controls[~rig.is_hull]
     assert np.all(delta[:, 1] < 0) and np.allclose(delta[:, [0, 2]], 0)

@@ -22,7 +22,12 @@ def test_lists_every_motion_with_period_and_parameter_table():
     out = run()
     assert out.returncode == 0, out.stderr
     text = out.stdout
-    for name, period in (("breathing", "4"), ("heartbeat", "0.833"), ("keyframes", "4"), ("stomach", "20")):
+    for name, period in (
+        ("breathing", "4"),
+        ("heartbeat", "0.833"),
+        ("keyframes", "4"),
+        ("stomach", "20"),
+    ):
         header = next(line for line in text.splitlines() if line.startswith(f"{name} - "))
         assert f"period {period} s" in header
     lines = text.splitlines()
@@ -42,13 +47,23 @@ def test_json_output_matches_the_motions():
     heart = data["motions"][1]
     assert heart["period_s"] == 60 / 72
     rate = heart["parameters"][0]
-    assert rate == {"name": "rate", "kind": "float", "default": 72.0, "minimum": 30.0, "maximum": 200.0,
-                    "unit": "bpm", "choices": [], "help": "Heart rate."}
+    assert rate == {
+        "name": "rate",
+        "kind": "float",
+        "default": 72.0,
+        "minimum": 30.0,
+        "maximum": 200.0,
+        "unit": "bpm",
+        "choices": [],
+        "help": "Heart rate.",
+    }
     assert data["problems"] == []
 
 
 def test_plugin_dir_adds_motions_and_reports_broken_ones(tmp_path, capsys):
-    folder = write(tmp_path / "mine", {"wobble": GOOD.format(name="wobble"), "raises": BROKEN["raises"]})
+    folder = write(
+        tmp_path / "mine", {"wobble": GOOD.format(name="wobble"), "raises": BROKEN["raises"]}
+    )
     assert main(["motions", "--plugin-dir", str(folder)]) == 0
     captured = capsys.readouterr()
     assert "wobble - Wobble  (period 3 s at the defaults)" in captured.out

@@ -34,7 +34,9 @@ def test_plugins_are_imported_under_private_names():
     discover_motions()
     assert f"{MODULE_PREFIX}heartbeat" in sys.modules
     # The repository's plugins/ folder is not importable as a package called "plugins".
-    assert "plugins" not in sys.modules or "site-packages" in str(getattr(sys.modules["plugins"], "__file__", ""))
+    assert "plugins" not in sys.modules or "site-packages" in str(
+        getattr(sys.modules["plugins"], "__file__", "")
+    )
 
 
 def test_broken_plugins_are_reported_and_skipped(tmp_path):
@@ -65,7 +67,9 @@ def test_package_folders_and_the_environment_variable(tmp_path, monkeypatch):
     (pkg / "__init__.py").write_text("from .core import *\n", encoding="utf-8")
     (pkg / "core.py").write_text(GOOD.format(name="swayer"), encoding="utf-8")
     (tmp_path / "env" / "_helper.py").write_text("raise RuntimeError('never imported')\n")
-    monkeypatch.setenv(PLUGIN_PATH_ENV, f"{tmp_path / 'env'}{__import__('os').pathsep}{tmp_path / 'nowhere'}")
+    monkeypatch.setenv(
+        PLUGIN_PATH_ENV, f"{tmp_path / 'env'}{__import__('os').pathsep}{tmp_path / 'nowhere'}"
+    )
     motions, problems = discover_motions()
     assert "swayer" in motions
     assert [p.reason for p in problems] == ["plugin folder does not exist"]
@@ -76,7 +80,9 @@ def test_entry_point_plugins(tmp_path, monkeypatch):
     write(tmp_path, {"medideform_test_ep_motion": GOOD.format(name="ep_wobble")})
     dist = tmp_path / "medideform_test_ep-0.1.dist-info"
     dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: medideform-test-ep\nVersion: 0.1\n")
+    (dist / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: medideform-test-ep\nVersion: 0.1\n"
+    )
     (dist / "entry_points.txt").write_text(
         "[medideform.motions]\nep_wobble = medideform_test_ep_motion\nep_broken = no_such_module_here\n"
     )
@@ -93,7 +99,8 @@ def test_get_motion_and_its_errors(tmp_path):
         get_motion("hartbeat")
     assert str(info.value) == (
         "unknown motion 'hartbeat' (did you mean 'heartbeat'?); "
-        "available: breathing, heartbeat, keyframes, learned, stomach")
+        "available: breathing, heartbeat, keyframes, learned, stomach"
+    )
     folder = write(tmp_path / "mine", {"raises": BROKEN["raises"]})
     with pytest.raises(MotionError, match="motion 'raises' could not be loaded: .*boom"):
         get_motion("raises", [folder])
@@ -115,8 +122,12 @@ def test_the_readme_worked_example_is_a_working_plugin(tmp_path):
     sway = motions["sway"]
     params = sway.validate({"rate": "30"})
     assert params == {"rate": 30.0, "reach": 0.05, "axis": "+x", "amplitude": 1.0}
-    rest = np.vstack([np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)], float),
-                      sway.suggest_controls(np.random.default_rng(0).normal(size=(50, 3)))])
+    rest = np.vstack(
+        [
+            np.array([[x, y, z] for z in (-2, 2) for y in (-2, 2) for x in (-2, 2)], float),
+            sway.suggest_controls(np.random.default_rng(0).normal(size=(50, 3))),
+        ]
+    )
     hull = np.arange(len(rest)) < 8
     assert np.array_equal(sway.positions(rest, hull, 0.0, params), rest)
     quarter = sway.positions(rest, hull, 0.5, params)  # a quarter of the 2 s period

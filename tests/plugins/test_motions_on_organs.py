@@ -68,8 +68,12 @@ def test_stomach_on_the_synthetic_stomach(motions):
     antrum = u > 0.6
     period = rig.motion.period(params)
     squeeze = max(
-        np.percentile(1 - np.linalg.norm(rig.mesh_at(k * period / 12, params) - line[nearest], axis=1)[antrum]
-                      / radius[antrum], 99)
+        np.percentile(
+            1
+            - np.linalg.norm(rig.mesh_at(k * period / 12, params) - line[nearest], axis=1)[antrum]
+            / radius[antrum],
+            99,
+        )
         for k in range(12)
     )
     assert squeeze > 0.3
@@ -100,4 +104,7 @@ def test_every_suggesting_motion_moves_the_real_meshes(motions, name, motion):
         for p in np.linspace(0, 1, 8, endpoint=False)
     )
     assert peak > 0.03 * size
-    assert np.abs(rig.controls_at(0.3 * period, params) - rig.controls_at(1.3 * period, params)).max() < 1e-9
+    assert (
+        np.abs(rig.controls_at(0.3 * period, params) - rig.controls_at(1.3 * period, params)).max()
+        < 1e-9
+    )

@@ -20,7 +20,8 @@ from medideform.session import Session
 
 REAL = Path(__file__).resolve().parents[1] / "data" / "meshes"
 MESHES = sorted(synthetic_dir().glob("*.vtp")) + sorted(
-    p for p in REAL.iterdir() if p.suffix in (".vtk", ".ply"))
+    p for p in REAL.iterdir() if p.suffix in (".vtk", ".ply")
+)
 MOTIONS = ("heartbeat", "stomach", "breathing")
 #: Frames over one cycle (the bench uses 24; 16 keeps the test quick and finds the same crests).
 FRAMES = 16
@@ -29,8 +30,7 @@ ROUGHNESS_MAX = 0.1
 #: The stomach's rings on organs that are no tube (its centre line runs through a blob), where
 #: its crests are steep on small or coarse patches: the nearest control is 8-15 mm away, and
 #: on the SOFA liver the 2-ring of 6-10 mm edges spans 30 mm of a crest. Before: 0.66, 0.41.
-OFF_LABEL_MAX = {("stomach", "left_atrium_ls-prior.ply"): 0.16,
-                 ("stomach", "liver_sofa.vtk"): 0.25}
+OFF_LABEL_MAX = {("stomach", "left_atrium_ls-prior.ply"): 0.16, ("stomach", "liver_sofa.vtk"): 0.25}
 
 TABLE: dict[tuple[str, str], float] = {}
 
@@ -48,11 +48,15 @@ def print_table(request):
     reporter, capture = plugins.get_plugin("terminalreporter"), plugins.get_plugin("capturemanager")
     if not TABLE or reporter is None or capture is None:
         return
-    lines = ["", "2-ring displacement roughness (worst over vertices and frames)",
-             f"{'mesh':28s}" + "".join(f"{m:>11s}" for m in MOTIONS)]
+    lines = [
+        "",
+        "2-ring displacement roughness (worst over vertices and frames)",
+        f"{'mesh':28s}" + "".join(f"{m:>11s}" for m in MOTIONS),
+    ]
     for name in sorted({m for _, m in TABLE}):
-        cells = "".join(f"{TABLE[(m, name)]:11.3f}" if (m, name) in TABLE else " " * 11
-                        for m in MOTIONS)
+        cells = "".join(
+            f"{TABLE[(m, name)]:11.3f}" if (m, name) in TABLE else " " * 11 for m in MOTIONS
+        )
         lines.append(f"{name:28s}{cells}")
     with capture.global_and_fixture_disabled():
         for line in lines:

@@ -26,8 +26,14 @@ def test_proxy_of_the_colon_is_a_coarse_mesh_on_its_own_vertices() -> None:
     ext = np.ptp(pts, axis=0)
     assert np.all(np.abs(pts[rows].min(0) - pts.min(0)) < 0.02 * ext)
     assert np.all(np.abs(pts[rows].max(0) - pts.max(0)) < 0.02 * ext)
+
     # Its surface area is close to the mesh's (a coarse copy, not a crumpled one).
     def area(p, f):
-        return 0.5 * np.linalg.norm(np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]),
-                                    axis=1).sum()
+        return (
+            0.5
+            * np.linalg.norm(
+                np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]]), axis=1
+            ).sum()
+        )
+
     assert abs(area(pts[rows], tri) / area(pts, faces) - 1) < 0.1

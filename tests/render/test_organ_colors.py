@@ -17,13 +17,16 @@ def test_two_organs_in_two_colours():
     fb = b.faces.reshape(-1, 4)[:, 1:] + a.n_points
     faces = np.vstack([fa, fb])
     # LPS: -x is the patient's right, so organ "a" (x = -30) is a right-sided organ.
-    organs = [Organ("right", 1, 0, a.n_points, 0, len(fa), (1.0, 0.0, 0.0)),
-              Organ("left", 2, a.n_points, len(pts), len(fa), len(faces), None)]
+    organs = [
+        Organ("right", 1, 0, a.n_points, 0, len(fa), (1.0, 0.0, 0.0)),
+        Organ("left", 2, a.n_points, len(pts), len(fa), len(faces), None),
+    ]
     rgb = organ_point_colors(organs, len(pts))
     assert tuple(rgb[0]) == (255, 0, 0) and tuple(rgb[-1]) != (255, 0, 0)
     assert organ_point_colors(organs[:1], len(pts)) is None
-    with OffscreenScene(pts, faces, SceneOptions(size=(320, 240), camera="anterior"),
-                        point_colors=rgb) as scene:
+    with OffscreenScene(
+        pts, faces, SceneOptions(size=(320, 240), camera="anterior"), point_colors=rgb
+    ) as scene:
         img = scene.render().astype(int)
     red = (img[..., 0] > 120) & (img[..., 1] < 60) & (img[..., 2] < 60)
     second = np.asarray(rgb[-1], int)

@@ -18,7 +18,8 @@ def beating(tmp_path):
 
     path = tmp_path / "ball.vtp"
     pv.Sphere(radius=20.0, theta_resolution=16, phi_resolution=16).triangulate().clean().save(
-        str(path))
+        str(path)
+    )
     s = Session(cache_dir=tmp_path / "cache")
     s.open_mesh(path)
     s.set_motion("heartbeat")
@@ -30,9 +31,14 @@ def test_record_mp4_decodes_with_the_frames_asked_for(beating, tmp_path):
     import imageio.v3 as iio
 
     seen = []
-    n = record_video(beating, tmp_path / "beat.mp4", frames=8, size=(192, 144),
-                     options=SceneOptions(heatmap=True, ghost=True),
-                     progress=lambda d, t: seen.append((d, t)))
+    n = record_video(
+        beating,
+        tmp_path / "beat.mp4",
+        frames=8,
+        size=(192, 144),
+        options=SceneOptions(heatmap=True, ghost=True),
+        progress=lambda d, t: seen.append((d, t)),
+    )
     assert n == 8 and seen[-1] == (8, 8)
     frames = iio.imread(tmp_path / "beat.mp4", index=None)
     assert frames.shape == (8, 144, 192, 3)
@@ -45,8 +51,9 @@ def test_record_mp4_decodes_with_the_frames_asked_for(beating, tmp_path):
 
 def test_cancelled_recording_leaves_no_file(beating, tmp_path):
     with pytest.raises(Cancelled):
-        record_video(beating, tmp_path / "beat.mp4", frames=20, size=(96, 64),
-                     progress=lambda d, t: d < 3)
+        record_video(
+            beating, tmp_path / "beat.mp4", frames=20, size=(96, 64), progress=lambda d, t: d < 3
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ball.vtp", "cache"]
 
 
@@ -56,15 +63,24 @@ def test_never_over_the_input(beating, tmp_path):
     assert np.isfinite(beating.rest_points).all()
 
 
-@pytest.mark.parametrize("kwargs, seconds", [({"frames": 5}, 60 / 72),
-                                              ({"fps": 12, "cycles": 2}, 2 * 60 / 72),
-                                              ({"frames": 6, "speed": 0.5}, 2 * 60 / 72)])
+@pytest.mark.parametrize(
+    "kwargs, seconds",
+    [
+        ({"frames": 5}, 60 / 72),
+        ({"fps": 12, "cycles": 2}, 2 * 60 / 72),
+        ({"frames": 6, "speed": 0.5}, 2 * 60 / 72),
+    ],
+)
 def test_recording_lasts_cycles_times_period_over_speed(beating, tmp_path, kwargs, seconds):
     """Decoded by Debian's ffprobe: the clip plays in real time whatever the sample count."""
     import subprocess
 
     path = tmp_path / "beat.mp4"
     record_video(beating, path, size=(96, 64), **kwargs)
-    out = subprocess.run(["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of",
-                          "csv=p=0", str(path)], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        ["ffprobe", "-v", "error", "-show_entries", "format=duration", "-of", "csv=p=0", str(path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert float(out.stdout) == pytest.approx(seconds, abs=1e-3)

@@ -54,12 +54,15 @@ def _top_bottom(img):
     return m[:half].sum(), m[half:].sum()
 
 
-@pytest.mark.parametrize("camera, big_side", [
-    ("anterior", "right"),  # patient's left (+x) on the picture's right
-    ("posterior", "left"),
-    ("superior", "left"),   # seen from the head, anterior up: patient's left on the left
-    ("inferior", "right"),
-])
+@pytest.mark.parametrize(
+    "camera, big_side",
+    [
+        ("anterior", "right"),  # patient's left (+x) on the picture's right
+        ("posterior", "left"),
+        ("superior", "left"),  # seen from the head, anterior up: patient's left on the left
+        ("inferior", "right"),
+    ],
+)
 def test_camera_presets_follow_lps(two_balls, camera, big_side):
     pts, faces = two_balls(axis=0)  # big ball at +x = patient's left
     with OffscreenScene(pts, faces, SceneOptions(size=SIZE, camera=camera)) as scene:
@@ -93,8 +96,13 @@ def test_heat_map_colours_by_displacement(ball):
     pts, faces = ball
     moved = pts.copy()
     moved[pts[:, 0] > 0, 0] *= 1.3  # only the patient's left half moves
-    opts = SceneOptions(size=SIZE, heatmap=True, heat_max=float(np.abs(moved - pts).max()),
-                        ghost=True, show_time=False)
+    opts = SceneOptions(
+        size=SIZE,
+        heatmap=True,
+        heat_max=float(np.abs(moved - pts).max()),
+        ghost=True,
+        show_time=False,
+    )
     with OffscreenScene(pts, faces, opts) as scene:
         scene.update(moved)
         img = scene.render().astype(int)
@@ -102,15 +110,19 @@ def test_heat_map_colours_by_displacement(ball):
     warmth = img[..., 0] - img[..., 2]
     h, w = warmth.shape
     band = slice(int(0.4 * h), int(0.6 * h))
-    assert warmth[band, int(0.3 * w):int(0.4 * w)].mean() < -60
-    assert warmth[band, int(0.68 * w):int(0.74 * w)].mean() > 0
+    assert warmth[band, int(0.3 * w) : int(0.4 * w)].mean() < -60
+    assert warmth[band, int(0.68 * w) : int(0.74 * w)].mean() > 0
 
 
 def test_hull_points_hidden_by_default(ball):
     pts, faces = ball
     lo, hi = pts.min(0) - 8, pts.max(0) + 8
-    hull = np.array([[hi[0] if k & 1 else lo[0], hi[1] if k & 2 else lo[1],
-                      hi[2] if k & 4 else lo[2]] for k in range(8)])
+    hull = np.array(
+        [
+            [hi[0] if k & 1 else lo[0], hi[1] if k & 2 else lo[1], hi[2] if k & 4 else lo[2]]
+            for k in range(8)
+        ]
+    )
     counts = []
     for show in (False, True):
         opts = SceneOptions(size=SIZE, show_hull=show, show_time=False)

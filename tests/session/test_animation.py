@@ -42,8 +42,9 @@ def test_rest_at_zero_loop_and_fixed_hull(animated, name):
     if STARTS_AT_REST[name]:
         np.testing.assert_allclose(s.deformed_points(t=0.0), s.rest_points, atol=1e-9)
     np.testing.assert_allclose(s.deformed_points(t=period), s.deformed_points(t=0.0), atol=1e-9)
-    np.testing.assert_allclose(s.deformed_points(t=1.3 * period),
-                               s.deformed_points(t=0.3 * period), atol=1e-9)
+    np.testing.assert_allclose(
+        s.deformed_points(t=1.3 * period), s.deformed_points(t=0.3 * period), atol=1e-9
+    )
     moved = 0.0
     for t in np.linspace(0, period, 9):
         c = s.controls_at(t)
@@ -68,8 +69,10 @@ def test_heartbeat_ejection_fraction_is_measured_on_the_mesh(animated):
     s = animated("heartbeat", ejection_fraction=0.6)
     produced, requested = s.ejection_fraction()
     assert requested == pytest.approx(0.6)
-    vols = [s.metrics(s.deformed_points(t=t))["volume_ml"]
-            for t in np.linspace(0, s.period, 400, endpoint=False)]
+    vols = [
+        s.metrics(s.deformed_points(t=t))["volume_ml"]
+        for t in np.linspace(0, s.period, 400, endpoint=False)
+    ]
     expected = (max(vols) - min(vols)) / max(vols)
     assert produced == pytest.approx(expected, rel=0.02)
     assert 0.05 < produced < 0.9
@@ -116,8 +119,9 @@ def test_keyframes_from_hand_poses(session, inside_point):
     rest = session.controls.points
     session.add_keyframe(0.0)
     session.set_pose([i], [rest[i] + [0.0, 0.0, 4.0]])
-    np.testing.assert_allclose(session.deformed_points()[:, 2].max(),
-                               session.rest_points[:, 2].max(), atol=4.0)
+    np.testing.assert_allclose(
+        session.deformed_points()[:, 2].max(), session.rest_points[:, 2].max(), atol=4.0
+    )
     session.add_keyframe(0.5)
     assert session.motion.name == "keyframes"
     assert [k["t"] for k in session.motion_params["keyframes"]] == [0.0, 0.5]

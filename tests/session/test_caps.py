@@ -39,7 +39,8 @@ def test_a_session_whose_plugin_is_broken_opens_without_the_motion(tmp_path, mon
     good = plugins / "sway.py"
     good.write_text(
         "import numpy as np\nNAME = 'sway'\nTITLE = 'S'\nDESCRIPTION = 'D'\nPERIOD = 2.0\n"
-        "def positions(rest, hull, t, params):\n    return rest.copy()\n")
+        "def positions(rest, hull, t, params):\n    return rest.copy()\n"
+    )
     monkeypatch.setenv("MEDIDEFORM_PLUGIN_PATH", str(plugins))
     s = Session(cache_dir=tmp_path / "cache")
     s.open_mesh(session.mesh_path)

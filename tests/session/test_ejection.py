@@ -22,8 +22,10 @@ def heart(session):
 
 def independent_ef(s, samples: int = 60) -> float:
     """(EDV - ESV) / EDV from the per-frame volumes the metrics report, frame by frame."""
-    vols = [s.metrics(s.deformed_points(t=float(t)))["volume_ml"]
-            for t in sample_times(s.period, samples)]
+    vols = [
+        s.metrics(s.deformed_points(t=float(t)))["volume_ml"]
+        for t in sample_times(s.period, samples)
+    ]
     return (max(vols) - min(vols)) / max(vols)
 
 
@@ -100,23 +102,30 @@ def test_a_second_session_reads_the_calibration_from_the_cache(heart, ball_path,
     job = again.calibration_job()
     from medideform.ejection import EF_BASIS, EF_PARAM, controls_over_cycle, mesh_ejection_fraction
 
-    frames = controls_over_cycle(job.motion, job.rest_controls, job.is_hull,
-                                 {**job.params, EF_PARAM: planted, EF_BASIS: "controls"},
-                                 sample_times(job.motion.period(job.params)))
+    frames = controls_over_cycle(
+        job.motion,
+        job.rest_controls,
+        job.is_hull,
+        {**job.params, EF_PARAM: planted, EF_BASIS: "controls"},
+        sample_times(job.motion.period(job.params)),
+    )
     data.update(controls=planted, produced=mesh_ejection_fraction(job.meter, job.weights, frames))
     files[0].write_text(json.dumps(data))
     assert job.run().controls == pytest.approx(planted)
     # A damaged file costs a solve, never a wrong number.
     files[0].write_text("{not json")
     assert job.run().controls == pytest.approx(first.controls)
-    assert CalibrationCache(tmp_path / "cache").get(job.key).controls == pytest.approx(first.controls)
+    assert CalibrationCache(tmp_path / "cache").get(job.key).controls == pytest.approx(
+        first.controls
+    )
 
 
 def test_vectorised_volumes_equal_the_per_frame_ones(heart):
     meter = VolumeMeter(heart.faces, len(heart.rest_points))
     frames = np.stack([heart.deformed_points(t=t) for t in np.linspace(0, heart.period, 7)])
-    np.testing.assert_allclose(meter.volumes_mm3(frames),
-                               [meter.volume_mm3(f) for f in frames], rtol=1e-12)
+    np.testing.assert_allclose(
+        meter.volumes_mm3(frames), [meter.volume_mm3(f) for f in frames], rtol=1e-12
+    )
 
 
 def test_csv_carries_the_controls_ejection_fraction(heart):

@@ -7,9 +7,12 @@ import sys
 
 
 def test_session_imports_neither_qt_nor_vtk():
-    code = ("import sys, medideform.session, medideform.animation, medideform.history, "
-            "medideform.metrics; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-            "('PyQt5', 'vtkmodules', 'vtk', 'pyvista', 'pyvistaqt')); print(bad)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, check=True).stdout.strip()
+    code = (
+        "import sys, medideform.session, medideform.animation, medideform.history, "
+        "medideform.metrics; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('PyQt5', 'vtkmodules', 'vtk', 'pyvista', 'pyvistaqt')); print(bad)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    ).stdout.strip()
     assert out == "[]"

@@ -40,10 +40,13 @@ def test_volume_matches_the_divergence_theorem_in_numpy(blob):
     rest, faces, frames = blob
     meter = VolumeMeter(faces, len(rest))
     for p in [rest, *frames]:
-        assert meter.volume_mm3(p) == pytest.approx(_numpy_volume(p - p.mean(0), faces),
-                                                    rel=1e-12)
-    np.testing.assert_allclose(meter.volumes_mm3(np.stack(frames)),
-                               [meter.volume_mm3(p) for p in frames], rtol=1e-13, atol=0)
+        assert meter.volume_mm3(p) == pytest.approx(_numpy_volume(p - p.mean(0), faces), rel=1e-12)
+    np.testing.assert_allclose(
+        meter.volumes_mm3(np.stack(frames)),
+        [meter.volume_mm3(p) for p in frames],
+        rtol=1e-13,
+        atol=0,
+    )
 
 
 def test_displacement_stats_match_numpy(blob):

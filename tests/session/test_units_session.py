@@ -19,7 +19,9 @@ def _cm_ball(tmp_path: Path) -> Path:
     import pyvista as pv
 
     path = tmp_path / "ball_cm.vtp"
-    pv.Sphere(radius=2.0, theta_resolution=16, phi_resolution=16).triangulate().clean().save(str(path))
+    pv.Sphere(radius=2.0, theta_resolution=16, phi_resolution=16).triangulate().clean().save(
+        str(path)
+    )
     return path
 
 
@@ -31,7 +33,9 @@ def test_a_cm_mesh_is_millimetres_inside(tmp_path: Path) -> None:
     assert np.abs(s.rest_points).max() == pytest.approx(20.0, rel=1e-3)
     # The hull, the metrics and every number after it are in mm: a 20 mm ball holds 33.5 mL
     # (its 16x16 triangulation 3.6 % less).
-    assert s.metrics(s.rest_points)["volume_ml"] == pytest.approx(4 / 3 * np.pi * 20**3 / 1000, rel=0.05)
+    assert s.metrics(s.rest_points)["volume_ml"] == pytest.approx(
+        4 / 3 * np.pi * 20**3 / 1000, rel=0.05
+    )
     assert np.abs(s.control_points).max() > 20.0
 
 
