@@ -74,10 +74,12 @@ def main() -> int:
             worst = [max(worst[0], abs(err)), max(worst[1], cen_vox)]
             print(
                 f"| {seg.label} | {seg.voxels:,} | {seg.volume_ml:.2f} | {vol / 1000:.2f} | "
-                f"{100 * err:+.2f} % | {cen_vox:.3f} | {b_err:.2f} | {len(surf.points):,} | {dt:.2f} |"
+                f"{100 * err:+.2f} % | {cen_vox:.3f} | {b_err:.2f} | {len(surf.points):,} | "
+                f"{dt:.2f} |"
             )
         print(
-            f"\nworst volume error {100 * worst[0]:.2f} %, worst centroid error {worst[1]:.3f} voxel"
+            f"\nworst volume error {100 * worst[0]:.2f} %, worst centroid error {worst[1]:.3f} "
+            "voxel"
         )
     return 0
 

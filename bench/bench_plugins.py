@@ -85,7 +85,8 @@ def main() -> None:
     print(f"{'rediscovery (verdicts remembered)':<62} {med[2]:>8.3f} s")
     print(f"{'window start: import Qt/VTK, then discovery':<62} {start['sequential']:>8.3f} s")
     print(
-        f"{'window start: the same, the check overlapping the imports':<62} {start['overlap']:>8.3f} s"
+        f"{'window start: the same, the check overlapping the imports':<62} "
+        f"{start['overlap']:>8.3f} s"
     )
     print(f"{'time-limit guard per plugin call, main thread':<62} {guard_cost():>7.1f} us")
     print(f"{'time-limit guard per plugin call, worker thread':<62} {worker[0]:>7.1f} us")

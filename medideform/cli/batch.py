@@ -160,7 +160,8 @@ def run(args: argparse.Namespace) -> int:
     written = write_summary(out, records)
     counts = {s: sum(r.status == s for r in records) for s in ("ok", "skipped", "failed")}
     print(
-        f"{len(records)} case{'s' * (len(records) != 1)}: {counts['ok']} ok, {counts['skipped']} skipped (complete "
+        f"{len(records)} case{'s' * (len(records) != 1)}: {counts['ok']} ok, {counts['skipped']} "
+        "skipped (complete "
         f"from an earlier run), {counts['failed']} failed"
     )
     for rec in records:

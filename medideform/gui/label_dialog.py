@@ -33,7 +33,8 @@ class LabelDialog(QtWidgets.QDialog):
         for seg in labelmap.segments:
             layer = f" (layer {seg.layer})" if labelmap.layers > 1 else ""
             item = QtWidgets.QListWidgetItem(
-                f"{seg.value:>4}  {seg.label}{layer}   {seg.volume_ml:,.1f} mL, {seg.voxels:,} voxels"
+                f"{seg.value:>4}  {seg.label}{layer}   {seg.volume_ml:,.1f} mL, {seg.voxels:,} "
+                "voxels"
             )
             item.setFlags(item.flags() | QtCore.Qt.ItemIsUserCheckable)
             item.setCheckState(QtCore.Qt.Checked if seg in biggest else QtCore.Qt.Unchecked)

@@ -329,7 +329,7 @@ def _info(jobdir: str, job: dict) -> int:
             )
         if len(values) == 0:
             continue
-        # One pass per axis: index sums and extents per label (no per-label Python loop over voxels).
+        # One pass per axis: index sums and extents per label (no per-label loop over voxels).
         inv = np.searchsorted(values, lab[lab != 0])
         kji = np.nonzero(lab != 0)
         ijk = [kji[2], kji[1], kji[0]]

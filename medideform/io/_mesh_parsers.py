@@ -140,7 +140,8 @@ def _lists_from_counts(
     for i in range(n_cells):
         if pos >= size:
             raise MeshLoadError(
-                f"{name} declares {fmt_count(n_cells)} {what} but the data ends after {fmt_count(i)}"
+                f"{name} declares {fmt_count(n_cells)} {what} but the data ends after "
+                f"{fmt_count(i)}"
             )
         k = int(flat[pos])
         if k < 0:
@@ -200,7 +201,8 @@ def _read_stl_ascii(data: bytes, name: str) -> RawMesh:
         )
     if len(found) % 3:
         raise MeshLoadError(
-            f"{name} is truncated or malformed: {fmt_count(len(found))} vertices is not a whole number of triangles"
+            f"{name} is truncated or malformed: {fmt_count(len(found))} vertices is not a whole "
+            "number of triangles"
         )
     points = _float_array(found, name, "vertex coordinates")
     tris = np.arange(len(found), dtype=np.int64).reshape(-1, 3)
@@ -283,7 +285,8 @@ def _ply_header(data: bytes, name: str) -> tuple[str, list[_PlyElement], int, st
                 raise ValueError
         except (ValueError, IndexError, KeyError):
             raise MeshLoadError(
-                f"{name} has a malformed PLY header line {lineno}: {quote_bytes(line.strip().encode('latin-1'))}"
+                f"{name} has a malformed PLY header line {lineno}: "
+                f"{quote_bytes(line.strip().encode('latin-1'))}"
             ) from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         shown = "none" if fmt is None else quote_bytes(fmt.encode("latin-1"))
@@ -526,7 +529,8 @@ def _ascii_rows_slow(tokens, pos, el, name):
                     pos += 1
     except IndexError:
         raise MeshLoadError(
-            f"{name}: its PLY header declares {fmt_count(el.count)} {_plural(el.name)} but the data ends early"
+            f"{name}: its PLY header declares {fmt_count(el.count)} {_plural(el.name)} but the "
+            "data ends early"
         ) from None
     except MeshLoadError:
         raise
@@ -592,13 +596,15 @@ def read_obj(data: bytes, name: str) -> RawMesh:
         if key == "v":
             if len(tok) < 4:
                 raise MeshLoadError(
-                    f"{name} line {lineno}: a vertex needs three coordinates: {quote_bytes(line.strip())}"
+                    f"{name} line {lineno}: a vertex needs three coordinates: "
+                    f"{quote_bytes(line.strip())}"
                 )
             verts.append(tok[1:4])
         elif key == "f":
             if len(tok) < 4:
                 raise MeshLoadError(
-                    f"{name} line {lineno}: a face needs at least three vertices: {quote_bytes(line.strip())}"
+                    f"{name} line {lineno}: a face needs at least three vertices: "
+                    f"{quote_bytes(line.strip())}"
                 )
             for t in tok[1:]:
                 face_tokens.append(t.split("/", 1)[0])
@@ -618,12 +624,14 @@ def read_obj(data: bytes, name: str) -> RawMesh:
         if resolved.min() < 0:
             bad = int(idx[np.argmin(resolved)])
             raise MeshLoadError(
-                f"{name}: a face uses relative index {bad} but only {fmt_count(int(nv_at_face[np.argmin(resolved)]))} "
+                f"{name}: a face uses relative index {bad} but only "
+                f"{fmt_count(int(nv_at_face[np.argmin(resolved)]))} "
                 f"vertices precede it"
             )
         if resolved.max() >= len(points):
             raise MeshLoadError(
-                f"{name}: faces reference vertex {int(resolved.max()) + 1} but the file has {fmt_count(len(points))} vertices"
+                f"{name}: faces reference vertex {int(resolved.max()) + 1} but the file has "
+                f"{fmt_count(len(points))} vertices"
             )
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     return RawMesh(points.reshape(-1, 3), offsets, resolved, n_other, "OBJ").tagged(
@@ -671,7 +679,8 @@ def read_off(data: bytes, name: str) -> RawMesh:
     flines = lines[body_start + nv : body_start + nv + nf]
     if len(flines) < nf:
         raise MeshLoadError(
-            f"{name}: its OFF header declares {fmt_count(nf)} faces but the file has only {fmt_count(len(flines))}"
+            f"{name}: its OFF header declares {fmt_count(nf)} faces but the file has only "
+            f"{fmt_count(len(flines))}"
         )
     rows = [ln.split() for ln in flines]
     try:
@@ -757,7 +766,8 @@ class _Cursor:
             end = self.size if end < 0 else end
             if self.pos >= self.size:
                 raise MeshLoadError(
-                    f"{self.name}: it declares {fmt_count(count)} {what} values but the file ends after {fmt_count(len(out))}"
+                    f"{self.name}: it declares {fmt_count(count)} {what} values but the file ends "
+                    f"after {fmt_count(len(out))}"
                 )
             out.extend(self.data[self.pos : end].split())
             self.pos = end + 1
@@ -785,7 +795,8 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
     encoding = lines[2].upper()
     if encoding not in ("ASCII", "BINARY"):
         raise MeshLoadError(
-            f"{name}: line 3 of a legacy VTK file must be ASCII or BINARY, not {quote_bytes(lines[2].encode('latin-1'))}"
+            f"{name}: line 3 of a legacy VTK file must be ASCII or BINARY, not "
+            f"{quote_bytes(lines[2].encode('latin-1'))}"
         )
     dataset = lines[3].split()
     if len(dataset) < 2 or dataset[0].upper() != "DATASET":
@@ -861,8 +872,10 @@ def read_vtk_legacy(data: bytes, name: str) -> RawMesh:
             raise Unsupported("FIELD before POINTS")
         else:
             raise MeshLoadError(
-                f"{name}: unexpected keyword {quote_bytes(words[0].encode('latin-1'))} in a legacy VTK POLYDATA "
-                "file; the file is corrupt (a binary block shorter or longer than its declared count?)"
+                f"{name}: unexpected keyword {quote_bytes(words[0].encode('latin-1'))} in a legacy "
+                "VTK POLYDATA "
+                "file; the file is corrupt (a binary block shorter or longer than its declared "
+                "count?)"
             )
     if points is None:
         raise MeshLoadError(f"{name} has no POINTS section")

@@ -134,7 +134,10 @@ def _kill(proc: subprocess.Popen) -> None:
 def _crash_message(what: str, returncode: int, stderr: bytes) -> str:
     text = stderr.decode("utf-8", "replace")
     if "bad_alloc" in text or "MemoryError" in text or "Unable to allocate" in text:
-        return f"{what} needs more memory than the loader allows; the file's sizes are probably corrupt"
+        return (
+            f"{what} needs more memory than the loader allows; "
+            "the file's sizes are probably corrupt"
+        )
     if returncode < 0:
         try:
             name = signal.Signals(-returncode).name

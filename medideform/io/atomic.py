@@ -219,7 +219,7 @@ def write_text_atomic(target: str | os.PathLike, text: str) -> None:
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
-    """True when ``a`` and ``b`` name the same existing file (so an export would overwrite input)."""
+    """True when ``a`` and ``b`` name the same existing file (an export would overwrite input)."""
     try:
         return os.path.samefile(a, b)
     except OSError:

@@ -106,7 +106,10 @@ class MeshReport:
         sx, sy, sz = self.size_mm
         unit = f"file unit: {self.unit} ({self.unit_reason})"
         if self.unit_source == "guess":
-            unit = f"file unit: {self.unit} (guessed: {self.unit_reason}; give --unit mm|cm|m to override)"
+            unit = (
+                f"file unit: {self.unit} (guessed: {self.unit_reason}; "
+                "give --unit mm|cm|m to override)"
+            )
         if self.unit != "mm":
             unit += "; converted to mm"
         space = {
@@ -133,7 +136,8 @@ class MeshReport:
             f"non-manifold edges: {self.non_manifold_edges}",
             f"closed: {'yes' if self.closed else 'no'}",
             volume,
-            f"bounds (LPS mm): x [{b[0]:.6g}, {b[1]:.6g}]  y [{b[2]:.6g}, {b[3]:.6g}]  z [{b[4]:.6g}, {b[5]:.6g}]",
+            f"bounds (LPS mm): x [{b[0]:.6g}, {b[1]:.6g}]  y [{b[2]:.6g}, {b[3]:.6g}]  z "
+            f"[{b[4]:.6g}, {b[5]:.6g}]",
             f"size: {sx:.4g} x {sy:.4g} x {sz:.4g} mm",
             f"diagonal: {self.diagonal:.6g} mm",
             f"normals: {'were inward, flipped outward' if self.flipped else 'outward'}",

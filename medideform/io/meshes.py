@@ -400,7 +400,8 @@ def _read_xml(path: Path, data: bytes, timeout: float) -> parsers.RawMesh:
     )
     if n_points and min_bytes > len(data):
         raise MeshLoadError(
-            f"{name} declares {n_points:,} points but its {len(data):,} bytes cannot hold them; the file is corrupt"
+            f"{name} declares {n_points:,} points but its {len(data):,} bytes cannot hold them; "
+            "the file is corrupt"
         )
     need = n_points * XML_BYTES_PER_POINT_IN_MEMORY
     limit = _sandbox.memory_limit(len(data))

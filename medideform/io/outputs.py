@@ -140,7 +140,8 @@ def check_weights_memory(n_points: int, n_controls: int) -> int:
     if avail is not None and need > MEMORY_FRACTION * avail:
         raise MedideformError(
             f"the weights of {n_points} vertices x {n_controls} control points need about "
-            f"{format_bytes(need)} of memory, {format_bytes(avail)} available; use fewer control points "
+            f"{format_bytes(need)} of memory, {format_bytes(avail)} available; use fewer control "
+            "points "
             "(or --decimate the mesh)"
         )
     return need

@@ -193,7 +193,8 @@ def test_info_and_convert_state_their_units(tmp_path: Path) -> None:
     assert any(ln.startswith("size: ") and ln.endswith(" mm") for ln in out)
     assert any(ln.startswith("file unit: cm (guessed") for ln in out)
     assert [ln for ln in done.stderr.splitlines() if ln.strip()] == [
-        "medideform: note: liver_cm.vtp: unit guessed as cm (bounding-box diagonal 29.3 is organ-sized only "
+        "medideform: note: liver_cm.vtp: unit guessed as cm (bounding-box diagonal 29.3 is "
+        "organ-sized only "
         "in centimetres); converted to mm. Give --unit mm|cm|m to override"
     ]
     # --unit mm takes it at its word: 29 mm across, 1.5 mL.

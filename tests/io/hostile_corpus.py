@@ -69,8 +69,10 @@ def ascii_stl(points: np.ndarray, faces: np.ndarray, header: str = "corpus") -> 
 def ascii_ply(points, faces, *, vertex_count=None, extra_header: str = "") -> bytes:
     n = len(points) if vertex_count is None else vertex_count
     head = (
-        f"ply\nformat ascii 1.0\n{extra_header}element vertex {n}\nproperty float x\nproperty float y\n"
-        f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+        f"ply\nformat ascii 1.0\n{extra_header}element vertex {n}\nproperty float x\nproperty "
+        "float y\n"
+        f"property float z\nelement face {len(faces)}\nproperty list uchar int "
+        "vertex_indices\nend_header\n"
     )
     body = "".join(" ".join(str(c) for c in p) + "\n" for p in points)
     body += "".join(f"{len(f)} " + " ".join(str(int(i)) for i in f) + "\n" for f in faces)
@@ -83,7 +85,8 @@ def binary_ply(
     n = len(points) if vertex_count is None else vertex_count
     bo = "binary_little_endian" if order == "<" else "binary_big_endian"
     head = (
-        f"ply\nformat {bo} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+        f"ply\nformat {bo} 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty "
+        "float z\n"
         f"element face {len(faces)}\nproperty list {count_type} int vertex_indices\nend_header\n"
     ).encode()
     body = b"".join(struct.pack(order + "3f", *p) for p in points)
@@ -380,7 +383,8 @@ CASES: list[Case] = [
     Case(
         "ply_points_only.ply",
         write(
-            b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+            b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float "
+            b"y\nproperty float z\n"
             b"end_header\n0 0 0\n1 0 0\n0 1 0\n"
         ),
         ("no polygons",),
@@ -639,7 +643,8 @@ CASES: list[Case] = [
     Case(
         "relative.obj",
         write(
-            b"v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 -1\n"
+            b"v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 "
+            b"-1\n"
         ),
         ok=_TETRA_OK,
         what="legal negative (relative) OBJ indices",

@@ -232,19 +232,40 @@ BAD_FILES = {
     "list.mrk.json": "[1, 2, 3]",
     "nomarkups.mrk.json": '{"@schema": "x"}',
     "curve.mrk.json": '{"markups": [{"type": "Curve", "controlPoints": []}]}',
-    "nan.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [NaN, 0, 0]}]}]}',
-    "inf.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [1e400, 0, 0]}]}]}',
-    "shortpos.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [1, 2]}]}]}',
-    "strpos.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": ["1", 2, 3]}]}]}',
-    "badsys.mrk.json": '{"markups": [{"type": "Fiducial", "coordinateSystem": "XYZ", "controlPoints": []}]}',
-    "badunit.mrk.json": '{"markups": [{"type": "Fiducial", "coordinateUnits": "inch", "controlPoints": []}]}',
-    "undef.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", "positionStatus": "undefined"}]}]}',
+    "nan.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [NaN, 0, 0]}]}]}'
+    ),
+    "inf.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [1e400, 0, 0]}]}]}'
+    ),
+    "shortpos.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": [1, 2]}]}]}'
+    ),
+    "strpos.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"position": ["1", 2, 3]}]}]}'
+    ),
+    "badsys.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "coordinateSystem": "XYZ", "controlPoints": []}]}'
+    ),
+    "badunit.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "coordinateUnits": "inch", "controlPoints": []}]}'
+    ),
+    "undef.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", '
+        '"positionStatus": "undefined"}]}]}'
+    ),
     "deep.mrk.json": "[" * 100000 + "]" * 100000,
     "oldschema.mrk.json": '{"@schema": "https://x/markups-schema-v2.0.0.json#", "markups": []}',
     "otherschema.mrk.json": '{"@schema": "https://x/table-schema-v1.0.0.json#", "markups": []}',
     "nolists.mrk.json": '{"markups": []}',
-    "allmissing.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", "positionStatus": "missing"}]}]}',
-    "twolists.mrk.json": '{"markups": [{"type": "Fiducial", "controlPoints": []}, {"type": "Fiducial", "controlPoints": []}]}',
+    "allmissing.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": [{"label": "F-1", '
+        '"positionStatus": "missing"}]}]}'
+    ),
+    "twolists.mrk.json": (
+        '{"markups": [{"type": "Fiducial", "controlPoints": []}, {"type": "Fiducial", '
+        '"controlPoints": []}]}'
+    ),
     "binary.mrk.json": b"\x89PNG\r\n\x1a\n\x00\x00\xff\xfe",
     "empty.csv": "",
     "noheader.csv": "1,2,3\n",

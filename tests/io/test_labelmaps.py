@@ -1,4 +1,5 @@
-"""Label maps in, organ surfaces out: geometry against analytic values, real segmentations, hostile files.
+"""Label maps in, organ surfaces out: geometry against analytic values, real segmentations,
+hostile files.
 
 The synthetic label maps are written by independent writers (nibabel for NIfTI-1/2, pynrrd for
 NRRD, SimpleITK for MetaImage) in rotated, axis-permuted, anisotropic frames, so a surface that
@@ -220,7 +221,7 @@ def test_slicer_segmentation_names_and_geometry():
         "tissue",
     ]
     assert lm.spacing == pytest.approx([3.04687595367432, 3.04687595367432, 10.0])
-    # LPS file, directions (-1, -1, 1): the voxel (0, 0, 0) centre is the origin, +i goes right (-x).
+    # LPS file, directions (-1, -1, 1): voxel (0, 0, 0)'s centre is the origin, +i goes right (-x).
     assert lm.direction == pytest.approx([-1, 0, 0, 0, -1, 0, 0, 0, 1])
     lung = next(s for s in lm.segments if s.label == "right lung")
     assert lung.volume_ml == pytest.approx(lung.voxels * 3.04687595367432**2 * 10.0 / 1000.0)

@@ -146,7 +146,8 @@ def test_bivme_lv_fit_reaches_the_targets(learned_lv, lv):
     print("\nbivme LV sweep (free controls: worst-frame mean, max, fractions of the diagonal):")
     for row in fit["sweep"]:
         print(
-            f"  {row['free_controls']:3d}: {100 * row['mean_error']:.2f} %  {100 * row['max_error']:.2f} %"
+            f"  {row['free_controls']:3d}: {100 * row['mean_error']:.2f} %  "
+            f"{100 * row['max_error']:.2f} %"
         )
     assert max(fit["mean_error"]) <= 0.01 and max(fit["max_error"]) <= 0.04
     means = [row["mean_error"] for row in fit["sweep"]]
