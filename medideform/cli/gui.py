@@ -1,4 +1,4 @@
-"""``medideform gui [MESH | SESSION.mdf.json] [--motion NAME] [--screenshot OUT.png --quit-after S]``.
+"""``medideform gui [MESH | SESSION.mdf.json] [--motion NAME] [--screenshot OUT.png]``.
 
 Everything the user can get wrong is checked before a window opens, each as one line on stderr
 and exit 2: the file (missing, a folder, a FIFO, a device, unreadable), the motion's name (and
@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
 
     start_plugin_check()  # the plugins' child-process check runs while Qt and VTK import
     size = check_args(args)
-    from medideform.gui.app import run as run_gui
+    from medideform.gui.launch import run as run_gui
 
     check_motion(args.motion)  # still before any window exists
     check_display()

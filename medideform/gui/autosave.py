@@ -28,8 +28,17 @@ import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from PyQt5 import QtCore, QtWidgets
+
+from medideform.gui.errors import ErrorReporter
+from medideform.gui.state import WindowState
+from medideform.gui.status import StatusPanel
+
+if TYPE_CHECKING:
+    from medideform.gui.files import FileController
+    from medideform.session import Session
 
 log = logging.getLogger("medideform.gui")
 
@@ -215,39 +224,92 @@ def claim_orphans(root: Path, own: Path | None) -> tuple[list[Slot], list[str]]:
     return claimed, warnings
 
 
-class AutosaveMixin:
-    """Autosave, the window's slot and restore of orphaned slots, for the main window."""
+class Autosaver(QtCore.QObject):
+    """This window's autosave slot, the timer that saves into it, and restore of orphans.
 
-    def _start_autosave(self) -> None:
-        """Create this window's slot and claim the orphans (called once by the window)."""
+    Parameters
+    ----------
+    session : Session
+        What is autosaved.
+    state : WindowState
+        Shared with the window's other parts: ``dirty`` (autosave only a changed session,
+        clear it once saved), ``path`` (the project a restored session saves to), ``loading``
+        and ``closing``.
+    files : FileController
+        Writes the session (``save_to``) and opens a restored one (``open_path``).
+    errors : ErrorReporter
+        Where the state folder's problems and a failed restore are said.
+    status : StatusPanel
+        Status messages (a restore offer when not interactive).
+    state_dir : Path
+        The state folder; the slots are in its ``autosave`` folder.
+    warnings : list of str
+        The state folder's problems found so far (:meth:`report_state_warnings` shows them
+        with the slots' own). Autosave is off when there are any.
+    interval_s : float
+        Seconds between autosaves of a changed session.
+    parent : QWidget
+        The window (parent of the dialogs).
+    interactive : bool
+        False: never a dialog (the restore offer is a status message).
+    """
+
+    def __init__(
+        self,
+        session: Session,
+        state: WindowState,
+        files: FileController,
+        errors: ErrorReporter,
+        status: StatusPanel,
+        state_dir: Path,
+        warnings: list[str],
+        interval_s: float,
+        parent: QtWidgets.QWidget,
+        interactive: bool = True,
+    ) -> None:
+        super().__init__(parent)
+        self.session = session
+        self.state = state
+        self.files = files
+        self.errors = errors
+        self.status = status
+        self.parent_widget = parent
+        self.interactive = interactive
+        self.warnings = list(warnings)
+        #: Autosave works (False once the state folder or the slot proved unusable).
+        self.enabled = not warnings
         self.slot: Slot | None = None
         self.orphans: list[Slot] = []
         self._adopted: list[Slot] = []
-        if not self.autosave_enabled:
-            return
-        root = self.state / AUTOSAVE_DIR
+        self.timer = QtCore.QTimer(self)
+        self.timer.setInterval(int(interval_s * 1000))
+        self.timer.timeout.connect(self.autosave)
+        self.timer.start()
+        if self.enabled:
+            self._claim(state_dir / AUTOSAVE_DIR)
+
+    def _claim(self, root: Path) -> None:
+        """Create this window's slot and claim the orphans."""
         try:
             self.slot = Slot.create(root)
             self.orphans, warnings = claim_orphans(root, self.slot.path)
         except OSError as exc:
-            self.autosave_enabled = False
-            self.state_warnings.append(
+            self.enabled = False
+            self.warnings.append(
                 f"Autosave is off for this window: {root} is unusable ({exc.strerror or exc})."
             )
             return
-        self.state_warnings += warnings
+        self.warnings += warnings
 
     def report_state_warnings(self) -> None:
         """The state folder's problems as one warning (dialog or status bar); details in the log."""
-        if not self.state_warnings or self._closing:
+        if not self.warnings or self.state.closing:
             return
-        for w in self.state_warnings:
+        for w in self.warnings:
             log.warning("%s", w)
-        more = len(self.state_warnings) - 1
-        self.errors.report(
-            self.state_warnings[0] + (f" ({more} more in the log)" if more > 0 else "")
-        )
-        self.state_warnings = []
+        more = len(self.warnings) - 1
+        self.errors.report(self.warnings[0] + (f" ({more} more in the log)" if more > 0 else ""))
+        self.warnings = []
 
     @property
     def restore_candidates(self) -> list[Path]:
@@ -261,25 +323,22 @@ class AutosaveMixin:
 
     def autosave(self) -> Path | None:
         """Save to this window's slot if something changed (timer-driven)."""
-        if (
-            self.slot is None
-            or not self.dirty
-            or not self.session.has_mesh
-            or self._loading is not None
-        ):
+        st = self.state
+        if self.slot is None or not st.dirty or not self.session.has_mesh or st.loading:
             return None
         path = self.slot.session
         try:
-            self._save_to(path)
-            self.slot.write_record(self.session_path, self.session.mesh_path)
+            self.files.save_to(path)
+            self.slot.write_record(st.path, self.session.mesh_path)
         except Exception as exc:  # autosave must never interrupt the user
             log.warning("autosave failed: %s", exc)
             return None
-        self.dirty = False
-        self._drop_adopted()  # the restored work now lives in this window's own slot
+        st.dirty = False
+        self.drop_adopted()  # the restored work now lives in this window's own slot
         return path
 
-    def _drop_adopted(self) -> None:
+    def drop_adopted(self) -> None:
+        """Delete the restored slots: their work is safe (saved or autosaved) elsewhere now."""
         for slot in self._adopted:
             slot.release(remove=True)
         self._adopted = []
@@ -292,7 +351,7 @@ class AutosaveMixin:
         n = len(self.orphans)
         what = "A session" if n == 1 else f"{n} sessions"
         if not self.interactive:
-            self.statusBar().showMessage(
+            self.status.message(
                 f"{what} ended unexpectedly: File > Restore autosave brings "
                 f"{'it' if n == 1 else 'them'} back.",
                 15000,
@@ -305,7 +364,7 @@ class AutosaveMixin:
             f"{what} did not close properly. Restore {self._describe(slot)}?"
             + ("" if n == 1 else " (File > Restore autosave lists the others.)"),
             QtWidgets.QMessageBox.Yes | QtWidgets.QMessageBox.No,
-            self,
+            self.parent_widget,
         )
         box.setWindowModality(QtCore.Qt.WindowModal)
         box.finished.connect(
@@ -356,7 +415,12 @@ class AutosaveMixin:
         if path is None and len(self.orphans) > 1 and self.interactive:
             names = [self._describe(s) for s in self.orphans]
             choice, ok = QtWidgets.QInputDialog.getItem(
-                self, "Restore autosave", "Sessions that did not close properly:", names, 0, False
+                self.parent_widget,
+                "Restore autosave",
+                "Sessions that did not close properly:",
+                names,
+                0,
+                False,
             )
             if not ok:
                 return False
@@ -366,27 +430,29 @@ class AutosaveMixin:
             self.errors.report("There is no autosaved session to restore.")
             return False
         origin = slot.record().get("origin")
-        if not self.open_path(slot.session, restored=(slot, Path(origin) if origin else None)):
+        origin_path = Path(origin) if origin else None
+        if not self.files.open_path(
+            slot.session, on_opened=lambda: self._restored(slot, origin_path)
+        ):
             return False
         self.orphans.remove(slot)
         return True
 
     def _restored(self, slot: Slot, origin: Path | None) -> None:
         """Called once the restored session is in: it belongs to its project, and is unsaved."""
-        self.session_path = origin
-        self.dirty = True
+        self.state.path = origin
+        self.state.dirty = True
         self._adopted.append(slot)
         where = origin.name if origin is not None else "a new file (Save asks where)"
-        self.statusBar().showMessage(
-            f"Restored the autosaved session; Save writes to {where}.", 10000
-        )
+        self.status.message(f"Restored the autosaved session; Save writes to {where}.", 10000)
 
-    def _stop_autosave(self) -> None:
+    def stop(self) -> None:
         """A clean exit: delete this window's slot and the adopted ones; let go of the others."""
+        self.timer.stop()
         if self.slot is not None:
             self.slot.release(remove=True)
             self.slot = None
-        self._drop_adopted()
+        self.drop_adopted()
         for slot in self.orphans:
             slot.release(remove=False)  # still orphaned: the next window offers them
         self.orphans = []

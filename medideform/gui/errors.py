@@ -13,8 +13,10 @@ import os
 import sys
 import tempfile
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 from PyQt5 import QtCore, QtWidgets
 
@@ -78,6 +80,10 @@ def usable_state_dir() -> tuple[Path, str | None]:
 _log_path: Path | None = None
 
 
+class GuiLogHandler(logging.FileHandler):
+    """The window's log file handler (told apart from handlers others added to the logger)."""
+
+
 def setup_logging(state: Path | None = None) -> Path | None:
     """Send the GUI's log (and every unexpected traceback) to the state directory's log file.
 
@@ -90,16 +96,15 @@ def setup_logging(state: Path | None = None) -> Path | None:
         return None
     root = logging.getLogger("medideform")
     for h in list(root.handlers):
-        if getattr(h, "_medideform_gui", False) and Path(h.baseFilename) != path:
+        if isinstance(h, GuiLogHandler) and Path(h.baseFilename) != path:
             root.removeHandler(h)  # the state directory moved (a new window in tests)
             h.close()
-    if not any(getattr(h, "_medideform_gui", False) for h in root.handlers):
+    if not any(isinstance(h, GuiLogHandler) for h in root.handlers):
         try:
-            handler = logging.FileHandler(path, encoding="utf-8")
+            handler = GuiLogHandler(path, encoding="utf-8")
         except OSError:
             _log_path = None
             return None
-        handler._medideform_gui = True  # type: ignore[attr-defined]
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         root.addHandler(handler)
         root.setLevel(logging.INFO)
@@ -176,6 +181,14 @@ class ErrorReporter(QtCore.QObject):
             box.open()
             self._box = box
         return msg
+
+    def guard(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
+        """``fn(*args, **kw)``, or False once what it raised is reported (a user action's call)."""
+        try:
+            return fn(*args, **kw)
+        except Exception as exc:
+            self.report(exc)
+            return False
 
     def _forget_box(self) -> None:
         self._box = None

@@ -1,36 +1,76 @@
 """File > Learn motion from series...: fit a learned motion on a worker, then play it.
 
-A mixin of :class:`medideform.gui.app.MainWindow` (uses its session, progress bar, status
-bar, error reporter and ``open_path``). The fit runs through :func:`medideform.learn.run.learn`
-in a :class:`TaskWorker` with progress and cancel; on success the motion file is written
-atomically and frame 0 of the series is opened with the learned motion and its own controls.
+The fit runs through :func:`medideform.learn.run.learn` in a :class:`TaskWorker`, as the
+window's one background task (progress and Cancel in the status bar); on success the motion
+file is written atomically and frame 0 of the series is opened with the learned motion and its
+own controls.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
-from PyQt5 import QtWidgets
+from PyQt5 import QtCore, QtWidgets
 
+from medideform.gui.errors import ErrorReporter
+from medideform.gui.state import WindowState
+from medideform.gui.status import StatusPanel
 from medideform.gui.workers import TaskWorker
 
 SERIES_FILTER = "Frames or a ParaView collection (*.vtk *.vtp *.vtu *.stl *.ply *.obj *.off *.pvd)"
 
 
-class LearnActions:
-    """The window's learn-from-series action."""
+class LearnController(QtCore.QObject):
+    """File > Learn motion from series.
+
+    Parameters
+    ----------
+    state : WindowState
+        Whether a file is loading (no fit starts then).
+    status : StatusPanel
+        Runs the fit as the window's one task (progress, Cancel, messages).
+    errors : ErrorReporter
+        Where a refused or failed fit is said.
+    settings : QSettings
+        The folder the dialog starts in.
+    open_path : callable
+        Opens frame 0 with the learned motion (the file controller's ``open_path``).
+    parent : QWidget
+        The window (parent of the dialogs).
+    """
+
+    def __init__(
+        self,
+        state: WindowState,
+        status: StatusPanel,
+        errors: ErrorReporter,
+        settings: QtCore.QSettings,
+        open_path: Callable[..., bool],
+        parent: QtWidgets.QWidget,
+    ) -> None:
+        super().__init__(parent)
+        self.state = state
+        self.status = status
+        self.errors = errors
+        self.settings = settings
+        self.open_path = open_path
+        self.parent_widget = parent
 
     def learn_motion_dialog(self) -> None:
         start = str(self.settings.value("last_dir", str(Path.home())))
         paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Learn motion: choose the frames of one cycle (or a .pvd)", start, SERIES_FILTER
+            self.parent_widget,
+            "Learn motion: choose the frames of one cycle (or a .pvd)",
+            start,
+            SERIES_FILTER,
         )
         if not paths:
             return
         first = Path(paths[0])
         out, _ = QtWidgets.QFileDialog.getSaveFileName(
-            self,
+            self.parent_widget,
             "Save the learned motion",
             str(first.parent / f"{first.stem}_motion.json"),
             "Learned motion (*.json)",
@@ -48,8 +88,8 @@ class LearnActions:
         from medideform.learn.run import learn
         from medideform.learn.series import series_paths
 
-        if self._task is not None or self.loading:
-            self.statusBar().showMessage("Another task is still running.", 4000)
+        if self.status.task is not None or self.state.loading:
+            self.status.message("Another task is still running.", 4000)
             return None
         out = Path(out)
         try:
@@ -65,21 +105,12 @@ class LearnActions:
             return result
 
         worker = TaskWorker(fn, self)
-        worker.progress.connect(self._task_progress)
         worker.succeeded.connect(lambda result: self._learned(frames[0], out, result))
-        worker.failed.connect(self.errors.report)
-        worker.cancelled.connect(lambda: self.statusBar().showMessage("Learning cancelled.", 5000))
-        worker.finished.connect(self._task_finished)
-        self._task = worker
-        self.progress.setRange(0, 0)
-        self.progress.setFormat("learning %v/%m")
-        self._busy(True)
-        worker.start()
-        return worker
+        return self.status.run_task(worker, "learning %v/%m", 0, "Learning cancelled.")
 
     def _learned(self, frame0: Path, out: Path, result) -> None:
         mean, mx = result.fit.worst()
-        self.statusBar().showMessage(
+        self.status.message(
             f"Learned {len(result.series.paths)} frames with {result.fit.n_free} free controls: "
             f"worst frame mean error {100 * mean:.2f} %, max {100 * mx:.2f} % of the diagonal; "
             f"wrote {out.name}",

@@ -9,12 +9,16 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from PyQt5 import QtCore
 
 from medideform.core.errors import CancelledError, MedideformError
 from medideform.errors import Cancelled
+from medideform.gui.state import WindowState
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 log = logging.getLogger("medideform.gui")
 
@@ -107,7 +111,10 @@ class WeightsController(QtCore.QObject):
     stopped = QtCore.pyqtSignal(str)
 
     def __init__(
-        self, session: Any, parent: QtCore.QObject | None = None, debounce_ms: int = DEBOUNCE_MS
+        self,
+        session: Session,
+        parent: QtCore.QObject | None = None,
+        debounce_ms: int = DEBOUNCE_MS,
     ) -> None:
         super().__init__(parent)
         self.session = session
@@ -213,3 +220,46 @@ def start_warmup(parent: QtCore.QObject, on_done: Callable[[float], None]) -> Ta
     worker.failed.connect(lambda exc: log.warning("kernel warm-up failed: %s", exc))
     worker.start()
     return worker
+
+
+class KernelWarmup(QtCore.QObject):
+    """The weights kernel compiled (or loaded from numba's cache) at start, with status messages.
+
+    Parameters
+    ----------
+    say : callable
+        ``say(text, ms)`` shows a status message for ``ms`` milliseconds (0: until the next).
+    state : WindowState
+        ``closing``: no message once the window shuts down.
+    parent : QObject
+        The window.
+    """
+
+    def __init__(
+        self, say: Callable[[str, int], None], state: WindowState, parent: QtCore.QObject
+    ) -> None:
+        super().__init__(parent)
+        self.say = say
+        self.state = state
+        self.worker: TaskWorker | None = None
+
+    def start(self) -> None:
+        """Compile the weights kernel in the background, with a status message."""
+        from medideform.core.celestial import kernels_cached
+
+        if kernels_cached():
+            self.say("Loading the weights kernel…", 0)
+        else:
+            self.say("Weights kernel: compiling (first run only)…", 0)
+        self.worker = start_warmup(self, self._done)
+
+    def _done(self, secs: float) -> None:
+        log.info("kernel warm-up %.2f s", secs)
+        if not self.state.closing:
+            self.say(f"Weights kernel ready ({secs:.1f} s).", 5000)
+
+    def wait(self) -> None:
+        """Wait for the compile to end, however long it takes (at exit): it cannot be
+        cancelled, and a QThread destroyed while it runs aborts the process (signal 6)."""
+        if self.worker is not None:
+            self.worker.wait()

@@ -18,7 +18,7 @@ import pytest
 from medideform.gui.autosave import process_start
 
 #: What a window's autosave leaves behind when its process dies, made without Qt (fast): the
-#: same slot, session file and owner record as MainWindow.autosave() writes (test_safety's
+#: same slot, session file and owner record as Autosaver.autosave() writes (test_safety's
 #: crash test does it with a real window).
 CRASHED_OWNER = textwrap.dedent("""
     import os, sys
@@ -65,7 +65,7 @@ LIVE_RUN = textwrap.dedent("""
     s = win.session
     s.open_mesh(sys.argv[1])
     s.add_control(s.rest_points.mean(axis=0), label="alive")
-    assert win.autosave() is not None
+    assert win.autosaver.autosave() is not None
     print("saved", flush=True)
     app.exec_()
 """)
@@ -104,7 +104,7 @@ def new_window(qtbot, tmp_path: Path):
 
 
 def restore(qtbot, win, path: Path) -> None:
-    assert win.restore_autosave(path)
+    assert win.autosaver.restore_autosave(path)
     qtbot.waitUntil(lambda: not win.loading, timeout=60_000)
     assert win.session.has_mesh, win.errors.messages
 
@@ -113,9 +113,9 @@ def test_two_crashed_windows_are_both_offered(qtbot, new_window, state_dir, live
     crash_with_autosave(state_dir, liver, tmp_path / "cache", label="first")
     crash_with_autosave(state_dir, liver, tmp_path / "cache", label="second")
     win = new_window()
-    offered = win.restore_candidates
+    offered = win.autosaver.restore_candidates
     assert len(offered) == 2
-    win.offer_restore()
+    win.autosaver.offer_restore()
     assert "2 sessions ended unexpectedly" in win.statusBar().currentMessage()
     labels = set()
     for path in offered:
@@ -140,13 +140,13 @@ def test_a_running_window_keeps_its_slot_until_it_is_killed(
     try:
         assert proc.stdout.readline().strip() == "saved"
         win = new_window()
-        assert win.restore_candidates == []  # its owner runs: not ours to take
+        assert win.autosaver.restore_candidates == []  # its owner runs: not ours to take
         win.shutdown()
         proc.send_signal(signal.SIGKILL)
         proc.wait(60)
         win = new_window()
-        assert len(win.restore_candidates) == 1
-        restore(qtbot, win, win.restore_candidates[0])
+        assert len(win.autosaver.restore_candidates) == 1
+        restore(qtbot, win, win.autosaver.restore_candidates[0])
         assert win.session.controls.labels[-1] == "alive"
         win.shutdown()
     finally:
@@ -164,7 +164,7 @@ def test_a_reused_pid_does_not_hide_a_crash(qtbot, new_window, state_dir, liver,
     assert record["start"] != process_start(os.getpid())
     (slot / "running.json").write_text(json.dumps(record))
     win = new_window()
-    assert win.restore_candidates == [slot / "session.mdf.json"]
+    assert win.autosaver.restore_candidates == [slot / "session.mdf.json"]
     win.shutdown()
 
 
@@ -174,14 +174,14 @@ def test_save_after_restore_goes_to_the_project(qtbot, new_window, state_dir, li
     crash_with_autosave(state_dir, liver, tmp_path / "cache", label="late edit", project=project)
     assert "late edit" not in project.read_text()  # the edit after the save lives in the autosave
     win = new_window()
-    (offered,) = win.restore_candidates
+    (offered,) = win.autosaver.restore_candidates
     restore(qtbot, win, offered)
-    assert win.session_path == project.resolve() and win.dirty
-    win.save()
+    assert win.state.path == project.resolve() and win.state.dirty
+    win.files.save()
     assert "late edit" in project.read_text()
     assert not offered.exists()  # the restored slot is gone once its work is in the project
-    win.autosave()
-    assert win.slot.session != project
+    win.autosaver.autosave()
+    assert win.autosaver.slot.session != project
     win.shutdown()
 
 
@@ -192,8 +192,10 @@ def test_a_pid_no_process_can_have_is_one_warning(qtbot, new_window, state_dir, 
     win = new_window()
     qtbot.waitUntil(lambda: bool(win.errors.messages), timeout=10_000)
     assert len(win.errors.messages) == 1 and "2147483648" in win.errors.messages[0]
-    assert win.restore_candidates == [slot / "session.mdf.json"]  # its owner is surely gone
-    assert win.autosave_enabled and win.slot is not None
+    assert win.autosaver.restore_candidates == [
+        slot / "session.mdf.json"
+    ]  # its owner is surely gone
+    assert win.autosaver.enabled and win.autosaver.slot is not None
     win.shutdown()
 
 
@@ -230,9 +232,9 @@ def test_a_broken_state_folder_gives_one_warning_and_a_working_window(
     open_and_wait(qtbot, win, liver)  # the window works
     win.session.add_control(win.session.rest_points.mean(axis=0))
     if kind == "corrupt slot":
-        assert win.autosave_enabled and win.autosave() is not None
+        assert win.autosaver.enabled and win.autosaver.autosave() is not None
     else:
-        assert not win.autosave_enabled and win.autosave() is None
+        assert not win.autosaver.enabled and win.autosaver.autosave() is None
         assert "autosave is off" in win.errors.messages[0].lower()
     win.shutdown()
     assert len(win.errors.messages) == 1
@@ -245,5 +247,5 @@ def test_a_stale_lock_file_alone_is_cleaned_up(qtbot, new_window, state_dir, tmp
     (crashed / "lock").write_text("")
     (crashed / "running.json").write_text(json.dumps({"pid": 123, "start": 456}))
     win = new_window()
-    assert win.restore_candidates == [] and not crashed.exists()
+    assert win.autosaver.restore_candidates == [] and not crashed.exists()
     win.shutdown()

@@ -26,7 +26,7 @@ def interactive_window(qtbot, state_dir, tmp_path):
     yield win
     if win.errors.dialog is not None:
         win.errors.dialog.done(QtWidgets.QMessageBox.Ok)
-    win.dirty = False  # no "save before quitting?" question at teardown
+    win.state.dirty = False  # no "save before quitting?" question at teardown
     win.shutdown()
     win.close()
     win.deleteLater()
@@ -76,7 +76,7 @@ def test_a_session_whose_keyframes_path_is_a_fifo_opens_with_one_warning(
     os.mkfifo(fifo)
     window.session.set_motion("keyframes")
     session = tmp_path / "k.mdf.json"
-    assert window.save_session_to(session)
+    assert window.files.save_session_to(session)
     text = session.read_text().replace('"keyframes": []', f'"keyframes": "{fifo}"')
     assert str(fifo) in text
     session.write_text(text)
@@ -84,7 +84,7 @@ def test_a_session_whose_keyframes_path_is_a_fifo_opens_with_one_warning(
     qtbot.waitUntil(lambda: not window.loading, timeout=60_000)
     # The session opens (motion parameters reset) with one warning line saying why.
     assert window.session.has_mesh and window.session.motion.name == "keyframes"
-    (msg,) = [w for w in window.warnings if "keys.json" in w]
+    (msg,) = [w for w in window.state.warnings if "keys.json" in w]
     assert "pipe (FIFO), not a regular file" in msg and "\n" not in msg
 
 

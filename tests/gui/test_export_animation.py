@@ -13,12 +13,12 @@ def test_export_animation_menu_writes_glb_and_page(qtbot, window, liver, tmp_pat
     titles = [a.text() for a in win.menuBar().actions()[0].menu().actions()]
     assert "Export &animation (glTF, web page)…" in titles
     open_and_wait(qtbot, win, liver, motion="breathing", suggested=True)
-    assert win.act_export_animation.isEnabled()
+    assert win.acts.export_animation.isEnabled()
     s = win.session
     out = tmp_path / "out"
     for name in ("a.glb", "a.html"):
-        assert win.export_animation_to(out / name, fps=8) is not None
-        qtbot.waitUntil(lambda: win._task is None, timeout=120_000)
+        assert win.exports.export_animation_to(out / name, fps=8) is not None
+        qtbot.waitUntil(lambda: win.status.task is None, timeout=120_000)
     assert not win.errors.messages, win.errors.messages
     assert "morph targets:" in win.statusBar().currentMessage()
     g = Glb(out / "a.glb")

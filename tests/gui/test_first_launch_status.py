@@ -12,7 +12,7 @@ from medideform.gui.app import MainWindow, create_app
 from medideform.session import Session
 app = create_app(sys.argv[:1])
 win = MainWindow(session=Session(cache_dir=False), interactive=False)
-win.start_warmup()
+win.warmup.start()
 print(win.statusBar().currentMessage(), flush=True)
 os._exit(0)  # the status is what is tested; the compile itself is the cache test's
 """

@@ -56,14 +56,14 @@ def test_journey(qtbot, window, liver, tmp_path):
     open_and_wait(qtbot, win, liver)
     assert len(s.controls.points) == 8 and all(s.controls.is_hull)
     assert vp.mesh.n_points == len(s.rest_points) == 5008
-    assert "vertices" in win.report_view.toPlainText()
+    assert "vertices" in win.views.report_view.toPlainText()
     assert win.points_dock.table.rowCount() == 8
     rest = np.array(s.rest_points)
     diag = float(np.linalg.norm(rest.max(0) - rest.min(0)))
 
     # 1. On the surface with an offset, through a real mouse click and VTK's cell picker.
-    win.set_mode("surface")
-    win.offset_box.setValue(OFFSET_MM)
+    win.edit.set_mode("surface")
+    win.acts.offset_box.setValue(OFFSET_MM)
     centre = rest.mean(axis=0)
     x, y = vp.world_to_display(centre)
     hit = vp.pick_surface(x, y)
@@ -85,7 +85,7 @@ def test_journey(qtbot, window, liver, tmp_path):
     np.testing.assert_allclose(s.controls.points[8], p_surface)
 
     # 2. The view-line method: click a pixel, rotate, click on the line.
-    win.set_mode("viewline")
+    win.edit.set_mode("viewline")
     target = centre + np.array([0.0, 0.0, 0.15 * diag])
     _click(win, *vp.world_to_display(target))  # a real mouse click on the pixel
     assert vp.view_line is not None and vp.line_actor.GetVisibility()
@@ -119,12 +119,12 @@ def test_journey(qtbot, window, liver, tmp_path):
     np.testing.assert_allclose(s.controls.points[10], np.round(typed, 3), atol=1e-9)
     win.points_dock.edit_cell(10, 3, f"{typed[2] + 2.5:.3f}")
     assert abs(s.controls.points[10][2] - (round(typed[2], 3) + 2.5)) < 1e-6
-    win.undo()
+    win.edit.undo()
     assert abs(s.controls.points[10][2] - round(typed[2], 3)) < 1e-6
     assert [win.points_dock.table.item(r, 4).text() for r in (0, 10)] == ["hull", "free"]
 
     # Drag with the 3D handle (real VTK widget events); Esc cancels, a release commits.
-    win.set_mode("select")
+    win.edit.set_mode("select")
     vp.select(10)
     before = s.controls.points[10].copy()
     iren = vp.plotter.iren.interactor
@@ -149,9 +149,9 @@ def test_journey(qtbot, window, liver, tmp_path):
     vtk_mouse("LeftButtonReleaseEvent", x0 + 20, y0 - 15)
     moved = s.controls.points[10].copy()
     assert np.linalg.norm(moved - before) > 1e-3 * diag
-    win.undo()  # the whole drag is one undo step
+    win.edit.undo()  # the whole drag is one undo step
     np.testing.assert_allclose(s.controls.points[10], before)
-    win.redo()
+    win.edit.redo()
     np.testing.assert_allclose(s.controls.points[10], moved)
     assert len(s.controls.points) == n_undo
 
@@ -189,11 +189,16 @@ def test_journey(qtbot, window, liver, tmp_path):
     np.testing.assert_allclose(shown, s.deformed_points(t=t), atol=1e-4)
     win.timeline.seek(0.3 * win.timeline.period)
     assert np.abs(np.array(vp.mesh.points) - rest).max() > 0.1
-    qtbot.waitUntil(lambda: len(win.plot.values) > 0, timeout=60_000)
+    # Wait for the curve of these controls: the one drawn before use_suggested (hull points
+    # only, no volume change) stays on screen until its successor is measured.
+    qtbot.waitUntil(
+        lambda: win.curve.worker is None and win.curve.key and len(win.plot.values) > 0,
+        timeout=60_000,
+    )
     assert np.ptp(win.plot.values) > 0.1  # the heartbeat changes the enclosed volume
 
     # Deform by hand: dragging a point in deform mode moves the mesh live.
-    win.set_mode("deform")
+    win.edit.set_mode("deform")
     np.testing.assert_allclose(np.array(vp.mesh.points), rest, atol=1e-6)
     free = int(np.flatnonzero(~np.asarray(s.controls.is_hull))[0])
     vp.select(free)
@@ -207,13 +212,13 @@ def test_journey(qtbot, window, liver, tmp_path):
     # Export what is shown (the pose) and a frame series; re-read with VTK.
     frame = tmp_path / "out" / "frame.vtp"
     frame.parent.mkdir()
-    assert win.export_frame_to(frame)
+    assert win.exports.export_frame_to(frame)
     np.testing.assert_allclose(_read_vtp(frame), posed, atol=1e-4)
-    win.set_mode("select")
+    win.edit.set_mode("select")
     series = tmp_path / "out" / "series"
-    worker = win.export_series_to(series, "vtp", fps=12, cycles=1.0)
+    worker = win.exports.export_series_to(series, "vtp", fps=12, cycles=1.0)
     assert worker is not None
-    qtbot.waitUntil(lambda: win._task is None, timeout=60_000)
+    qtbot.waitUntil(lambda: win.status.task is None, timeout=60_000)
     n_frames = len(s.frame_times(fps=12, cycles=1.0))
     vtps = sorted(series.glob("*.vtp"))
     assert len(vtps) == n_frames
@@ -222,7 +227,7 @@ def test_journey(qtbot, window, liver, tmp_path):
 
     # Save the session and reopen it: controls and motion come back equal.
     saved = tmp_path / "out" / "journey"
-    assert win.save_session_to(saved)
+    assert win.files.save_session_to(saved)
     path = saved.with_name("journey.mdf.json")
     assert json.loads(path.read_text())
     want = s.controls
@@ -234,7 +239,7 @@ def test_journey(qtbot, window, liver, tmp_path):
     assert list(got.labels) == list(want.labels)
     assert list(got.is_hull) == list(want.is_hull)
     assert s.motion.name == "heartbeat" and abs(s.motion_params["rate"] - 90.0) < 1e-9
-    assert str(path.resolve()) in win.recent_files()
+    assert str(path.resolve()) in win.files.recent.files()
 
 
 def test_record_video_and_cancel(qtbot, window, tmp_path):
@@ -246,7 +251,7 @@ def test_record_video_and_cancel(qtbot, window, tmp_path):
     win, s = window, window.session
     open_and_wait(qtbot, win, default_mesh(), motion="heartbeat", suggested=True)
     assert sum(not h for h in s.controls.is_hull) > 0
-    dlg = win.show_record_dialog()
+    dlg = win.exports.show_record_dialog()
     out = tmp_path / "beat.mp4"
     dlg.path_edit.setText(str(out))
     dlg.fps.setValue(10)

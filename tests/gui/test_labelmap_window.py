@@ -49,10 +49,10 @@ def test_two_organs_each_in_its_colour_moved_by_one_motion(qtbot, window) -> Non
 
 
 def test_opening_a_label_map_asks_which_organs(qtbot, window) -> None:
-    window.interactive = True  # the dialog is for people; scripted runs need --label
+    window.files.interactive = True  # the dialog is for people; scripted runs need --label
 
     def answer() -> None:
-        dialog = getattr(window, "label_dialog", None)
+        dialog = window.files.labels.dialog
         if dialog is None or not dialog.isVisible():
             QtCore.QTimer.singleShot(100, answer)
             return
@@ -65,4 +65,4 @@ def test_opening_a_label_map_asks_which_organs(qtbot, window) -> None:
     qtbot.waitUntil(lambda: window.session.has_mesh and not window.loading, timeout=120_000)
     wait_weights(qtbot, window)
     assert [o.name for o in window.session.organs] == ["kidney_right", "kidney_left"]  # list order
-    window.interactive = False
+    window.files.interactive = False

@@ -16,9 +16,9 @@ BIVME = Path(__file__).resolve().parents[1] / "data" / "4d" / "bivme-patient1"
 def test_learn_from_series_in_the_window(qtbot, window, tmp_path):
     frames = [BIVME / f"patient1_LV_ENDOCARDIAL_{k:03d}.vtk" for k in range(25)]
     out = tmp_path / "lv_motion.json"
-    assert window.act_learn.text().startswith("&Learn motion from series")
-    assert window.learn_motion_from(frames, out) is not None
-    qtbot.waitUntil(lambda: window._task is None and not window.loading, timeout=120_000)
+    assert window.acts.learn.text().startswith("&Learn motion from series")
+    assert window.learn.learn_motion_from(frames, out) is not None
+    qtbot.waitUntil(lambda: window.status.task is None and not window.loading, timeout=120_000)
     doc = json.loads(out.read_text())
     s = window.session
     assert s.motion.name == "learned" and s.mesh_path == frames[0]
@@ -37,7 +37,7 @@ def test_learn_from_series_in_the_window(qtbot, window, tmp_path):
 def test_learning_a_mismatched_series_reports_one_line(qtbot, window, tmp_path):
     frames = [BIVME / "patient1_LV_ENDOCARDIAL_000.vtk", BIVME / "patient1_RV_ENDOCARDIAL_001.vtk"]
     out = tmp_path / "bad.json"
-    window.learn_motion_from(frames, out)
-    qtbot.waitUntil(lambda: window._task is None, timeout=60_000)
+    window.learn.learn_motion_from(frames, out)
+    qtbot.waitUntil(lambda: window.status.task is None, timeout=60_000)
     assert not out.exists()
     assert "frame 1" in window.statusBar().currentMessage()

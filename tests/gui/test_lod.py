@@ -23,7 +23,7 @@ def _open_with_proxy(qtbot, window, liver):
     vp.lod_min_vertices = PROXY_THRESHOLD
     vp.lod_target_vertices = PROXY_TARGET
     open_and_wait(qtbot, window, liver, motion="breathing", suggested=True)
-    qtbot.waitUntil(lambda: window._curve is None, timeout=60_000)
+    qtbot.waitUntil(lambda: window.curve.worker is None, timeout=60_000)
     return vp, window.session
 
 
@@ -75,13 +75,13 @@ def test_screenshots_show_full_detail(qtbot, window, liver) -> None:
     vp.plotter.ren_win.AddObserver("EndEvent", lambda *_: drawn.append(_drawn_points(vp)))
     window.timeline.seek(0.5 * s.period)
     window.show_time(window.timeline.t)
-    paused = window.grab_window().toImage()
+    paused = window.views.grab().toImage()
     assert set(drawn) == {n}
 
     _play_still(qtbot, window)
     proxy_view = vp.plotter.screenshot(return_img=True)  # what the user sees while playing
     drawn.clear()
-    playing = window.grab_window().toImage()  # a screenshot is full detail even then
+    playing = window.views.grab().toImage()  # a screenshot is full detail even then
     assert drawn and set(drawn) == {n}
     window.play(False)
     vp.render()
@@ -115,7 +115,7 @@ def test_dragging_draws_the_proxy_then_full_detail(qtbot, window, liver) -> None
     assert _drawn_points(vp) == n
 
     # Deform mode: the organ follows the dragged handle with the proxy, exactly at its rows.
-    window.set_mode("deform")
+    window.edit.set_mode("deform")
     free = int(np.flatnonzero(~np.asarray(s.controls.is_hull))[0])
     vp.select(free)
     vp.begin_drag()

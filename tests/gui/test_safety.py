@@ -24,10 +24,10 @@ CRASHING_RUN = textwrap.dedent("""
     s.open_mesh(sys.argv[1])
     lo, hi = s.rest_points.min(0), s.rest_points.max(0)
     if sys.argv[4]:
-        win.save_session_to(sys.argv[4])  # the session has a project of its own
+        win.files.save_session_to(sys.argv[4])  # the session has a project of its own
     s.add_control((lo + hi) / 2 + [1.0, 2.0, 3.0], label=sys.argv[3])
-    assert win.dirty
-    assert win.autosave() is not None
+    assert win.state.dirty
+    assert win.autosaver.autosave() is not None
     os._exit(3)  # a hard crash: no clean shutdown, the slot and its autosave stay
 """)
 
@@ -59,23 +59,23 @@ def test_crash_then_restore(qtbot, state_dir, liver, tmp_path):
     win = MainWindow(Session(cache_dir=tmp_path / "cache"), interactive=False)
     qtbot.addWidget(win)
     win.show()
-    assert win.restore_candidate == slots[0] / "session.mdf.json"
-    win.offer_restore()  # not interactive: a status message, never a blocking dialog
+    assert win.autosaver.restore_candidate == slots[0] / "session.mdf.json"
+    win.autosaver.offer_restore()  # not interactive: a status message, never a blocking dialog
     assert "Restore autosave" in win.statusBar().currentMessage()
-    assert win.restore_autosave()
+    assert win.autosaver.restore_autosave()
     qtbot.waitUntil(lambda: not win.loading, timeout=60_000)
     cp = win.session.controls
     assert len(cp.points) == 9 and cp.labels[-1] == "tumour"
     rest = np.asarray(win.session.rest_points)
     np.testing.assert_allclose(cp.points[-1], (rest.min(0) + rest.max(0)) / 2 + [1, 2, 3])
     # The restored work is unsaved and had no project: Save must ask, never write the slot.
-    assert win.dirty and win.session_path is None
+    assert win.state.dirty and win.state.path is None
     win.shutdown()
     # A clean exit removes this window's slot and the restored one: the next launch offers nothing.
     assert list((state_dir / "autosave").iterdir()) == []
     again = MainWindow(Session(cache_dir=tmp_path / "cache"), interactive=False)
     qtbot.addWidget(again)
-    assert again.restore_candidate is None
+    assert again.autosaver.restore_candidate is None
     again.shutdown()
 
 
@@ -126,13 +126,13 @@ def test_weights_cancel_and_recompute(qtbot, window, liver):
     win.weights.enabled = True
     assert not s.weights_ready
     win.weights.start_now()
-    assert win.cancel_button.isEnabled()
-    win.cancel_button.click()
+    assert win.status.cancel_button.isEnabled()
+    win.status.cancel_button.click()
     qtbot.waitUntil(lambda: not win.weights.busy, timeout=60_000)
     assert not s.weights_ready
-    assert "cancelled" in win.weights_label.text()
-    assert not win.cancel_button.isEnabled()
-    win.act_compute.trigger()
+    assert "cancelled" in win.status.weights_label.text()
+    assert not win.status.cancel_button.isEnabled()
+    win.acts.compute.trigger()
     qtbot.waitUntil(lambda: s.weights_ready and not win.weights.busy, timeout=240_000)
     assert s.weights.shape == (len(s.rest_points), 9)
-    assert "ready" in win.weights_label.text()
+    assert "ready" in win.status.weights_label.text()

@@ -20,7 +20,7 @@ def test_a_metre_liver_is_announced_and_shown_in_mm(
         ref.points / 1000.0, faces=np.column_stack([np.full(len(ref.faces), 3), ref.faces])
     ).save(str(metre))
     open_and_wait(qtbot, window, metre)
-    text = window.report_view.toPlainText()
+    text = window.views.report_view.toPlainText()
     assert "file unit: m (guessed: bounding-box diagonal 0.293" in text and "--unit" in text
     assert "volume: 1477.21 mL" in text and "diagonal: 293.009 mm" in text
     # The view and the session hold the liver in mm: the same organ as the mm file.

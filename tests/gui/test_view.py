@@ -21,12 +21,12 @@ def test_camera_presets_follow_lps(qtbot, window, liver):
         ("superior", 2, 1),
         ("inferior", 2, -1),
     ):
-        win.camera_actions[name].trigger()
+        win.acts.cameras[name].trigger()
         pos = np.array(vp.renderer.GetActiveCamera().GetPosition())
         d = pos - centre
         assert np.argmax(np.abs(d)) == axis and np.sign(d[axis]) == sign, name
     # The anterior view puts the patient's left (+x) on the right of the image.
-    win.camera_actions["anterior"].trigger()
+    win.acts.cameras["anterior"].trigger()
     xl, _ = vp.world_to_display(centre + [10.0, 0, 0])
     xr, _ = vp.world_to_display(centre - [10.0, 0, 0])
     assert xl > xr
@@ -40,18 +40,18 @@ def test_heatmap_ghost_hull_and_keyframes(qtbot, window, liver):
     i = s.add_control(rest.mean(axis=0))
     qtbot.waitUntil(lambda: s.weights_ready and not win.weights.busy, timeout=240_000)
 
-    win.act_hull.trigger()
+    win.acts.hull.trigger()
     assert not vp.hull_actor.GetVisibility() and not vp.box_actor.GetVisibility()
     assert vp.nearest_control(*vp.world_to_display(s.controls.points[0])) == -1
-    win.act_hull.trigger()
+    win.acts.hull.trigger()
     assert vp.hull_actor.GetVisibility()
-    win.act_ghost.trigger()
+    win.acts.ghost.trigger()
     assert vp.ghost_actor.GetVisibility()
-    win.act_heat.trigger()
+    win.acts.heat.trigger()
     assert vp._mapper.GetScalarVisibility() and vp.scalar_bar.GetVisibility()
 
     # Deform by hand, then record the pose as a keyframe at two times.
-    win.set_mode("deform")
+    win.edit.set_mode("deform")
     vp.select(i)
     win.timeline.seek(0.0)
     win.record_keyframe()
@@ -69,10 +69,10 @@ def test_heatmap_ghost_hull_and_keyframes(qtbot, window, liver):
     assert len(s.motion_params["keyframes"]) == 2
     assert win.motion_dock.editors["keyframes"].text() == "2 recorded"
     # Playing the keyframes moves the point between its two recorded poses.
-    win.set_mode("select")
+    win.edit.set_mode("select")
     mid = s.controls_at(0.25 * s.period)[i]
     assert 0.0 < mid[2] - s.controls.points[i][2] < 0.08 * diag + 1e-9
-    win.undo()  # the second keyframe is one undo step
+    win.edit.undo()  # the second keyframe is one undo step
     assert len(s.motion_params["keyframes"]) == 1
 
 
@@ -92,6 +92,6 @@ def test_drop_and_recent_files(qtbot, window, liver, tmp_path):
     win.dropEvent(drop)
     qtbot.waitUntil(lambda: not win.loading, timeout=60_000)
     assert win.session.has_mesh and win.session.mesh_path.name == "liver.vtk"
-    assert win.recent_files()[0] == str(liver.resolve())
-    actions = win.recent_menu.actions()
+    assert win.files.recent.files()[0] == str(liver.resolve())
+    actions = win.files.recent.menu.actions()
     assert actions and actions[0].text() == "liver.vtk"
