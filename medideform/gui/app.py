@@ -77,7 +77,8 @@ class MainWindow(QtWidgets.QMainWindow):
         The session to show (a new one by default).
     interactive : bool
         False in tests and ``--screenshot`` runs: no modal dialog ever blocks (errors go to the
-        status bar and the log; a crash-restore offer becomes a status message).
+        status bar and the log; a crash-restore offer becomes a status message). Given to the
+        parts at construction (each keeps its own ``interactive``).
     """
 
     def __init__(self, session: Session | None = None, interactive: bool = True) -> None:
@@ -105,22 +106,23 @@ class MainWindow(QtWidgets.QMainWindow):
         self.bridge = SessionBridge(s, self)
         self.bridge.event.connect(self._on_event)
         self.views = v = WindowViews(s, self)
-        self.viewport, self.timeline, self.plot = vp, tl, _ = v.viewport, v.timeline, v.plot
+        vp, tl = v.viewport, v.timeline
+        # The views under the names the event wiring and the tests use.
+        self.viewport, self.timeline, self.plot = vp, tl, v.plot
         self.points_dock, self.motion_dock = v.points_dock, v.motion_dock
         self.weights = WeightsController(s, self)
         self.status = StatusPanel(self.statusBar(), self.weights, errors, self)
         self.files = FileController(
             s, st, vp, self.status, errors, self.settings, v.report_view, self, interactive
         )
-        self.exports = ExportController(
+        self.exports = ex = ExportController(
             s, vp, tl, self.status, errors, self.files.save_to, self.state_dir, self, interactive
         )
         self.learn = LearnController(
             st, self.status, errors, self.settings, self.files.open_path, self
         )
         self.curve = CurveController(s, st, vp, self.plot, errors, self)
-        recording = lambda: self.exports.recording  # noqa: E731 - read at each frame
-        self.frames = FramePresenter(s, st, vp, tl, self.plot, errors, recording)
+        self.frames = FramePresenter(s, st, vp, tl, v.plot, errors, lambda: ex.recording)
         self.edit = EditController(s, vp, tl, self.status, errors, self.frames.show_time, self)
         self.warmup = KernelWarmup(self.status.message, st, self)
         self.autosaver = Autosaver(

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
 from PyQt5 import QtCore, QtWidgets
 
 from medideform.gui.errors import ErrorReporter
@@ -99,7 +100,7 @@ class ExportController(QtCore.QObject):
         if path:
             self.export_frame_to(path)
 
-    def _frame_times(self, fps: float, cycles: float) -> list[float] | None:
+    def _frame_times(self, fps: float, cycles: float) -> np.ndarray | None:
         """The export's frame times, or None once the reason it cannot run is reported."""
         s = self.session
         if self.status.task is not None:
@@ -114,7 +115,7 @@ class ExportController(QtCore.QObject):
         except Exception as exc:
             self.errors.report(exc)
             return None
-        return list(times)
+        return times
 
     def _start(self, fn, total: int, done_text, shown_ms: int) -> TaskWorker:
         """Run an export ``fn(progress)`` as the window's task; ``done_text(result)`` is the
