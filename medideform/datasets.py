@@ -1,8 +1,9 @@
-"""The bundled synthetic organs (``datasets_synthetic/`` at the repository root).
+"""The bundled synthetic organs (``medideform.datasets_synthetic``: ``datasets_synthetic/``).
 
 They are small, watertight, outward-oriented VTP surfaces in millimetres, made by
 ``datasets_synthetic/generate.py``; ``datasets_synthetic/README.md`` says what each is for and
-its axes. The program's default demo uses the heart.
+its axes. They ship inside the installed package, so ``medideform datasets`` lists them and the
+program's default demo (the heart) opens wherever medideform is installed.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import os
 from pathlib import Path
 
 from medideform.errors import MeshLoadError
+from medideform.resources import DATASETS_PACKAGE, bundled_dir
 
 SYNTHETIC_ORGANS = ("heart", "stomach", "liver", "kidney")
 #: The organ the demo opens.
@@ -20,11 +22,11 @@ DATASETS_ENV = "MEDIDEFORM_DATASETS_DIR"
 
 
 def synthetic_dir() -> Path:
-    """Folder of the synthetic meshes: ``$MEDIDEFORM_DATASETS_DIR`` or the repository's."""
+    """Folder of the synthetic meshes: ``$MEDIDEFORM_DATASETS_DIR`` or the bundled one."""
     env = os.environ.get(DATASETS_ENV)
     if env:
         return Path(env).expanduser()
-    return Path(__file__).resolve().parents[1] / "datasets_synthetic"
+    return bundled_dir(DATASETS_PACKAGE)
 
 
 def synthetic_mesh_path(name: str = DEFAULT_ORGAN) -> Path:
@@ -48,6 +50,17 @@ def synthetic_mesh_path(name: str = DEFAULT_ORGAN) -> Path:
     if not path.is_file():
         raise MeshLoadError(
             f"the synthetic {key} mesh is missing ({path}); "
-            "regenerate it with: python datasets_synthetic/generate.py"
+            "regenerate it with: python -m medideform.datasets_synthetic.generate"
         )
     return path
+
+
+def synthetic_meshes() -> dict[str, Path]:
+    """Every bundled organ by name, in :data:`SYNTHETIC_ORGANS` order.
+
+    Raises
+    ------
+    MeshLoadError
+        One line when a mesh is missing (a broken installation).
+    """
+    return {name: synthetic_mesh_path(name) for name in SYNTHETIC_ORGANS}

@@ -1,4 +1,4 @@
-"""Discovery of motion plugins: the top-level ``plugins/`` folder, extra folders, entry points.
+"""Discovery of motion plugins: the built-in ones, extra folders, entry points.
 
 A plugin that fails to import or breaks the contract is reported as a :class:`PluginProblem`
 and skipped; the others still load (the glue model: a broken plugin is never fatal). Every
@@ -29,10 +29,10 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-import medideform
 from medideform.core.errors import MedideformError
 from medideform.core.motion import Motion, one_line
 from medideform.errors import MotionError
+from medideform.resources import BUILTIN_PLUGINS_PACKAGE, bundled_dir
 
 #: Entry-point group through which installed packages provide motions.
 ENTRY_POINT_GROUP = "medideform.motions"
@@ -65,12 +65,12 @@ class PluginProblem:
 
 
 def builtin_plugin_dir() -> Path:
-    """The repository's ``plugins/`` folder (beside the ``medideform`` package)."""
-    return Path(medideform.__file__).resolve().parents[1] / "plugins"
+    """The built-in motions: ``medideform.builtin_plugins`` (the repository's ``plugins/``)."""
+    return bundled_dir(BUILTIN_PLUGINS_PACKAGE)
 
 
 def plugin_dirs(extra_dirs: Sequence[str | os.PathLike] = ()) -> list[Path]:
-    """Folders searched, in order: the built-in folder, ``MEDIDEFORM_PLUGIN_PATH``, ``extra_dirs``."""
+    """Folders searched, in order: the built-ins, ``MEDIDEFORM_PLUGIN_PATH``, ``extra_dirs``."""
     dirs = [builtin_plugin_dir()]
     dirs += [Path(d) for d in os.environ.get(PLUGIN_PATH_ENV, "").split(os.pathsep) if d.strip()]
     dirs += [Path(d) for d in extra_dirs]
@@ -142,7 +142,8 @@ def discover_motions(
             problems.append(
                 PluginProblem(
                     label,
-                    f"name '{motion.name}' is already taken by {found[motion.name].source}; rename its NAME",
+                    f"name '{motion.name}' is already taken by {found[motion.name].source}; "
+                    "rename its NAME",
                     source,
                     motion.name,
                 )
@@ -184,7 +185,7 @@ def unavailable_reason(
 
 
 def plugin_time_limit_s() -> float:
-    """Seconds one plugin may take to import and pass its check (``MEDIDEFORM_PLUGIN_TIMEOUT_S``)."""
+    """Seconds one plugin may take to import and be checked (``MEDIDEFORM_PLUGIN_TIMEOUT_S``)."""
     try:
         value = float(os.environ.get(PLUGIN_TIME_LIMIT_ENV, "") or PLUGIN_TIME_LIMIT_S)
     except ValueError:
@@ -375,7 +376,7 @@ class _ProbeTimeout(Exception):
 
 
 def _messages(proc: subprocess.Popen, limit: float) -> Iterator[dict]:
-    """JSON lines from the child; each must come within ``limit`` (the first: the start-up limit)."""
+    """JSON lines from the child; each within ``limit`` (the first: the start-up limit)."""
     fd = proc.stdout.fileno()
     buf = b""
     wait = PROBE_START_LIMIT_S

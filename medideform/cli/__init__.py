@@ -17,7 +17,17 @@ import sys
 from medideform import __version__
 from medideform.core.errors import MedideformError
 
-_SUBCOMMANDS = ("info", "motions", "animate", "gui", "weights", "learn", "transfer", "batch")
+_SUBCOMMANDS = (
+    "info",
+    "motions",
+    "datasets",
+    "animate",
+    "gui",
+    "weights",
+    "learn",
+    "transfer",
+    "batch",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

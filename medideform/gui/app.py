@@ -930,14 +930,9 @@ def create_app(argv: list[str] | None = None) -> QtWidgets.QApplication:
 
 def default_mesh() -> Path:
     """The synthetic heart the window opens when given no file."""
-    try:
-        from medideform.datasets import synthetic_mesh_path
+    from medideform.datasets import synthetic_mesh_path
 
-        return Path(synthetic_mesh_path("heart"))
-    except ImportError:  # the datasets module not installed: the repository's copy
-        import medideform
-
-        return Path(medideform.__file__).resolve().parents[1] / "datasets_synthetic" / "heart.vtp"
+    return synthetic_mesh_path("heart")
 
 
 def run(
