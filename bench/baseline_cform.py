@@ -1,5 +1,7 @@
 """The reference solver the issue compares against: plain per-point numba Newton in the paper's
-c-form, from the linearized start with backtracking (SOLVER-NOTES items 2 and 8), on all cores.
+c-form, on all cores, started from the linearization of the equations around c = 0 (the
+paper's centre-of-mass start, its section 5.3, often cycles without converging) and with
+backtracking that accepts only a step lowering the scale-free residual.
 
 Kept out of the package on purpose: it is the yardstick, not a product path (it has no
 containment test and no row verification of its own).

@@ -1,4 +1,4 @@
-"""The core stays array-only (DESIGN.md): no Qt, VTK, pyvista or pymeshlab, now or later."""
+"""The core stays array-only (docs/architecture.md, Layers): no Qt, VTK, pyvista or pymeshlab."""
 
 from __future__ import annotations
 
