@@ -20,9 +20,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import Cancelled, ExportError
+from medideform.formats import SERIES_FORMATS
 
-#: Formats of a frame series.
-SERIES_FORMATS = ("vtp", "stl")
 #: Timing stages reported, in order.
 STAGES = ("load", "weights", "setup", "deformation", "metrics", "rendering", "encoding", "export")
 #: The stages of the per-frame loop (frames per second are computed over these).

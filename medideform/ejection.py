@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from medideform.metrics import VolumeMeter, ejection_fraction
+from medideform.metrics import VolumeMeter, ejection_ratio
 
 log = logging.getLogger(__name__)
 
@@ -111,8 +111,7 @@ def mesh_ejection_fraction(
     vols = meter.capped_volumes_mm3(deformed_frames(weights, controls))
     if vols is None:
         return None
-    pct = ejection_fraction(list(vols))
-    return None if pct is None else pct / 100.0
+    return ejection_ratio(list(vols))
 
 
 def controls_ejection_fraction(
@@ -132,8 +131,7 @@ def controls_ejection_fraction(
         vols = [ConvexHull(frame).volume for frame in free]
     except (QhullError, ValueError):
         return None
-    pct = ejection_fraction(vols)
-    return None if pct is None else pct / 100.0
+    return ejection_ratio(vols)
 
 
 def solve(
@@ -177,7 +175,7 @@ def solve(
             return None
         if full:
             extremes = np.array([int(np.argmax(vols)), int(np.argmin(vols))])
-        return float((vols.max() - vols.min()) / vols.max())
+        return ejection_ratio(vols)
 
     # The deepest contraction finds the extremes; the bracket's other end needs only them.
     e_hi = produced(hi, full=True)

@@ -11,101 +11,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+# The mesh's topology has one home; these names stay importable from here.
+from medideform.core.topology import (  # noqa: F401 - re-exported
+    boundary_loops,
+    edge_counts,
+    face_components,
+    is_closed_oriented,
+)
+
 #: mm^3 per millilitre.
 MM3_PER_ML = 1000.0
-
-
-def edge_counts(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Undirected and directed multiplicity of every edge occurrence of ``faces``.
-
-    Parameters
-    ----------
-    faces : (M, 3) int
-
-    Returns
-    -------
-    undirected : (3M,) int64
-        For each half-edge, how many half-edges share its two vertices (either direction).
-    directed : (3M,) int64
-        For each half-edge, how many half-edges run the same direction.
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    a = f.reshape(-1)
-    b = np.roll(f, -1, axis=1).reshape(-1)
-    n = int(f.max()) + 1 if f.size else 1
-    directed_key = a * n + b
-    undirected_key = np.minimum(a, b) * n + np.maximum(a, b)
-    _, inv_u, cnt_u = np.unique(undirected_key, return_inverse=True, return_counts=True)
-    _, inv_d, cnt_d = np.unique(directed_key, return_inverse=True, return_counts=True)
-    return cnt_u[inv_u], cnt_d[inv_d]
-
-
-def is_closed_oriented(faces: ArrayLike) -> bool:
-    """True when every edge borders exactly two triangles that traverse it in opposite directions.
-
-    Parameters
-    ----------
-    faces : (M, 3) int
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
-        return False
-    undirected, directed = edge_counts(f)
-    return bool(np.all(undirected == 2) and np.all(directed == 1))
-
-
-def _face_components(faces: NDArray[np.int64], n_points: int) -> NDArray[np.int64]:
-    """Connected-component label of each face (components joined through shared vertices)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    rows = np.concatenate([faces[:, 0], faces[:, 1]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = coo_matrix(
-        (np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n_points, n_points)
-    )
-    _, labels = connected_components(graph, directed=False)
-    return labels[faces[:, 0]].astype(np.int64)
-
-
-def boundary_loops(faces: ArrayLike) -> list[NDArray[np.int64]] | None:
-    """The boundary loops of a manifold triangle mesh, each in the faces' winding direction.
-
-    Parameters
-    ----------
-    faces : (M, 3) int
-
-    Returns
-    -------
-    list of (k,) int64 vertex index arrays, or None
-        ``[]`` for a closed mesh; ``None`` when the boundary is not a set of simple loops
-        (a vertex where two boundary edges start, or a dangling edge).
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    a = f.reshape(-1)
-    b = np.roll(f, -1, axis=1).reshape(-1)
-    undirected, _ = edge_counts(f)
-    on_boundary = undirected == 1
-    starts, ends = a[on_boundary], b[on_boundary]
-    if len(np.unique(starts)) != len(starts):
-        return None
-    following = dict(zip(starts.tolist(), ends.tolist(), strict=True))
-    loops: list[NDArray[np.int64]] = []
-    seen: set[int] = set()
-    for start in starts.tolist():
-        if start in seen:
-            continue
-        loop = [start]
-        seen.add(start)
-        v = following[start]
-        while v != start:
-            if v in seen or v not in following:
-                return None
-            loop.append(v)
-            seen.add(v)
-            v = following[v]
-        loops.append(np.asarray(loop, dtype=np.int64))
-    return loops
 
 
 class _CappedMesh:
@@ -167,7 +82,7 @@ class VolumeMeter:
                 if capped.meter.closed:
                     self._capped = capped
         self._components = (
-            _face_components(self.faces, n_points)
+            face_components(self.faces, n_points)
             if self.closed
             else np.zeros(len(self.faces), dtype=np.int64)
         )
@@ -270,6 +185,30 @@ def displacement_stats(points: ArrayLike, rest: ArrayLike) -> tuple[float, float
     return float(top), float(mean)
 
 
+def _edv_esv(volumes: ArrayLike) -> tuple[float, float] | None:
+    vals = list(volumes)
+    if not vals or any(v is None for v in vals):
+        return None
+    v = np.asarray(vals, dtype=np.float64)
+    edv = float(v.max())
+    return None if not edv > 0 else (edv, float(v.min()))
+
+
+def ejection_ratio(volumes: ArrayLike) -> float | None:
+    """Ejection fraction as a fraction (0..1), ``(EDV - ESV) / EDV``, over one or more cycles.
+
+    The program keeps ejection fractions as fractions (motion parameters, solves, the session);
+    percent is only for what a user reads (:func:`ejection_fraction`, the ``*_pct`` columns).
+    EDV is the largest and ESV the smallest volume sampled. ``None`` when any volume is unknown.
+
+    Parameters
+    ----------
+    volumes : (F,) float or None entries
+    """
+    ends = _edv_esv(volumes)
+    return None if ends is None else (ends[0] - ends[1]) / ends[0]
+
+
 def ejection_fraction(volumes: ArrayLike) -> float | None:
     """Ejection fraction in percent, ``(EDV - ESV) / EDV``, over one or more cycles.
 
@@ -279,14 +218,18 @@ def ejection_fraction(volumes: ArrayLike) -> float | None:
     ----------
     volumes : (F,) float or None entries
     """
-    vals = list(volumes)
-    if not vals or any(v is None for v in vals):
-        return None
-    v = np.asarray(vals, dtype=np.float64)
-    edv = float(v.max())
-    if edv <= 0:
-        return None
-    return 100.0 * (edv - float(v.min())) / edv
+    ends = _edv_esv(volumes)
+    return None if ends is None else 100.0 * (ends[0] - ends[1]) / ends[0]
+
+
+def as_fraction(ejection: float) -> float:
+    """An ejection fraction given either way, as a fraction: above 1 it counts in percent.
+
+    The one place that guesses: the built-in heartbeat declares a fraction (0..0.9), a
+    third-party plugin may declare percent (0..90); no ejection fraction exceeds 100 %.
+    """
+    value = float(ejection)
+    return value / 100.0 if value > 1.0 else value
 
 
 def two_ring_mean(faces: ArrayLike, n_points: int):

@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from medideform.core.morph import MorphFit, fit_morph_targets, vertex_normals
 from medideform.errors import ExportError, MedideformError
+from medideform.formats import GLB_SUFFIXES, HTML_SUFFIXES
 
 #: Worst vertex error accepted by default, as a fraction of the rest mesh's bounding-box diagonal.
 MORPH_TOLERANCE = 1e-3
@@ -232,9 +233,7 @@ def plan_morph_export(
 
 
 # ---------------------------------------------------------------------------- the CLI's part
-#: File name endings accepted for the outputs.
-GLB_SUFFIXES = (".glb",)
-HTML_SUFFIXES = (".html", ".htm")
+# The file name endings accepted for the outputs: GLB_SUFFIXES, HTML_SUFFIXES (formats).
 
 
 def check_share_outputs(

@@ -32,6 +32,7 @@ from medideform.batch.constants import (
     METRICS_FILE,
 )
 from medideform.errors import MedideformError
+from medideform.formats import SESSION_SUFFIX
 
 #: Manifest columns the batch itself reads; any other column is an ``animate`` option that
 #: takes a value (``fps``, ``frames``, ``decimate``, ...) or else a motion parameter.
@@ -53,7 +54,6 @@ RESERVED_OPTIONS = (
 )
 #: Prefix that forces a manifest column to be a motion parameter (``set:rate``).
 SET_PREFIX = "set:"
-SESSION_SUFFIX = ".mdf.json"
 _TRUE = ("1", "yes", "true", "y", "on")
 _FALSE = ("0", "no", "false", "n", "off", "")
 

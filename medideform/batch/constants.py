@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from medideform.formats import SERIES_FORMATS
+
 #: Folder (inside the output folder) where cases are written before they are renamed into place.
 STAGING_DIR = ".staging"
 #: Lock file held while a batch writes into an output folder (two runs would clobber each other).
@@ -21,7 +23,7 @@ SUMMARY_CSV = "summary.csv"
 SUMMARY_HTML = "summary.html"
 
 #: Frame series formats; "none" writes no frames (video and metrics only).
-FORMATS = ("vtp", "stl", "none")
+FORMATS = (*SERIES_FORMATS, "none")
 #: Hex digits of the hash that tells apart cases whose file stems clash.
 CLASH_HASH_DIGITS = 8
 

@@ -25,19 +25,15 @@ from medideform.cli.info import (
     print_unit_notice,
 )
 from medideform.errors import MedideformError
+from medideform.formats import is_session_path
+from medideform.limits import DEFAULT_FPS, MAX_FPS, MAX_FRAMES
+from medideform.limits import DEFAULT_FRAME_SIZE as DEFAULT_SIZE
 
-#: Default frame size of a video.
-DEFAULT_SIZE = (1280, 720)
-#: Video frame rate when neither --fps nor --frames is given.
-DEFAULT_FPS = 30.0
-#: Highest frame rate a video accepts.
-MAX_FPS = 240
 #: Width of the text progress bar.
 BAR_WIDTH = 30
 #: A non-terminal stderr gets a progress line at most this often (seconds).
 LOG_INTERVAL_S = 2.0
 
-SESSION_SUFFIX = ".mdf.json"
 #: Which built-in motions start at rest (checked against the plugins by the tests).
 STARTS_AT_REST = ("breathing", "heartbeat", "keyframes", "learned")
 REST_POSE_NOTE = (
@@ -237,7 +233,7 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
     Where the outputs go is checked later by :func:`plan_outputs`, once the frame count and
     the mesh size (its estimates) are known, still before anything is written.
     """
-    from medideform.animation import SERIES_FORMATS
+    from medideform.formats import SERIES_FORMATS
     from medideform.render.record import check_video_path
     from medideform.render.scene import CAMERA_PRESETS
 
@@ -260,8 +256,10 @@ def check_outputs(args, input_paths: list[Path]) -> Plan:
         raise MedideformError(
             f"--cycles {args.cycles:g}: give a positive number of cycles (at most 1000)"
         )
-    if args.frames is not None and not 1 <= args.frames <= 100000:
-        raise MedideformError(f"--frames {args.frames}: give a number of frames from 1 to 100000")
+    if args.frames is not None and not 1 <= args.frames <= MAX_FRAMES:
+        raise MedideformError(
+            f"--frames {args.frames}: give a number of frames from 1 to {MAX_FRAMES}"
+        )
     fmt = args.format.lower().lstrip(".")
     if fmt not in SERIES_FORMATS:
         raise MedideformError(f"--format {args.format!r}: allowed: {', '.join(SERIES_FORMATS)}")
@@ -460,7 +458,7 @@ def _open(session, args) -> list[Path]:
     path = Path(args.mesh)
     if not path.exists():
         raise MedideformError(f"{path}: no such file")
-    if path.name.lower().endswith(SESSION_SUFFIX):
+    if is_session_path(path):
         for w in session.open_session(path):
             print(f"medideform: warning: {w}", file=sys.stderr)
         return [path, session.mesh_path]
@@ -567,7 +565,7 @@ def animate(args: argparse.Namespace) -> Outcome:
         )
         inputs = _open(session, args)
         print_unit_notice(session.report, session.mesh_path.name)
-        from_session = inputs[0].name.lower().endswith(SESSION_SUFFIX)
+        from_session = is_session_path(inputs[0])
         _apply_motion(session, args)
         plan = check_outputs(args, [p for p in inputs if p is not None])
         shared = check_share_outputs(

@@ -1,4 +1,4 @@
-"""``medideform gui [MESH | SESSION.mdf.json] [--motion NAME] [--screenshot OUT.png --quit-after S]``.
+"""``medideform gui [MESH | SESSION.mdf.json] [--motion NAME] [--screenshot OUT --quit-after S]``.
 
 Everything the user can get wrong is checked before a window opens, each as one line on stderr
 and exit 2: the file (missing, a folder, a FIFO, a device, unreadable), the motion's name (and
@@ -17,12 +17,10 @@ import re
 
 from medideform.cli.info import add_export_options, add_label_options, add_unit_option
 from medideform.errors import MedideformError
+from medideform.limits import MAX_WINDOW_SIDE, MIN_WINDOW_SIDE
 
 #: The viewport's camera presets (LPS), repeated here so ``--help`` needs no Qt import.
 CAMERAS = ("anterior", "posterior", "left", "right", "superior", "inferior")
-#: Smallest and largest window side in pixels (a 100000-pixel side made the GL surface crash).
-MIN_WINDOW_SIDE = 200
-MAX_WINDOW_SIDE = 8192
 #: Longest --quit-after / --time in seconds (Qt timers count milliseconds in a 32-bit int).
 MAX_SECONDS = 86400.0
 #: Qt platforms that need no display server.

@@ -4,7 +4,8 @@ Fits a similarity (default) or affine map from the motion's source (frame 0 of i
 to MESH from landmark pairs. ``--method refit`` (default) moves MESH's vertices by the
 source's learned deformation field, taken through the map (displacements mapped by its linear
 part), and learns that motion again with MESH's own controls; ``--method controls`` maps the
-source's free controls and their displacements directly. Then ``medideform animate MESH --motion learned --set file=NEW.json``.
+source's free controls and their displacements directly. Then
+``medideform animate MESH --motion learned --set file=NEW.json``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import sys
 from pathlib import Path
 
 from medideform.errors import MedideformError
+from medideform.labels import control_labels
 
 
 def register(subparsers) -> None:
@@ -162,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
             motion.controls, motion.is_hull, motion.trajectory, target.points, mapping
         )
         refit = ""
-    labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(len(rest) - 8)]
+    labels = control_labels(hull)
     new = motionfile.document(
         rest,
         hull,
@@ -185,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
     write_text_atomic(out, motionfile.dumps(new))
     article = "an" if mapping.kind == "affine" else "a"
     print(
-        f"mapped {len(motion.controls) - int(motion.is_hull.sum())} free controls onto {mesh_path.name} by {article} {mapping.kind} "
+        f"mapped {len(motion.controls) - int(motion.is_hull.sum())} free controls onto "
+        f"{mesh_path.name} by {article} {mapping.kind} "
         f"({how}): scale {mapping.scale:.3f}, landmark residual {mapping.rms:.2f} mm{refit}",
         file=sys.stdout,
     )

@@ -39,7 +39,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from medideform.cli.animate import SESSION_SUFFIX, ProgressReporter
+    from medideform.cli.animate import ProgressReporter
+    from medideform.formats import is_session_path
     from medideform.io.atomic import atomic_path
     from medideform.io.outputs import OutputPlan, check_weights_memory, matrix_bytes
     from medideform.session import Session
@@ -51,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.mesh)
     if not path.exists():
         raise MedideformError(f"{path}: no such file")
-    is_session = path.name.lower().endswith(SESSION_SUFFIX)
+    is_session = is_session_path(path)
     if is_session:
         for w in session.open_session(path):
             print(f"medideform: warning: {w}", file=sys.stderr)

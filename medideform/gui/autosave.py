@@ -31,12 +31,14 @@ from pathlib import Path
 
 from PyQt5 import QtCore, QtWidgets
 
+from medideform.formats import SESSION_SUFFIX
+
 log = logging.getLogger("medideform.gui")
 
 #: Seconds between autosaves of a changed session (MEDIDEFORM_AUTOSAVE_S overrides).
 AUTOSAVE_S = 30.0
 AUTOSAVE_DIR = "autosave"
-AUTOSAVE_NAME = "session.mdf.json"
+AUTOSAVE_NAME = "session" + SESSION_SUFFIX
 RUNNING_MARKER = "running.json"
 LOCK_NAME = "lock"
 #: Largest pid Linux can hand out (``pid_max`` is at most 2**22); anything above is corrupt.

@@ -17,6 +17,7 @@ from PyQt5 import QtGui, QtWidgets
 
 from medideform.core.errors import MedideformError
 from medideform.core.inputs import check_regular_file
+from medideform.formats import CONTROLS_SUFFIX, SESSION_SUFFIX
 from medideform.gui.record_dialog import RecordDialog
 from medideform.gui.workers import TaskWorker
 
@@ -28,8 +29,6 @@ MESH_FILTER = (
     "Label maps (*.nii *.nii.gz *.nrrd *.seg.nrrd *.mha *.mhd);;Sessions (*.mdf.json);;"
     "All files (*)"
 )
-SESSION_SUFFIX = ".mdf.json"
-CONTROLS_SUFFIX = ".mrk.json"
 
 
 class FileActions:

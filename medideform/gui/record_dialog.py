@@ -1,4 +1,4 @@
-"""Record a video of the motion: MP4 or GIF, fps, cycles, any frame size (larger than the window too).
+"""Record a video of the motion: MP4 or GIF, fps, cycles, any frame size (even beyond the window).
 
 The recording runs in a separate process, ``medideform animate SESSION.mdf.json --video ...
 --progress-lines``, started with ``QProcess``: the window stays fully usable (a second pyvista
@@ -18,17 +18,17 @@ from typing import Any
 
 from PyQt5 import QtCore, QtWidgets
 
+from medideform.limits import DEFAULT_FPS, DEFAULT_FRAME_SIZE, FRAME_SIDE_STEP, MAX_FRAME_SIDE
+
 log = logging.getLogger("medideform.gui")
 
-DEFAULT_SIZE = (1280, 720)
-DEFAULT_FPS = 30
+DEFAULT_SIZE = DEFAULT_FRAME_SIZE
 DEFAULT_CYCLES = 2.0
 #: Playback speed: 1 = real time (the video lasts cycles x period).
 DEFAULT_SPEED = 1.0
 SPEED_RANGE = (0.1, 10.0)
-#: Frame sides are multiples of this (H.264 macroblocks; imageio would resize otherwise).
-SIZE_STEP = 16
-MAX_SIDE = 4096
+SIZE_STEP = FRAME_SIDE_STEP
+MAX_SIDE = MAX_FRAME_SIDE
 #: After Cancel, the process gets this long to clean up before it is killed.
 CANCEL_GRACE_MS = 5000
 

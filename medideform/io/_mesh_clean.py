@@ -8,13 +8,12 @@ edges are visible.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from medideform.core.topology import edges, vertex_components
 from medideform.errors import MeshLoadError
 
 #: Vertices closer than this fraction of the bounding-box diagonal are one vertex. Far below any
@@ -68,8 +67,8 @@ def validate(
     if bad.any():
         first = int(np.argmax(bad))
         raise MeshLoadError(
-            f"{name} has {_count(int(bad.sum()), 'vertex', 'vertices')} with NaN or infinite coordinates "
-            f"(first: vertex {first})"
+            f"{name} has {_count(int(bad.sum()), 'vertex', 'vertices')} with NaN or infinite "
+            f"coordinates (first: vertex {first})"
         )
     biggest = float(np.abs(points).max())
     if biggest > MAX_ABS_COORDINATE:
@@ -84,7 +83,8 @@ def validate(
                 f"{name} holds only lines or points ({fmt(n_other)} cells), no surface polygons"
             )
         raise MeshLoadError(
-            f"{name} holds {_count(n, 'vertex', 'vertices')} but no polygons: it is a point cloud, not a surface"
+            f"{name} holds {_count(n, 'vertex', 'vertices')} but no polygons: it is a point "
+            "cloud, not a surface"
         )
 
 
@@ -179,14 +179,6 @@ def compact(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return points[used], remap[tris], int((~used).sum())
 
 
-def vertex_components(n: int, tris: np.ndarray) -> np.ndarray:
-    """Component label per vertex, components connected through shared vertices."""
-    rows = np.concatenate([tris[:, 0], tris[:, 1]])
-    cols = np.concatenate([tris[:, 1], tris[:, 2]])
-    graph = sparse.coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n, n))
-    return csgraph.connected_components(graph, directed=False)[1]
-
-
 def keep_largest(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Keep the component with the most faces; returns points, triangles, components dropped."""
     labels = vertex_components(len(points), tris)
@@ -197,25 +189,6 @@ def keep_largest(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.n
     best = int(np.argmax(counts))
     p, t, _ = compact(points, tris[face_label == best])
     return p, t, int((counts > 0).sum()) - 1
-
-
-@dataclass
-class Edges:
-    """Undirected edges of a triangle mesh and how many faces use each."""
-
-    keys: np.ndarray  # (E, 2) int64 sorted vertex pairs
-    use: np.ndarray  # (E,) faces per edge
-    face_edge: np.ndarray  # (T, 3) edge id of each face corner edge (a-b, b-c, c-a)
-
-
-def edges(tris: np.ndarray) -> Edges:
-    directed = np.stack([tris, np.roll(tris, -1, axis=1)], axis=2).reshape(-1, 2)
-    lo, hi = directed.min(axis=1), directed.max(axis=1)
-    # One int64 key per edge: 1-D unique is several times faster than unique(axis=0).
-    base = np.int64(hi.max() + 1) if len(hi) else np.int64(1)
-    uniq, inverse, use = np.unique(lo * base + hi, return_inverse=True, return_counts=True)
-    keys = np.column_stack([uniq // base, uniq % base])
-    return Edges(keys, use, inverse.ravel().reshape(-1, 3))
 
 
 def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]:
@@ -326,19 +299,3 @@ def signed_volume(points: np.ndarray, tris: np.ndarray) -> float:
     c = points.mean(axis=0)
     a, b, cc = points[tris[:, 0]] - c, points[tris[:, 1]] - c, points[tris[:, 2]] - c
     return float(np.einsum("ij,ij->i", a, np.cross(b, cc)).sum() / 6.0)
-
-
-def topology(n: int, tris: np.ndarray) -> tuple[int, int, int]:
-    """Components, boundary loops (holes) and non-manifold edges of a triangle mesh."""
-    n_comp = int(len(np.unique(vertex_components(n, tris)[np.unique(tris)])))
-    e = edges(tris)
-    boundary = e.keys[e.use == 1]
-    n_holes = 0
-    if len(boundary):
-        vs, inv = np.unique(boundary, return_inverse=True)
-        inv = inv.reshape(-1, 2)
-        g = sparse.coo_matrix(
-            (np.ones(len(inv), np.int8), (inv[:, 0], inv[:, 1])), shape=(len(vs), len(vs))
-        )
-        n_holes = int(csgraph.connected_components(g, directed=False)[0])
-    return n_comp, n_holes, int((e.use > 2).sum())

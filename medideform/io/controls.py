@@ -28,6 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 from medideform.core.inputs import irregular
 from medideform.errors import ControlsFileError
 from medideform.io.atomic import write_text_atomic
+from medideform.labels import free_labels as default_free_labels
+from medideform.labels import hull_labels
 
 #: The ``@schema`` URL 3D Slicer writes (and checks for) in markups files.
 MARKUPS_SCHEMA_URL = (
@@ -89,7 +91,7 @@ class ControlPoints:
             bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
             raise ControlsFileError(f"control point {bad + 1} has a non-finite coordinate")
         n = len(pts)
-        labels = list(self.labels) if self.labels else [f"C{i + 1}" for i in range(n)]
+        labels = list(self.labels) if self.labels else default_free_labels(n)
         if len(labels) != n:
             raise ControlsFileError(f"{len(labels)} labels for {n} control points")
         labels = [str(s) for s in labels]
@@ -150,7 +152,7 @@ class ControlPoints:
         *,
         free_labels: list[str] | None = None,
     ) -> ControlPoints:
-        """Hull points first (labels ``H1..H8``), then free points (``C1..Ck`` unless given).
+        """Hull points first (labels ``H1..H8``), then free points (``P1..Pk`` unless given).
 
         Parameters
         ----------
@@ -160,8 +162,8 @@ class ControlPoints:
         """
         h = np.asarray(hull, dtype=np.float64).reshape(-1, 3)
         f = np.asarray(free, dtype=np.float64).reshape(-1, 3)
-        labels = [f"H{i + 1}" for i in range(len(h))]
-        labels += list(free_labels) if free_labels else [f"C{i + 1}" for i in range(len(f))]
+        labels = hull_labels(len(h))
+        labels += list(free_labels) if free_labels else default_free_labels(len(f))
         flags = np.r_[np.ones(len(h), bool), np.zeros(len(f), bool)]
         return cls(np.vstack([h, f]), labels, flags)
 
@@ -217,7 +219,7 @@ def read_controls(
 
 
 def file_kind(path: str | os.PathLike) -> str:
-    """``"json"``, ``"fcsv"`` or ``"csv"`` for a control-point file name; ControlsFileError otherwise."""
+    """``"json"``, ``"fcsv"`` or ``"csv"`` for a control-point file name, else ControlsFileError."""
     return _kind(Path(path))
 
 

@@ -10,8 +10,9 @@ applies spacing, origin and the full direction matrix, converts
 NIfTI's RAS and NRRD's ``space`` to LPS, reads a layered (4D) ``.seg.nrrd`` as one component per
 layer, and can parse a header without reading the voxels, so declared sizes are checked before
 anything is allocated. SimpleITK does not read NIfTI-2; those files go to nibabel, the reference
-NIfTI library, whose RAS affine is turned into the same LPS frame. Everything native (ITK, VTK's surface filters) runs in the sandboxed
-child process the mesh readers use (``_sandbox``), so a hostile file ends as one line here.
+NIfTI library, whose RAS affine is turned into the same LPS frame. Everything native (ITK, VTK's
+surface filters) runs in the sandboxed child process the mesh readers use (``_sandbox``), so a
+hostile file ends as one line here.
 
 Surfaces: VTK's discrete flying edges on the label's mask padded by one background voxel (so a
 label cut by the image border is capped, as Slicer does), windowed-sinc smoothing (a low-pass
@@ -31,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from medideform import formats
 from medideform.errors import MeshLoadError
 from medideform.io import _sandbox
 from medideform.io.units import FileFrame
@@ -49,7 +51,7 @@ __all__ = [
 ]
 
 #: Suffixes read as label maps (longest first: ``.seg.nrrd`` before ``.nrrd``).
-LABELMAP_SUFFIXES = (".seg.nrrd", ".nii.gz", ".nii", ".nrrd", ".mha", ".mhd")
+LABELMAP_SUFFIXES = formats.LABELMAP_SUFFIXES
 #: Vertices of all chosen organs together: the window plays this many at interactive rates in
 #: software OpenGL (about 25 fps at 30k against 9 fps at 100k on 2 cores).
 DEFAULT_TARGET_VERTICES = 30_000
@@ -142,7 +144,8 @@ class LabelMap:
         out = [
             f"format: {self.format}",
             f"grid: {self.size[0]} x {self.size[1]} x {self.size[2]} voxels of "
-            f"{sx:.4g} x {sy:.4g} x {sz:.4g} mm, origin ({', '.join(f'{v:.2f}' for v in self.origin)}) mm LPS",
+            f"{sx:.4g} x {sy:.4g} x {sz:.4g} mm, "
+            f"origin ({', '.join(f'{v:.2f}' for v in self.origin)}) mm LPS",
             f"labels: {len(self.segments)}"
             + ("" if self.named_by else " (no names in the file; give a table with --label-names)"),
         ]
@@ -150,8 +153,9 @@ class LabelMap:
             b = s.bounds_mm
             layer = f" layer {s.layer}" if self.layers > 1 else ""
             out.append(
-                f"  {s.value:>4}{layer}  {s.label:<28} {s.voxels:>9,} voxels  {s.volume_ml:9.2f} mL  "
-                f"bounds LPS mm x {b[0]:.1f}..{b[1]:.1f} y {b[2]:.1f}..{b[3]:.1f} z {b[4]:.1f}..{b[5]:.1f}"
+                f"  {s.value:>4}{layer}  {s.label:<28} {s.voxels:>9,} voxels  "
+                f"{s.volume_ml:9.2f} mL  bounds LPS mm x {b[0]:.1f}..{b[1]:.1f} "
+                f"y {b[2]:.1f}..{b[3]:.1f} z {b[4]:.1f}..{b[5]:.1f}"
             )
         return out
 
@@ -483,7 +487,8 @@ def load_labelmap_mesh(
     )
     report.organs = organs
     report.notes.append(
-        f"surfaces from {len(organs)} label(s) of a {lm.size[0]}x{lm.size[1]}x{lm.size[2]} label map; "
+        f"surfaces from {len(organs)} label(s) of a {lm.size[0]}x{lm.size[1]}x{lm.size[2]} "
+        "label map; "
         "volumes match the voxels' within 1 %"
     )
     return meshes.LoadedMesh(points, faces, report, path, FileFrame("mm", "LPS"))

@@ -33,8 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
+from medideform.core import topology as mesh_topology
 from medideform.core.inputs import irregular
 from medideform.errors import ExportError, MeshLoadError
+from medideform.formats import MESH_READ_SUFFIXES, MESH_WRITE_SUFFIXES
 from medideform.io import _mesh_clean as clean
 from medideform.io import _mesh_parsers as parsers
 from medideform.io import _sandbox
@@ -57,8 +59,8 @@ __all__ = [
 #: Seconds a sandboxed reader or decimation may take before it is killed.
 DEFAULT_TIMEOUT = 20.0
 #: Suffixes ``load_mesh`` reads and ``write_mesh`` writes.
-READ_SUFFIXES = (".stl", ".ply", ".obj", ".off", ".vtk", ".vtp", ".vtu")
-WRITE_SUFFIXES = (".stl", ".vtp", ".ply", ".obj", ".vtk")
+READ_SUFFIXES = MESH_READ_SUFFIXES
+WRITE_SUFFIXES = MESH_WRITE_SUFFIXES
 #: Decimation gets at least this many seconds per input face (the colon's 97k faces take ~7 s
 #: on a busy 2-core machine), so ``timeout`` guards against a hang, not against a big mesh.
 DECIMATE_SECONDS_PER_FACE = 4e-4
@@ -400,7 +402,8 @@ def _read_xml(path: Path, data: bytes, timeout: float) -> parsers.RawMesh:
     )
     if n_points and min_bytes > len(data):
         raise MeshLoadError(
-            f"{name} declares {n_points:,} points but its {len(data):,} bytes cannot hold them; the file is corrupt"
+            f"{name} declares {n_points:,} points but its {len(data):,} bytes cannot hold them; "
+            "the file is corrupt"
         )
     need = n_points * XML_BYTES_PER_POINT_IN_MEMORY
     limit = _sandbox.memory_limit(len(data))
@@ -495,7 +498,7 @@ def _clean(
 
 
 def _report(points: np.ndarray, tris: np.ndarray, fmt: str, choice: _FrameChoice) -> MeshReport:
-    n_comp, n_holes, n_nonmanifold = clean.topology(len(points), tris)
+    n_comp, n_holes, n_nonmanifold = mesh_topology.summary(len(points), tris)
     lo, hi = points.min(axis=0), points.max(axis=0)
     diag = float(np.linalg.norm(hi - lo))
     closed = n_holes == 0

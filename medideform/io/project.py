@@ -20,6 +20,7 @@ import numpy as np
 
 from medideform.core.inputs import irregular
 from medideform.errors import SessionFileError
+from medideform.formats import ALL_MESH_SUFFIXES, SESSION_FORMAT, SESSION_SUFFIX
 from medideform.io.atomic import same_file, write_text_atomic
 from medideform.io.controls import ControlPoints, is_float
 from medideform.io.units import SPACES, UNITS
@@ -28,16 +29,12 @@ from medideform.io.units import SPACES, UNITS
 #: 2: the mesh's unit and space are stored and the mesh is converted to LPS mm on load (in 1
 #: the controls were in the file's raw coordinates, whatever its unit).
 SESSION_VERSION = 2
-#: The ``format`` field that marks a file as ours.
-SESSION_FORMAT = "medideform-session"
-#: Suffix of session files.
-SESSION_SUFFIX = ".mdf.json"
 #: A session is a few kB; refuse anything far bigger before parsing it.
 MAX_SESSION_BYTES = 64 * 1024 * 1024
 #: Read size of the streamed hash.
 _HASH_CHUNK = 1 << 20
 #: Suffixes of mesh files, which a session must never be written over.
-MESH_SUFFIXES = (".stl", ".vtp", ".vtk", ".vtu", ".ply", ".obj", ".off", ".gltf", ".glb")
+MESH_SUFFIXES = ALL_MESH_SUFFIXES
 
 
 @dataclass

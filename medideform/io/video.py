@@ -25,7 +25,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.errors import ExportError
+from medideform.formats import VIDEO_SUFFIXES as SUFFIXES
 from medideform.io.atomic import FILE_MODE, make_temp_file, same_file, sweep_stale
+from medideform.limits import DEFAULT_FPS, MAX_FPS
+from medideform.limits import MAX_FRAME_SIDE as MAX_SIDE
 
 #: H.264 constant rate factor: 18 is visually lossless for rendered scenes.
 H264_CRF = 18
@@ -33,12 +36,8 @@ H264_CRF = 18
 H264_PRESET = "medium"
 #: Seconds ffmpeg may take to finish the file after the last frame.
 FINISH_TIMEOUT_S = 600.0
-#: Largest frame side we accept (H.264 level limits and memory).
-MAX_SIDE = 8192
 #: GIF frame delays are whole centiseconds and browsers slow anything under 2 cs to 10 cs.
 MAX_GIF_FPS = 50
-#: Highest frame rate a video may play at.
-MAX_FPS = 240
 #: GIF frame delays are counted in these units per second (centiseconds), in 16 bits.
 GIF_TICKS_PER_S = 100
 GIF_MAX_DELAY_CS = 65535
@@ -47,7 +46,6 @@ GIF_MAX_DELAY_CS = 65535
 FPS_MAX_DENOMINATOR = 1001
 #: Characters of ffmpeg's error output kept in a message.
 _ERR_CHARS = 300
-SUFFIXES = (".mp4", ".gif")
 _INSTALL_HINT = "pip install imageio-ffmpeg"
 
 
@@ -88,7 +86,7 @@ def video_clock(
     frames: int | None = None,
     speed: float = 1.0,
     fmt: str = "mp4",
-    default_fps: float = 30.0,
+    default_fps: float = DEFAULT_FPS,
 ) -> VideoClock:
     """Sample count and frame rate of a clip lasting ``cycles * period_s / speed`` seconds.
 
@@ -177,7 +175,8 @@ def _probe_backend(exe: str) -> tuple[bool, str]:
     except (OSError, subprocess.SubprocessError) as exc:
         return (
             False,
-            f"ffmpeg not available ({exe}: {exc.strerror if isinstance(exc, OSError) else exc}): {_INSTALL_HINT}",
+            f"ffmpeg not available ({exe}: "
+            f"{exc.strerror if isinstance(exc, OSError) else exc}): {_INSTALL_HINT}",
         )
     if out.returncode != 0:
         return False, f"ffmpeg at {exe} does not run (exit {out.returncode}): {_INSTALL_HINT}"

@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
+from medideform.labels import control_labels
+
 #: Value of the document's "format" field.
 FORMAT = "medideform.learned-motion"
 #: Version written (and the highest read).
@@ -153,9 +155,7 @@ def parse(doc: Any) -> LearnedMotion:
         or len(labels) != n
         or not all(isinstance(s, str) for s in labels)
     ):
-        labels = [
-            f"H{i + 1}" if h else f"P{i + 1 - int(hull[:i].sum())}" for i, h in enumerate(hull)
-        ]
+        labels = control_labels(hull)
     return LearnedMotion(
         controls=points, is_hull=hull, labels=list(labels), trajectory=traj, period_s=period
     )

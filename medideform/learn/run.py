@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from medideform.errors import MedideformError
+from medideform.labels import control_labels
 from medideform.learn import fit as fitmod
 from medideform.learn.motionfile import DEFAULT_PERIOD_S, document
 from medideform.learn.series import Series, read_series
@@ -37,10 +38,9 @@ class LearnResult:
     @staticmethod
     def ef(vols: list[float] | None) -> float | None:
         """Ejection fraction in percent of a volume curve (None without one)."""
-        if not vols:
-            return None
-        v = np.asarray(vols)
-        return float(100.0 * (v.max() - v.min()) / v.max()) if v.max() > 0 else None
+        from medideform.metrics import ejection_fraction
+
+        return ejection_fraction(vols) if vols else None
 
 
 def volume_curves(
@@ -136,9 +136,7 @@ def learn(
             {"free_controls": fit.n_free, "mean_error": fit.worst()[0], "max_error": fit.worst()[1]}
         ]
     measured, replayed = volume_curves(series.faces, series.frames, fit.replay())
-    labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(fit.n_free)]
-    if len(labels) != len(fit.controls):
-        labels = [f"H{i + 1}" if h else f"P{i + 1}" for i, h in enumerate(fit.is_hull)]
+    labels = control_labels(fit.is_hull)
     mean, mx = fit.worst()
     fit_info = {
         "free_controls": fit.n_free,

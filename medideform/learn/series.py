@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from medideform.errors import MedideformError
+from medideform.formats import MESH_READ_SUFFIXES
 
 #: File endings read as frames when SERIES is a folder.
-FRAME_SUFFIXES = (".vtk", ".vtp", ".vtu", ".stl", ".ply", ".obj", ".off")
+FRAME_SUFFIXES = MESH_READ_SUFFIXES
 #: Frames read at once (threads).
 READ_THREADS = 2
 #: A series needs at least this many frames (frame 0 and one other).
