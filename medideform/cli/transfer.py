@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from medideform.errors import MedideformError
+from medideform.labels import control_labels
 
 
 def register(subparsers) -> None:
@@ -163,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
             motion.controls, motion.is_hull, motion.trajectory, target.points, mapping
         )
         refit = ""
-    labels = [f"H{i + 1}" for i in range(8)] + [f"P{k + 1}" for k in range(len(rest) - 8)]
+    labels = control_labels(hull)
     new = motionfile.document(
         rest,
         hull,

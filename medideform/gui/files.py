@@ -19,6 +19,7 @@ from PyQt5 import QtCore, QtWidgets
 
 from medideform.core.errors import MedideformError
 from medideform.core.inputs import check_regular_file
+from medideform.formats import CONTROLS_SUFFIX, SESSION_SUFFIX
 from medideform.gui.errors import ErrorReporter
 from medideform.gui.state import WindowState
 from medideform.gui.status import StatusPanel
@@ -36,8 +37,6 @@ MESH_FILTER = (
     "Label maps (*.nii *.nii.gz *.nrrd *.seg.nrrd *.mha *.mhd);;Sessions (*.mdf.json);;"
     "All files (*)"
 )
-SESSION_SUFFIX = ".mdf.json"
-CONTROLS_SUFFIX = ".mrk.json"
 
 
 def default_dir(session: Session) -> Path:

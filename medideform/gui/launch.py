@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING
 
 from PyQt5 import QtCore, QtWidgets
 
+from medideform.formats import is_session_path
 from medideform.gui.autosave import AUTOSAVE_S
-from medideform.gui.files import SESSION_SUFFIX
 
 if TYPE_CHECKING:
     from medideform.gui.app import MainWindow
@@ -43,14 +43,9 @@ def create_app(argv: list[str] | None = None) -> QtWidgets.QApplication:
 
 def default_mesh() -> Path:
     """The synthetic heart the window opens when given no file."""
-    try:
-        from medideform.datasets import synthetic_mesh_path
+    from medideform.datasets import synthetic_mesh_path
 
-        return Path(synthetic_mesh_path("heart"))
-    except ImportError:  # the datasets module not installed: the repository's copy
-        import medideform
-
-        return Path(medideform.__file__).resolve().parents[1] / "datasets_synthetic" / "heart.vtp"
+    return synthetic_mesh_path("heart")
 
 
 def set_look(
@@ -104,7 +99,7 @@ def run(
     win.show()
     win.warmup.start()
     # A mesh opened with a motion gets that motion's suggested controls (as `animate` does).
-    suggested = motion is not None and path is not None and not str(path).endswith(SESSION_SUFFIX)
+    suggested = motion is not None and path is not None and not is_session_path(path)
     if path is None:
         path = str(default_mesh())
         motion = motion or "heartbeat"
