@@ -25,83 +25,62 @@ Display coordinates are VTK's: pixels from the bottom-left corner of the view.
 from __future__ import annotations
 
 import logging
+import sys
 import time
-from collections import defaultdict
 from typing import Any
 
 import numpy as np
-import pyvista as pv
-import vtk
 from numpy.typing import NDArray
 from PyQt5 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
-from medideform.render.lod import vertex_subset_proxy
-from medideform.render.scene import HEAT_CMAP, HEAT_TITLE, NormalsMaker, organ_point_colors
+from medideform.gui.view_handle import HandleDrag
+from medideform.gui.view_lod import LOD_MIN_VERTICES, LOD_TARGET_VERTICES, LevelOfDetail
+from medideform.gui.view_picking import (
+    LINE_PICK_PX,
+    SELECT_RADIUS_PX,
+    ViewPicker,
+    closest_on_line_to_ray,
+)
+from medideform.render import style
+from medideform.render.organ_scene import OrganScene
+from medideform.render.style import CAMERA_PRESETS, organ_point_colors
 
 log = logging.getLogger("medideform.gui")
 
-ORGAN_COLOR = (0.80, 0.30, 0.27)
-GHOST_COLOR = (0.75, 0.78, 0.85)
-HULL_COLOR = (0.55, 0.58, 0.62)
-FREE_COLOR = (1.00, 0.62, 0.10)
-HANDLE_COLOR = (0.20, 0.80, 1.00)
-LINE_COLOR = (1.00, 0.95, 0.20)
-BACKGROUND_TOP = (0.16, 0.18, 0.22)
-BACKGROUND_BOTTOM = (0.05, 0.06, 0.08)
+__all__ = [
+    "CAMERA_PRESETS",
+    "LINE_PICK_PX",
+    "LOD_MIN_VERTICES",
+    "LOD_TARGET_VERTICES",
+    "MODES",
+    "SELECT_RADIUS_PX",
+    "Viewport",
+    "closest_on_line_to_ray",
+]
+
 #: A press and release closer than this many pixels is a click, not a rotation.
 CLICK_SLOP_PX = 4
-#: A click within this many pixels of a control point selects it.
-SELECT_RADIUS_PX = 14
-#: A view-line click must be within this many pixels of the drawn line.
-LINE_PICK_PX = 16
-#: Rays closer to parallel than this (sin of the angle) cannot fix a depth: rotate first.
-MIN_RAY_ANGLE_SIN = 0.02
-#: Glyph sizes as fractions of the organ's bounding-box diagonal.
-FREE_RADIUS_FRAC = 0.012
-HULL_SIZE_FRAC = 0.02
-HANDLE_RADIUS_FRAC = 0.02
 MODES = ("select", "surface", "viewline", "deform")
+HINTS = {
+    "select": "Click a point to select it; drag its handle to move it (Esc cancels).",
+    "surface": "Click on the organ to place a point (offset along the normal).",
+    "viewline": "Click a pixel: its view ray becomes a line; rotate, then click on the line.",
+    "deform": "Drag a point's handle: the organ follows live. Leave the mode to reset.",
+}
 #: OpenGL renderer names of software rasterizers (no anti-aliasing there: it costs the frame rate).
 SOFTWARE_GL = ("llvmpipe", "softpipe", "SwiftShader", "Software Rasterizer")
-#: name -> (direction from the organ centre to the camera, view up), LPS: L=+x, P=+y, S=+z.
-CAMERA_PRESETS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
-    "anterior": ((0, -1, 0), (0, 0, 1)),
-    "posterior": ((0, 1, 0), (0, 0, 1)),
-    "left": ((1, 0, 0), (0, 0, 1)),
-    "right": ((-1, 0, 0), (0, 0, 1)),
-    "superior": ((0, 0, 1), (0, -1, 0)),
-    "inferior": ((0, 0, -1), (0, -1, 0)),
-}
-#: Meshes with more vertices than this get a level-of-detail proxy while playing or dragging:
-#: under software GL a 100k-vertex frame costs ~100 ms to draw, a proxy of a few thousand ~15.
-LOD_MIN_VERTICES = 20_000
-#: Vertices of the proxy (a subset of the mesh's: its rows of W deform it exactly).
-LOD_TARGET_VERTICES = 6_000
-#: The render window asks for more than this many frames per second while the user drags the
-#: camera or a handle (VTK's interactor "desired update rate"; at rest it asks for ~0.0001).
-INTERACTIVE_RATE = 1.0
-#: Hull points are in binary corner order (bit 0 = x, 1 = y, 2 = z): edges join corners one bit apart.
-HULL_EDGES = [(a, a | (1 << b)) for a in range(8) for b in range(3) if not a & (1 << b)]
 
 
-def _faces_vtk(faces: NDArray[np.int64]) -> NDArray[np.int64]:
-    return np.hstack([np.full((len(faces), 1), 3, dtype=np.int64), faces]).ravel()
-
-
-def closest_on_line_to_ray(o1: NDArray, d1: NDArray, o2: NDArray, d2: NDArray) -> NDArray | None:
-    """Point of line ``o1 + s d1`` closest to line ``o2 + t d2`` (unit ``d``); None if parallel."""
-    w = o1 - o2
-    b = float(d1 @ d2)
-    denom = 1.0 - b * b
-    if denom < MIN_RAY_ANGLE_SIN**2:
-        return None
-    s = (b * float(d2 @ w) - float(d1 @ w)) / denom
-    return o1 + s * d1
+def _lod(name: str) -> property:
+    """A level-of-detail setting, read and written on the view (the window and tests do)."""
+    return property(
+        lambda self: getattr(self.lod, name), lambda self, v: setattr(self.lod, name, v)
+    )
 
 
 class Viewport(QtWidgets.QWidget):
-    """The 3D view of a session.
+    """The 3D view of a session: the scene, its level of detail, picks, the handle, modes.
 
     Parameters
     ----------
@@ -119,6 +98,11 @@ class Viewport(QtWidgets.QWidget):
     message = QtCore.pyqtSignal(str)
     placed = QtCore.pyqtSignal(int)
 
+    live = _lod("live")
+    lod_enabled = _lod("enabled")
+    lod_min_vertices = _lod("min_vertices")
+    lod_target_vertices = _lod("target_vertices")
+
     def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
@@ -128,174 +112,52 @@ class Viewport(QtWidgets.QWidget):
         # ~100 ms each at 100k vertices in software GL; we render when something changed.
         self.plotter = QtInteractor(self, multi_samples=0, auto_update=False)
         self._fxaa_checked = False
+        self.software_gl = False
         lay = QtWidgets.QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.addWidget(self.plotter)
-        self.plotter.set_background(BACKGROUND_BOTTOM, top=BACKGROUND_TOP)
         self.plotter.add_axes(xlabel="L", ylabel="P", zlabel="S")
         self.renderer = self.plotter.renderer
+        self.scene = sc = OrganScene(self.plotter)
+        # The scene's actors and meshes live as long as the view (updated in place).
+        self.mesh, self.proxy, self.ghost_mesh = sc.mesh, sc.proxy.data, sc.ghost_mesh
+        self.organ_actor, self.ghost_actor, self.line_actor = (
+            sc.organ_actor,
+            sc.ghost_actor,
+            sc.line_actor,
+        )
+        self.hull_actor, self.box_actor, self.scalar_bar = (
+            sc.hull_actor,
+            sc.box_actor,
+            sc.scalar_bar,
+        )
+        self._mapper = sc.full.mapper
 
         self.mode = "select"
         self.surface_offset = 0.0
-        self.selected = -1
         self.show_hull = True
         self.heatmap = False
         self.ghost = False
-        self._diag = 1.0
-        self._center = np.zeros(3)
-        self._shown_controls: NDArray[np.float64] | None = None
-        self._heat_max = 0.0
-        self._fixed_heat = False
-        self._dragging = False
-        self._drag_cancelled = False
-        self._drag_start: NDArray[np.float64] | None = None
         self._press: tuple[int, int] | None = None
-        self._drag_since_press = False
-        self._line: tuple[NDArray, NDArray] | None = None  # view line: origin, unit direction
-        self._locator_dirty = True
-        self.software_gl = False
-        # Level of detail: ``live`` is set by the window while the motion plays; the proxy is
-        # drawn then and while VTK interacts (camera or handle drags), the full mesh otherwise.
-        self.lod_enabled = True  # False: always full detail (the benchmark compares both)
-        self.lod_min_vertices = LOD_MIN_VERTICES
-        self.lod_target_vertices = LOD_TARGET_VERTICES
-        self.proxy_rows: NDArray[np.int64] | None = None
-        self.live = False
-        self._stale_controls: NDArray[np.float64] | None = None  # full mesh behind the proxy
-        self._full_pending = False
-        #: CPU seconds spent per stage (deform, normals, glyphs, render) and frames drawn:
-        #: the benchmark reads them to split a frame's time.
-        self.cpu: defaultdict[str, float] = defaultdict(float)
-
-        self._build_scene()
+        self.picking = ViewPicker(sc)
+        self.lod = LevelOfDetail(
+            session, sc, self.plotter.ren_win, lambda: self.handle.dragging, self.render
+        )
+        self.cpu = self.lod.cpu
+        self.handle = HandleDrag(
+            session,
+            self.plotter.iren.interactor,
+            self._shown_controls,
+            lambda: self.mode,
+            self.lod.catch_up,
+        )
         # Clicks are watched at the Qt level: VTK's interactor style grabs the focus on a press,
         # so VTK observers of the interactor never see the matching release.
         self.plotter.installEventFilter(self)
 
-    # ------------------------------------------------------------------ scene
-    def _build_scene(self) -> None:
-        self.mesh = pv.PolyData()
-        self.proxy = pv.PolyData()
-        self._lut = pv.LookupTable(cmap=HEAT_CMAP)
-        self._mapper = self._organ_mapper(self.mesh)
-        self._proxy_mapper = self._organ_mapper(self.proxy)
-        self.organ_actor = vtk.vtkActor()
-        self.organ_actor.SetMapper(self._mapper)
-        prop = self.organ_actor.GetProperty()
-        prop.SetColor(*ORGAN_COLOR)
-        prop.SetInterpolationToGouraud()
-        prop.SetSpecular(0.25)
-        prop.SetSpecularPower(20)
-        self.organ_actor.VisibilityOff()
-        self.renderer.AddActor(self.organ_actor)
-
-        self.ghost_mesh = pv.PolyData()
-        gm = vtk.vtkPolyDataMapper()
-        gm.SetInputData(self.ghost_mesh)
-        self.ghost_actor = vtk.vtkActor()
-        self.ghost_actor.SetMapper(gm)
-        self.ghost_actor.GetProperty().SetColor(*GHOST_COLOR)
-        self.ghost_actor.GetProperty().SetOpacity(0.18)
-        self.ghost_actor.VisibilityOff()
-        self.renderer.AddActor(self.ghost_actor)
-        self._order_independent_translucency()
-
-        self._free_pd = pv.PolyData()
-        self._hull_pd = pv.PolyData()
-        self._sphere_src = vtk.vtkSphereSource()
-        self._sphere_src.SetThetaResolution(16)
-        self._sphere_src.SetPhiResolution(12)
-        self._cube_src = vtk.vtkCubeSource()
-        self.free_actor = self._glyph_actor(self._free_pd, self._sphere_src, FREE_COLOR)
-        self.hull_actor = self._glyph_actor(self._hull_pd, self._cube_src, HULL_COLOR)
-        self._box_pd = pv.PolyData()
-        bm = vtk.vtkPolyDataMapper()
-        bm.SetInputData(self._box_pd)
-        self.box_actor = vtk.vtkActor()
-        self.box_actor.SetMapper(bm)
-        self.box_actor.GetProperty().SetColor(*HULL_COLOR)
-        self.box_actor.GetProperty().SetOpacity(0.5)
-        self.box_actor.PickableOff()
-        self.renderer.AddActor(self.box_actor)
-
-        self._labels = vtk.vtkLabeledDataMapper()
-        self._labels.SetInputData(self._free_pd)
-        self._labels.SetLabelModeToLabelFieldData()
-        self._labels.SetFieldDataName("labels")
-        tp = self._labels.GetLabelTextProperty()
-        tp.SetColor(1, 1, 1)
-        tp.SetFontSize(13)
-        tp.SetBold(True)
-        tp.ShadowOn()
-        self.label_actor = vtk.vtkActor2D()
-        self.label_actor.SetMapper(self._labels)
-        self.renderer.AddActor(self.label_actor)
-
-        self._line_src = vtk.vtkLineSource()
-        lm = vtk.vtkPolyDataMapper()
-        lm.SetInputConnection(self._line_src.GetOutputPort())
-        self.line_actor = vtk.vtkActor()
-        self.line_actor.SetMapper(lm)
-        lp = self.line_actor.GetProperty()
-        lp.SetColor(*LINE_COLOR)
-        lp.SetLineWidth(3)
-        lp.SetRenderLinesAsTubes(True)
-        self.line_actor.PickableOff()
-        self.line_actor.VisibilityOff()
-        self.renderer.AddActor(self.line_actor)
-
-        self.scalar_bar = vtk.vtkScalarBarActor()
-        self.scalar_bar.SetLookupTable(self._lut)
-        self.scalar_bar.SetTitle(HEAT_TITLE)
-        self.scalar_bar.SetNumberOfLabels(4)
-        self.scalar_bar.SetMaximumWidthInPixels(80)
-        self.scalar_bar.SetMaximumHeightInPixels(300)
-        self.scalar_bar.VisibilityOff()
-        self.renderer.AddViewProp(self.scalar_bar)
-
-        self.picker = vtk.vtkCellPicker()
-        self.picker.SetTolerance(1e-4)
-        self.picker.PickFromListOn()
-        self.picker.AddPickList(self.organ_actor)
-        self._locator = vtk.vtkStaticCellLocator()
-
-        self.handle = vtk.vtkSphereWidget()
-        self.handle.SetInteractor(self.plotter.iren.interactor)
-        self.handle.SetRepresentationToSurface()
-        self.handle.ScaleOff()
-        self.handle.GetSphereProperty().SetColor(*HANDLE_COLOR)
-        self.handle.GetSelectedSphereProperty().SetColor(1.0, 1.0, 1.0)
-        self.handle.SetPhiResolution(16)
-        self.handle.SetThetaResolution(24)
-        self.handle.AddObserver("StartInteractionEvent", self._drag_begin)
-        self.handle.AddObserver("InteractionEvent", self._drag_move)
-        self.handle.AddObserver("EndInteractionEvent", self._drag_end)
-        # Every render (ours, the interactor's, a Qt expose) first picks the level of detail.
-        self.plotter.ren_win.AddObserver("StartEvent", self._choose_detail)
-
-    def _organ_mapper(self, data: pv.PolyData) -> vtk.vtkPolyDataMapper:
-        mapper = vtk.vtkPolyDataMapper()
-        mapper.SetInputData(data)
-        mapper.SetLookupTable(self._lut)
-        mapper.SetScalarModeToUsePointFieldData()
-        mapper.SelectColorArray("displacement")
-        mapper.ScalarVisibilityOff()
-        return mapper
-
-    def _glyph_actor(
-        self, pd: pv.PolyData, src: vtk.vtkAlgorithm, color: tuple[float, float, float]
-    ) -> vtk.vtkActor:
-        mapper = vtk.vtkGlyph3DMapper()
-        mapper.SetInputData(pd)
-        mapper.SetSourceConnection(src.GetOutputPort())
-        mapper.ScalingOff()
-        mapper.OrientOff()
-        actor = vtk.vtkActor()
-        actor.SetMapper(mapper)
-        actor.GetProperty().SetColor(*color)
-        actor.PickableOff()
-        self.renderer.AddActor(actor)
-        return actor
+    def _shown_controls(self) -> NDArray[np.float64]:
+        shown = self.scene.shown_controls
+        return shown if shown is not None else self.session.controls.points
 
     # ------------------------------------------------------------------ session -> scene
     def load_mesh(self) -> None:
@@ -303,38 +165,12 @@ class Viewport(QtWidgets.QWidget):
         s = self.session
         pts = np.array(s.rest_points, dtype=np.float64)
         faces = np.asarray(s.faces, dtype=np.int64)
-        self._faces = faces
-        fresh = pv.PolyData(pts.copy(), _faces_vtk(faces))
-        # Normals are recomputed every frame (shading a moving organ with rest normals looks
-        # wrong); the incidence built once makes that ~10x cheaper than a scatter.
-        self._normals = NormalsMaker(faces, len(pts))
-        fresh.point_data["Normals"] = self._normals(pts)
-        fresh.point_data.active_normals_name = "Normals"
-        fresh.point_data["displacement"] = np.zeros(len(pts), dtype=np.float32)
-        rgb = organ_point_colors(s.organs, len(pts))
-        self._organ_colors = rgb is not None
-        if rgb is not None:  # several organs from one label map, each in its colour
-            fresh.point_data["organ_rgb"] = rgb
-        self.mesh.ShallowCopy(fresh)
-        self.mesh.point_data.active_normals_name = "Normals"
-        self._build_proxy(pts, faces)
-        ghost = pv.PolyData(pts.copy(), _faces_vtk(faces))
-        self.ghost_mesh.ShallowCopy(ghost)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        self._center = (lo + hi) / 2
-        self._diag = float(np.linalg.norm(hi - lo)) or 1.0
-        self._sphere_src.SetRadius(FREE_RADIUS_FRAC * self._diag)
-        h = HULL_SIZE_FRAC * self._diag
-        self._cube_src.SetXLength(h)
-        self._cube_src.SetYLength(h)
-        self._cube_src.SetZLength(h)
-        self.handle.SetRadius(HANDLE_RADIUS_FRAC * self._diag)
-        self._color_by()
-        self.organ_actor.VisibilityOn()
-        self.ghost_actor.SetVisibility(self.ghost)
-        self._locator_dirty = True
-        self._heat_max = 0.0
-        self._fixed_heat = False
+        self.scene.set_mesh(pts, faces, organ_point_colors(s.organs, len(pts)))
+        self.scene.set_heatmap(self.heatmap)
+        self.lod.build(pts, faces)
+        self.handle.set_radius(style.HANDLE_RADIUS_FRAC * self.scene.diag)
+        self.scene.set_ghost(self.ghost)
+        self.picking.locator_dirty = True
         self.clear_view_line()
         self.select(-1)
         self.update_controls()
@@ -349,86 +185,34 @@ class Viewport(QtWidgets.QWidget):
         if positions is None:
             positions = s.pose if self.mode == "deform" else cp.points
         pts = np.asarray(positions, dtype=np.float64)
-        self._shown_controls = pts
-        hull = np.asarray(cp.is_hull, dtype=bool)
-        free_pd = pv.PolyData(pts[~hull].copy()) if (~hull).any() else pv.PolyData()
-        labels = vtk.vtkStringArray()
-        labels.SetName("labels")
-        for lab, h in zip(cp.labels, hull, strict=False):
-            if not h:
-                labels.InsertNextValue(str(lab))
-        free_pd.GetPointData().AddArray(labels)
-        self._free_pd.ShallowCopy(free_pd)
-        self._hull_pd.ShallowCopy(pv.PolyData(pts[hull].copy()) if hull.any() else pv.PolyData())
-        if hull.sum() == 8:
-            hp = pts[hull]
-            lines = np.array([[2, a, b] for a, b in HULL_EDGES]).ravel()
-            box = pv.PolyData(hp.copy())
-            box.lines = lines
-            self._box_pd.ShallowCopy(box)
-        else:
-            self._box_pd.ShallowCopy(pv.PolyData())
-        for a in (self.hull_actor, self.box_actor):
-            a.SetVisibility(self.show_hull)
+        self.scene.set_controls(pts, cp.is_hull, list(cp.labels), show_hull=self.show_hull)
         if self.selected >= len(pts):
             self.select(-1)
-        elif self.selected >= 0 and not self._dragging:
-            self.handle.SetCenter(*pts[self.selected])
+        else:
+            self.handle.follow(pts)
         self.render()
 
-    # ------------------------------------------------------------------ level of detail
-    def _build_proxy(self, pts: NDArray[np.float64], faces: NDArray[np.int64]) -> None:
-        """The proxy topology, once per mesh: vertex-subset clustering of the rest shape."""
-        self.proxy_rows = None
-        self._stale_controls = None
-        self.proxy.ShallowCopy(pv.PolyData())
-        self.organ_actor.SetMapper(self._mapper)
-        if len(pts) <= self.lod_min_vertices:
-            return
-        rows, tri = vertex_subset_proxy(pts, faces, self.lod_target_vertices)
-        if len(rows) == 0 or len(rows) >= len(pts) or not len(tri):
-            return
-        self.proxy_rows = rows
-        self._proxy_normals = NormalsMaker(tri, len(rows))
-        p = pv.PolyData(pts[rows].copy(), _faces_vtk(tri))
-        p.point_data["Normals"] = self._proxy_normals(pts[rows])
-        p.point_data["displacement"] = np.zeros(len(rows), dtype=np.float32)
-        if "organ_rgb" in self.mesh.point_data:  # each organ keeps its colour in the proxy
-            p.point_data["organ_rgb"] = np.asarray(self.mesh.point_data["organ_rgb"])[rows]
-        self.proxy.ShallowCopy(p)
-        self.proxy.point_data.active_normals_name = "Normals"
-        self._proxy_rest = pts[rows].copy()
-        log.info(
-            "level-of-detail proxy: %d of %d vertices, %d triangles", len(rows), len(pts), len(tri)
-        )
+    @property
+    def proxy_rows(self) -> NDArray[np.int64] | None:
+        return self.scene.proxy_rows
 
     @property
     def detail(self) -> str:
         """``"proxy"`` or ``"full"``: what the organ actor draws now."""
-        return "proxy" if self.organ_actor.GetMapper() is self._proxy_mapper else "full"
+        return self.scene.detail
 
     @property
     def full_current(self) -> bool:
         """The full mesh shows the latest frame (False while only the proxy followed it)."""
-        return self._stale_controls is None
+        return self.lod.full_current
 
     def set_live(self, on: bool) -> None:
         """The motion plays (proxy) or stops (full detail at once)."""
-        self.live = bool(on)
-        if not self.live:
-            self.full_detail()
+        self.lod.set_live(on)
 
     def full_detail(self) -> None:
         """Draw the full mesh now, deforming it first if only the proxy followed the motion."""
-        self._full_pending = False
-        if self._stale_controls is not None and self.session.weights_ready:
-            controls, self._stale_controls = self._stale_controls, None
-            try:
-                self.show_points(self.session.deformed_points(controls))
-            except ValueError:  # the controls changed count meanwhile: the next frame redraws
-                pass
-        self._stale_controls = None
-        self.render()
+        self.lod.full_detail()
 
     def show_deformed(
         self, controls: NDArray[np.float64], live: bool | None = None
@@ -438,73 +222,15 @@ class Viewport(QtWidgets.QWidget):
         Live (default: :attr:`live`) with a proxy, only the proxy's rows are deformed and drawn
         and None is returned; otherwise the full mesh is, and its (N, 3) points are returned.
         """
-        live = self.live if live is None else live
-        s = self.session
-        t0 = time.perf_counter()
-        if live and self.lod_enabled and self.proxy_rows is not None:
-            pts = s.deformed_points(controls, rows=self.proxy_rows)
-            self.cpu["deform"] += time.perf_counter() - t0
-            self._show_proxy_points(pts)
-            self._stale_controls = np.array(controls, dtype=np.float64)
-            return None
-        pts = s.deformed_points(controls)
-        self.cpu["deform"] += time.perf_counter() - t0
-        self.show_points(pts)
-        return pts
-
-    def _show_proxy_points(self, points: NDArray[np.float64]) -> None:
-        t0 = time.perf_counter()
-        p = self.proxy
-        p.points[:] = points
-        p.point_data["Normals"][:] = self._proxy_normals(points)
-        if self.heatmap:
-            p.point_data["displacement"][:] = self._heat(points, self._proxy_rest)
-        p.GetPoints().Modified()
-        p.Modified()
-        self.cpu["normals"] += time.perf_counter() - t0
-
-    def _heat(self, points: NDArray[np.float64], rest: NDArray[np.float64]) -> NDArray[np.float64]:
-        d = np.linalg.norm(points - rest, axis=1)
-        if not self._fixed_heat:  # until the cycle is measured: the largest seen so far
-            self._heat_max = max(self._heat_max, float(d.max()) if len(d) else 0.0)
-        rng = (0.0, self._heat_max or 1.0)
-        self._mapper.SetScalarRange(*rng)
-        self._proxy_mapper.SetScalarRange(*rng)
-        return d
-
-    def _choose_detail(self, *_args: Any) -> None:
-        """Before each render: the proxy while live, dragging, or while the full mesh lags."""
-        if self.proxy_rows is None:
-            return
-        if not self.lod_enabled:
-            self.organ_actor.SetMapper(self._mapper)
-            return
-        interacting = self.plotter.ren_win.GetDesiredUpdateRate() > INTERACTIVE_RATE
-        proxy = self.live or interacting or self._stale_controls is not None
-        mapper = self._proxy_mapper if proxy else self._mapper
-        if self.organ_actor.GetMapper() is not mapper:
-            self.organ_actor.SetMapper(mapper)
-        if not (self.live or interacting or self._dragging):
-            self._catch_up()  # a drag just ended: after this render, not inside it
+        out = self.lod.show_deformed(controls, self.live if live is None else live)
+        if out is not None:
+            self.picking.locator_dirty = True
+        return out
 
     def show_points(self, points: NDArray[np.float64]) -> None:
-        """Move the organ's vertices to ``points`` (N, 3) in place: normals and heat map follow
-        (and the proxy's, which stays current for camera drags)."""
-        m = self.mesh
-        if m.n_points != len(points):
-            return
-        t0 = time.perf_counter()
-        m.points[:] = points
-        m.point_data["Normals"][:] = self._normals(points)
-        if self.heatmap:
-            m.point_data["displacement"][:] = self._heat(points, self.ghost_mesh.points)
-        m.GetPoints().Modified()
-        m.Modified()
-        self._locator_dirty = True
-        self._stale_controls = None
-        self.cpu["normals"] += time.perf_counter() - t0
-        if self.proxy_rows is not None:
-            self._show_proxy_points(points[self.proxy_rows])
+        """Move the organ's vertices to ``points`` (N, 3) in place (normals, heat map, proxy)."""
+        self.lod.show_points(points)
+        self.picking.locator_dirty = True
 
     def render(self) -> None:
         """Render now (on the GUI thread)."""
@@ -522,89 +248,49 @@ class Viewport(QtWidgets.QWidget):
     # ------------------------------------------------------------------ look
     def set_show_hull(self, on: bool) -> None:
         self.show_hull = bool(on)
-        for a in (self.hull_actor, self.box_actor):
-            a.SetVisibility(self.show_hull)
-        if self.selected >= 0 and self.session.controls.is_hull[self.selected] and not on:
-            self.select(-1)
+        if self.session.has_mesh:
+            if self.selected >= 0 and self.session.controls.is_hull[self.selected] and not on:
+                self.select(-1)
+            self.update_controls(self.scene.shown_controls)
         self.render()
-
-    def _color_by(self) -> None:
-        """The heat map's displacement, else each organ's colour, else the one organ colour
-        (on the full mesh and its level-of-detail proxy alike)."""
-        for mapper in (self._mapper, self._proxy_mapper):
-            if self.heatmap:
-                mapper.SetColorModeToMapScalars()
-                mapper.SelectColorArray("displacement")
-                mapper.ScalarVisibilityOn()
-            elif getattr(self, "_organ_colors", False):
-                mapper.SetColorModeToDirectScalars()
-                mapper.SelectColorArray("organ_rgb")
-                mapper.ScalarVisibilityOn()
-            else:
-                mapper.ScalarVisibilityOff()
 
     def set_heatmap(self, on: bool) -> None:
         self.heatmap = bool(on)
-        self._color_by()
-        self.scalar_bar.SetVisibility(self.heatmap)
-        if self.heatmap and self.mesh.n_points:
-            if self._stale_controls is not None:
-                self._show_proxy_points(np.array(self.proxy.points))
-            else:
-                self.show_points(np.array(self.mesh.points))
+        self.scene.set_heatmap(self.heatmap)
         self.render()
 
     def set_heat_max(self, mm: float) -> None:
         """Top of the heat map's colour range: the cycle's largest displacement (fixed, so the
         colours mean the same millimetres in every frame)."""
-        self._heat_max = float(mm) if mm and np.isfinite(mm) else 0.0
-        self._fixed_heat = self._heat_max > 0
-        self._mapper.SetScalarRange(0.0, self._heat_max or 1.0)
-        self._proxy_mapper.SetScalarRange(0.0, self._heat_max or 1.0)
+        self.scene.set_heat_max(mm)
 
     def set_ghost(self, on: bool) -> None:
         self.ghost = bool(on)
-        self.ghost_actor.SetVisibility(self.ghost and self.mesh.n_points > 0)
-        self._order_independent_translucency()
+        self.scene.set_ghost(self.ghost)
         self.render()
 
-    def _order_independent_translucency(self) -> None:
-        # VTK's order-independent translucency adds full-view passes that cost ~40 ms a frame
-        # in software GL. Only the ghost (a surface seen through itself) needs it; the one other
-        # translucent prop, the hull box's lines, blends the same without it.
-        self.renderer.SetUseOIT(bool(self.ghost))
-
     def camera_preset(self, name: str) -> None:
-        """Look at the organ from ``name`` (anterior, posterior, left, right, superior, inferior)."""
-        direction, up = CAMERA_PRESETS[name]
-        cam = self.renderer.GetActiveCamera()
-        cam.SetFocalPoint(*self._center)
-        cam.SetPosition(*(self._center + np.asarray(direction, float) * 3.0 * self._diag))
-        cam.SetViewUp(*up)
-        self.renderer.ResetCamera()
-        self.renderer.ResetCameraClippingRange()
+        """Look at the organ from preset ``name`` (LPS: anterior, posterior, left, right,
+        superior, inferior), framing it and the shown control points."""
+        s = self.session
+        if s.has_mesh:
+            pts = np.asarray(s.rest_points, dtype=np.float64)
+            shown = self.scene.shown_controls
+            if shown is not None:
+                keep = self.show_hull | ~np.asarray(s.controls.is_hull, dtype=bool)
+                pts = np.vstack([pts, shown[keep]]) if len(shown) == len(keep) else pts
+            w, h = self.plotter.width() or 1, self.plotter.height() or 1
+            self.scene.camera_preset(name, pts, w / h)
         self.render()
 
     def camera_state(self) -> dict:
-        cam = self.renderer.GetActiveCamera()
-        return {
-            "position": list(cam.GetPosition()),
-            "focal_point": list(cam.GetFocalPoint()),
-            "view_up": list(cam.GetViewUp()),
-            "view_angle": cam.GetViewAngle(),
-        }
+        return self.scene.camera_state()
 
     def set_camera_state(self, state: dict | None) -> None:
         if not state:
             return
         try:
-            cam = self.renderer.GetActiveCamera()
-            cam.SetPosition(*state["position"])
-            cam.SetFocalPoint(*state["focal_point"])
-            cam.SetViewUp(*state["view_up"])
-            if "view_angle" in state:
-                cam.SetViewAngle(float(state["view_angle"]))
-            self.renderer.ResetCameraClippingRange()
+            self.scene.set_camera_state(state)
         except (KeyError, TypeError, ValueError):
             log.warning("ignored a malformed camera in the session")
         self.render()
@@ -613,20 +299,18 @@ class Viewport(QtWidgets.QWidget):
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}")
-        if self._dragging:
+        if self.dragging:
             self.cancel_drag()
         if self.mode == "deform" and mode != "deform":
             self.reset_pose()
         self.mode = mode
         if mode != "viewline":
             self.clear_view_line()
-        hints = {
-            "select": "Click a point to select it; drag its handle to move it (Esc cancels).",
-            "surface": "Click on the organ to place a point (offset along the normal).",
-            "viewline": "Click a pixel: its view ray becomes a line; rotate, then click on the line.",
-            "deform": "Drag a point's handle: the organ follows live. Leave the mode to reset.",
-        }
-        self.message.emit(hints[mode])
+        self.message.emit(HINTS[mode])
+
+    @property
+    def selected(self) -> int:
+        return self.handle.selected
 
     def select(self, index: int) -> None:
         """Select control ``index`` (-1: none); the selected point carries the drag handle."""
@@ -634,90 +318,33 @@ class Viewport(QtWidgets.QWidget):
         n = len(s.controls.points) if s.has_mesh else 0
         index = int(index) if 0 <= int(index) < n else -1
         changed = index != self.selected
-        self.selected = index
-        if index < 0:
-            self.handle.Off()
-        else:
-            pts = self._shown_controls if self._shown_controls is not None else s.controls.points
-            self.handle.SetCenter(*pts[index])
-            self.handle.On()
+        self.handle.place(index, self._shown_controls() if index >= 0 else None)
         self.render()
         if changed:
             self.selectionChanged.emit(index)
 
-    # ------------------------------------------------------------------ geometry helpers
+    # ------------------------------------------------------------------ geometry
     def world_to_display(self, xyz: NDArray) -> tuple[float, float]:
         """Pixel (VTK display coordinates, origin bottom-left) where world point ``xyz`` shows."""
-        r = self.renderer
-        r.SetWorldPoint(float(xyz[0]), float(xyz[1]), float(xyz[2]), 1.0)
-        r.WorldToDisplay()
-        x, y, _ = r.GetDisplayPoint()
-        return x, y
+        return self.picking.world_to_display(xyz)
 
     def ray(self, x: float, y: float) -> tuple[NDArray, NDArray]:
         """The view ray through display pixel (x, y): origin on the near plane, unit direction."""
-        r = self.renderer
-        out = []
-        for z in (0.0, 1.0):
-            r.SetDisplayPoint(float(x), float(y), z)
-            r.DisplayToWorld()
-            w = np.array(r.GetWorldPoint(), dtype=np.float64)
-            out.append(w[:3] / w[3])
-        d = out[1] - out[0]
-        return out[0], d / (np.linalg.norm(d) or 1.0)
+        return self.picking.ray(x, y)
 
     def pick_surface(self, x: float, y: float) -> tuple[NDArray, NDArray] | None:
-        """VTK cell pick on the organ at display (x, y): the hit point and outward unit normal."""
-        if not self.mesh.n_points:
-            return None
-        if self.detail == "proxy" or self._stale_controls is not None:
+        """Cell pick on the organ at display (x, y): the hit point and outward unit normal."""
+        if self.detail == "proxy" or not self.full_current:
             # Cells are picked on the full mesh (its faces give the normal): catch it up.
             live, self.live = self.live, False
             self.full_detail()
             self.live = live
-        if self._locator_dirty:
-            self._locator.SetDataSet(self.mesh)
-            self._locator.BuildLocator()
-            self.picker.RemoveAllLocators()
-            self.picker.AddLocator(self._locator)
-            self._locator_dirty = False
-        if not self.picker.Pick(float(x), float(y), 0.0, self.renderer):
-            return None
-        cell = self.picker.GetCellId()
-        if cell < 0:
-            return None
-        p = np.array(self.picker.GetPickPosition())
-        pts = np.asarray(self.mesh.points)
-        a, b, c = pts[self._faces[cell]]
-        n = np.cross(b - a, c - a)
-        n /= np.linalg.norm(n) or 1.0
-        return p, n
+        return self.picking.pick_surface(x, y)
 
     def nearest_control(self, x: float, y: float) -> int:
         """Index of the shown control point within SELECT_RADIUS_PX of (x, y), or -1."""
-        pts = self._shown_controls
-        if pts is None or not len(pts):
-            return -1
         hull = np.asarray(self.session.controls.is_hull, dtype=bool)
-        best, best_d = -1, SELECT_RADIUS_PX
-        for i, p in enumerate(pts):
-            if hull[i] and not self.show_hull:
-                continue
-            px, py = self.world_to_display(p)
-            d = float(np.hypot(px - x, py - y))
-            if d <= best_d:
-                best, best_d = i, d
-        return best
-
-    def _line_display_distance(self, x: float, y: float) -> float:
-        o, d = self._line
-        ext = 2.0 * self._diag
-        a = np.array(self.world_to_display(o + d * max(0.0, float((self._center - o) @ d) - ext)))
-        b = np.array(self.world_to_display(o + d * (float((self._center - o) @ d) + ext)))
-        q = np.array([x, y])
-        ab = b - a
-        t = float(np.clip((q - a) @ ab / (ab @ ab or 1.0), 0.0, 1.0))
-        return float(np.linalg.norm(q - (a + t * ab)))
+        return self.picking.nearest_control(x, y, hull, self.show_hull)
 
     # ------------------------------------------------------------------ clicks
     def handle_click(self, x: float, y: float) -> str | None:
@@ -728,8 +355,7 @@ class Viewport(QtWidgets.QWidget):
         str or None
             ``"selected"``, ``"placed"``, ``"line"`` (a view line was drawn) or None.
         """
-        s = self.session
-        if not s.has_mesh:
+        if not self.session.has_mesh:
             return None
         if self.mode in ("select", "deform"):
             i = self.nearest_control(x, y)
@@ -743,18 +369,16 @@ class Viewport(QtWidgets.QWidget):
                 return None
             p, n = hit
             return self._place(p + self.surface_offset * n)
-        # viewline
-        if self._line is None:
+        if self.view_line is None:  # viewline
             self.set_view_line(*self.ray(x, y))
             self.message.emit(
                 "Now rotate the view and click on the yellow line to place the point."
             )
             return "line"
-        if self._line_display_distance(x, y) > LINE_PICK_PX:
+        if not self.picking.near_line(x, y):
             self.message.emit("Click on the yellow line (rotate first) - or press Esc to drop it.")
             return None
-        o2, d2 = self.ray(x, y)
-        p = closest_on_line_to_ray(*self._line, o2, d2)
+        p = self.picking.point_on_line(x, y)
         if p is None:
             self.message.emit("Rotate the view first: along the line itself the depth is unknown.")
             return None
@@ -769,34 +393,23 @@ class Viewport(QtWidgets.QWidget):
 
     def set_view_line(self, origin: NDArray, direction: NDArray) -> None:
         """Show the 3D line ``origin + s direction`` (clipped to around the organ)."""
-        o = np.asarray(origin, float)
-        d = np.asarray(direction, float)
-        d = d / (np.linalg.norm(d) or 1.0)
-        self._line = (o, d)
-        s0 = float((self._center - o) @ d)
-        ext = 2.0 * self._diag
-        self._line_src.SetPoint1(*(o + d * max(0.0, s0 - ext)))
-        self._line_src.SetPoint2(*(o + d * (s0 + ext)))
-        self.line_actor.VisibilityOn()
+        self.picking.set_line(origin, direction)
         self.render()
 
     @property
     def view_line(self) -> tuple[NDArray, NDArray] | None:
-        return self._line
+        return self.picking.line
 
     def clear_view_line(self) -> None:
-        self._line = None
-        self.line_actor.VisibilityOff()
+        self.picking.clear_line()
 
     def eventFilter(self, obj: QtCore.QObject, ev: QtCore.QEvent) -> bool:  # noqa: N802 - Qt API
-        if obj is self.plotter and ev.type() in (
-            QtCore.QEvent.MouseButtonPress,
-            QtCore.QEvent.MouseButtonRelease,
-        ):
+        kind = ev.type()
+        if obj is self.plotter and kind in (ev.MouseButtonPress, ev.MouseButtonRelease):
             if ev.button() == QtCore.Qt.LeftButton:
-                if ev.type() == QtCore.QEvent.MouseButtonPress:
+                if kind == ev.MouseButtonPress:
                     self._press = (ev.x(), ev.y())
-                    self._drag_since_press = False
+                    self.handle.moved_since_press = False
                 else:
                     self._released(ev.x(), ev.y())
         return False
@@ -811,98 +424,44 @@ class Viewport(QtWidgets.QWidget):
             return
         x0, y0 = self._press
         self._press = None
-        if self._drag_since_press or abs(x - x0) > CLICK_SLOP_PX or abs(y - y0) > CLICK_SLOP_PX:
+        if self.handle.moved_since_press or max(abs(x - x0), abs(y - y0)) > CLICK_SLOP_PX:
             return
         try:
             self.handle_click(*self.qt_to_display(x, y))
         except Exception as exc:  # an event filter must not raise: route to the excepthook
-            import sys
-
             sys.excepthook(type(exc), exc, exc.__traceback__)
 
     # ------------------------------------------------------------------ dragging
     @property
     def dragging(self) -> bool:
-        return self._dragging
-
-    def _drag_begin(self, *_args: Any) -> None:
-        if self.selected < 0:
-            return
-        self._dragging = True
-        self._drag_cancelled = False
-        self._drag_since_press = True
-        base = (
-            self._shown_controls
-            if self._shown_controls is not None
-            else self.session.controls.points
-        )
-        self._drag_start = np.array(base, dtype=np.float64)
-        if self.mode != "deform":
-            self.session.begin_drag()
-
-    def _drag_move(self, *_args: Any) -> None:
-        if not self._dragging or self._drag_cancelled:
-            return
-        self.drag_to(np.array(self.handle.GetCenter()))
+        return self.handle.dragging
 
     def drag_to(self, xyz: NDArray) -> None:
-        """Move the selected point to ``xyz`` as part of the current drag (the widget calls this)."""
-        i = self.selected
-        if i < 0:
-            return
-        xyz = np.asarray(xyz, dtype=np.float64)
-        if self.mode == "deform":
-            self.session.set_pose([i], xyz.reshape(1, 3))  # its "pose" event redraws the organ
-        else:
-            self.session.move_control(i, xyz)
+        """Move the selected point to ``xyz`` as part of the current drag (as the widget does)."""
+        self.handle.drag_to(xyz)
 
     def show_pose(self) -> None:
         """Deform the organ by the session's pose (deform mode: live while dragging)."""
         s = self.session
         if s.weights_ready:
             # While the handle moves, the proxy follows; the drag's end restores full detail.
-            self.show_deformed(s.pose, live=self.live or self._dragging)
+            self.show_deformed(s.pose, live=self.live or self.dragging)
         else:
             self.message.emit("Weights are still computing: the organ follows once they are ready.")
         self.update_controls(s.pose)
 
-    def _drag_end(self, *_args: Any) -> None:
-        if not self._dragging:
-            return
-        self._dragging = False
-        self._catch_up()
-        if self._drag_cancelled:
-            self._drag_cancelled = False
-            return
-        if self.mode != "deform":
-            self.session.end_drag(commit=True)
-
-    def _catch_up(self) -> None:
-        """After a drag drawn with the proxy: full detail once the events in hand are done."""
-        if self._stale_controls is not None and not self.live and not self._full_pending:
-            self._full_pending = True
-            QtCore.QTimer.singleShot(0, self.full_detail)
-
     def begin_drag(self) -> None:
         """Start a drag of the selected point as the widget's press does (for scripted use)."""
-        self._drag_begin()
+        self.handle.begin()
 
     def end_drag(self) -> None:
         """Finish a drag as the widget's release does."""
-        self._drag_end()
+        self.handle.end()
 
     def cancel_drag(self) -> bool:
         """Esc: undo the drag in progress (the point goes back); True if there was one."""
-        if not self._dragging:
+        if not self.handle.cancel():
             return False
-        self._drag_cancelled = True
-        self._dragging = False
-        if self.mode == "deform":
-            self.session.set_pose(list(range(len(self._drag_start))), self._drag_start)
-        else:
-            self.session.end_drag(commit=False)
-        if self.selected >= 0 and self._drag_start is not None:
-            self.handle.SetCenter(*self._drag_start[self.selected])
         self.message.emit("Move cancelled.")
         self.render()
         return True
@@ -913,12 +472,8 @@ class Viewport(QtWidgets.QWidget):
             self.session.reset_pose()
 
     def close(self) -> bool:  # noqa: D102 - pyvistaqt interactors must be closed explicitly
-        # Detach the handle first: a vtkSphereWidget collected after its interactor is gone
-        # removes its observers from freed memory.
-        self.handle.Off()
-        self.handle.RemoveAllObservers()
-        self.handle.SetInteractor(None)
+        self.handle.close()
         self.plotter.removeEventFilter(self)
-        self.picker.RemoveAllLocators()
+        self.picking.picker.RemoveAllLocators()
         self.plotter.close()
         return super().close()

@@ -62,7 +62,7 @@ def record_video(
     progress: Progress | None = None,
     timings: Timings | None = None,
 ) -> int:
-    """Render the session's motion into a video file lasting ``cycles * period / speed``, atomically.
+    """Render the session's motion into a video lasting ``cycles * period / speed``, atomically.
 
     Parameters
     ----------

@@ -128,9 +128,11 @@ def test_hull_points_hidden_by_default(ball):
         opts = SceneOptions(size=SIZE, show_hull=show, show_time=False)
         with OffscreenScene(pts, faces, opts, controls=hull, is_hull=np.ones(8, bool)) as scene:
             img = scene.render().astype(int)
-        bluish = (img[..., 2] > 150) & (img[..., 2] > img[..., 0] + 40)
-        counts.append(bluish.sum())
-    assert counts[0] == 0 and counts[1] > 50
+        # The hull's light grey cubes and box: brighter than the background and, unlike the
+        # red organ, nearly colourless.
+        grey = (img.sum(axis=2) > 255 * sum(BACKGROUND[1]) + 60) & (np.ptp(img, axis=2) < 40)
+        counts.append(grey.sum())
+    assert counts[0] == 0 and counts[1] > 50, counts
 
 
 def test_vertex_normals_point_outward(ball):

@@ -1,0 +1,161 @@
+"""Level of detail of the view: a proxy on a subset of the mesh's vertices while the motion
+plays or the user drags (camera or handle), the full mesh when paused, for screenshots and when
+a recording runs (the video is drawn at full detail).
+
+The proxy's vertices are rows of the mesh, so it is deformed by the same weights' rows
+(``W[rows] @ controls``) and moves exactly like the mesh there.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from PyQt5 import QtCore
+
+from medideform.render.lod import vertex_subset_proxy
+from medideform.render.organ_scene import OrganScene
+
+log = logging.getLogger("medideform.gui")
+
+#: Meshes with more vertices than this get a level-of-detail proxy while playing or dragging:
+#: under software GL a 100k-vertex frame costs ~100 ms to draw, a proxy of a few thousand ~15.
+LOD_MIN_VERTICES = 20_000
+#: Vertices of the proxy (a subset of the mesh's: its rows of W deform it exactly).
+LOD_TARGET_VERTICES = 6_000
+#: The render window asks for more than this many frames per second while the user drags the
+#: camera or a handle (VTK's interactor "desired update rate"; at rest it asks for ~0.0001).
+INTERACTIVE_RATE = 1.0
+
+
+class LevelOfDetail:
+    """Which of the organ's two meshes is drawn, and keeping the full one current.
+
+    Parameters
+    ----------
+    session : medideform.session.Session
+        Deforms the vertices (all, or the proxy's rows).
+    scene : OrganScene
+        Draws them.
+    render_window : vtkRenderWindow
+        Its desired update rate tells a user's drag; every render first asks :meth:`choose`.
+    dragging : callable
+        A handle drag is in progress.
+    """
+
+    def __init__(
+        self,
+        session: Any,
+        scene: OrganScene,
+        render_window: Any,
+        dragging: Callable[[], bool],
+        render: Callable[[], None],
+    ) -> None:
+        self.session = session
+        self.scene = scene
+        self._ren_win = render_window
+        self._dragging = dragging
+        self._render = render
+        self.enabled = True  # False: always full detail (the benchmark compares both)
+        self.min_vertices = LOD_MIN_VERTICES
+        self.target_vertices = LOD_TARGET_VERTICES
+        self.live = False  # set by the window while the motion plays
+        self.stale: NDArray[np.float64] | None = None  # controls the full mesh lags behind
+        self._pending = False
+        #: CPU seconds spent per stage (deform, normals, render) and renders: the benchmark
+        #: reads them to split a frame's time.
+        self.cpu: defaultdict[str, float] = defaultdict(float)
+        render_window.AddObserver("StartEvent", self.choose)
+
+    def build(self, points: NDArray[np.float64], faces: NDArray[np.int64]) -> None:
+        """The proxy topology, once per mesh: vertex-subset clustering of the rest shape."""
+        self.stale = None
+        self.scene.set_proxy(None, None)
+        if len(points) <= self.min_vertices:
+            return
+        rows, tri = vertex_subset_proxy(points, faces, self.target_vertices)
+        if len(rows) == 0 or len(rows) >= len(points) or not len(tri):
+            return
+        self.scene.set_proxy(rows, tri)
+        log.info(
+            "level-of-detail proxy: %d of %d vertices, %d triangles",
+            len(rows),
+            len(points),
+            len(tri),
+        )
+
+    @property
+    def full_current(self) -> bool:
+        return self.stale is None
+
+    def show_deformed(
+        self, controls: NDArray[np.float64], live: bool
+    ) -> NDArray[np.float64] | None:
+        """Deform by ``controls``: live with a proxy only its rows (returns None), else the full
+        mesh (returns its (N, 3) points)."""
+        s, rows = self.session, self.scene.proxy_rows
+        t0 = time.perf_counter()
+        if live and self.enabled and rows is not None:
+            pts = s.deformed_points(controls, rows=rows)
+            t1 = time.perf_counter()
+            self.scene.show_proxy_points(pts)
+            self.stale = np.array(controls, dtype=np.float64)
+            self._count(t0, t1)
+            return None
+        pts = s.deformed_points(controls)
+        t1 = time.perf_counter()
+        self.show_points(pts)
+        self._count(t0, t1)
+        return pts
+
+    def _count(self, t0: float, t1: float) -> None:
+        self.cpu["deform"] += t1 - t0
+        self.cpu["normals"] += time.perf_counter() - t1
+
+    def show_points(self, points: NDArray[np.float64]) -> None:
+        """The full mesh (and its proxy) at ``points`` (N, 3): the full mesh is current."""
+        if self.scene.mesh.n_points != len(points):
+            return
+        self.scene.show_points(points)
+        self.stale = None
+
+    def full_detail(self) -> None:
+        """Draw the full mesh now, deforming it first if only the proxy followed the motion."""
+        self._pending = False
+        if self.stale is not None and self.session.weights_ready:
+            controls, self.stale = self.stale, None
+            try:
+                self.show_points(self.session.deformed_points(controls))
+            except ValueError:  # the controls changed count meanwhile: the next frame redraws
+                pass
+        self.stale = None
+        self._render()
+
+    def set_live(self, on: bool) -> None:
+        """The motion plays (proxy) or stops (full detail at once)."""
+        self.live = bool(on)
+        if not self.live:
+            self.full_detail()
+
+    def catch_up(self) -> None:
+        """After a drag drawn with the proxy: full detail once the events in hand are done."""
+        if self.stale is not None and not self.live and not self._pending:
+            self._pending = True
+            QtCore.QTimer.singleShot(0, self.full_detail)
+
+    def choose(self, *_args: Any) -> None:
+        """Before each render: the proxy while live, dragging, or while the full mesh lags."""
+        if self.scene.proxy_rows is None:
+            return
+        if not self.enabled:
+            self.scene.use_proxy(False)
+            return
+        interacting = self._ren_win.GetDesiredUpdateRate() > INTERACTIVE_RATE
+        self.scene.use_proxy(self.live or interacting or self.stale is not None)
+        if not (self.live or interacting or self._dragging()):
+            self.catch_up()  # a drag just ended: after this render, not inside it
