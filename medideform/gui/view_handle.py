@@ -48,7 +48,7 @@ class HandleDrag:
         self.selected = -1
         self.dragging = False
         self.cancelled = False
-        self.moved_since_press = False
+        self.drags = 0  # drags begun so far: a release after one is no click
         self.start: NDArray[np.float64] | None = None
         w = self.widget = vtk.vtkSphereWidget()
         w.SetInteractor(interactor)
@@ -85,7 +85,7 @@ class HandleDrag:
             return
         self.dragging = True
         self.cancelled = False
-        self.moved_since_press = True
+        self.drags += 1
         self.start = np.array(self._shown(), dtype=np.float64)
         if self._mode() != "deform":
             self.session.begin_drag()

@@ -50,7 +50,7 @@ class ViewPicker:
         self.picker.PickFromListOn()
         self.picker.AddPickList(scene.organ_actor)
         self._locator = vtk.vtkStaticCellLocator()
-        self.locator_dirty = True
+        self._located = -1  # modification time of the points the locator was built on
         self.line: tuple[NDArray, NDArray] | None = None  # view line: origin, unit direction
 
     def world_to_display(self, xyz: NDArray) -> tuple[float, float]:
@@ -79,12 +79,13 @@ class ViewPicker:
         mesh = self.scene.mesh
         if not mesh.n_points:
             return None
-        if self.locator_dirty:
+        mtime = mesh.GetPoints().GetMTime()
+        if mtime != self._located:  # a new mesh or a new frame: cells moved
             self._locator.SetDataSet(mesh)
             self._locator.BuildLocator()
             self.picker.RemoveAllLocators()
             self.picker.AddLocator(self._locator)
-            self.locator_dirty = False
+            self._located = mtime
         if not self.picker.Pick(float(x), float(y), 0.0, self.renderer):
             return None
         cell = self.picker.GetCellId()

@@ -25,7 +25,6 @@ Display coordinates are VTK's: pixels from the bottom-left corner of the view.
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from typing import Any
 
@@ -34,6 +33,7 @@ from numpy.typing import NDArray
 from PyQt5 import QtCore, QtWidgets
 from pyvistaqt import QtInteractor
 
+from medideform.gui.view_clicks import ClickFilter, ClickPlacement
 from medideform.gui.view_handle import HandleDrag
 from medideform.gui.view_lod import LOD_MIN_VERTICES, LOD_TARGET_VERTICES, LevelOfDetail
 from medideform.gui.view_picking import (
@@ -59,8 +59,6 @@ __all__ = [
     "closest_on_line_to_ray",
 ]
 
-#: A press and release closer than this many pixels is a click, not a rotation.
-CLICK_SLOP_PX = 4
 MODES = ("select", "surface", "viewline", "deform")
 HINTS = {
     "select": "Click a point to select it; drag its handle to move it (Esc cancels).",
@@ -121,16 +119,9 @@ class Viewport(QtWidgets.QWidget):
         self.scene = sc = OrganScene(self.plotter)
         # The scene's actors and meshes live as long as the view (updated in place).
         self.mesh, self.proxy, self.ghost_mesh = sc.mesh, sc.proxy.data, sc.ghost_mesh
-        self.organ_actor, self.ghost_actor, self.line_actor = (
-            sc.organ_actor,
-            sc.ghost_actor,
-            sc.line_actor,
-        )
-        self.hull_actor, self.box_actor, self.scalar_bar = (
-            sc.hull_actor,
-            sc.box_actor,
-            sc.scalar_bar,
-        )
+        self.organ_actor, self.ghost_actor = sc.organ_actor, sc.ghost_actor
+        self.line_actor, self.scalar_bar = sc.line_actor, sc.scalar_bar
+        self.hull_actor, self.box_actor = sc.hull_actor, sc.box_actor
         self._mapper = sc.full.mapper
 
         self.mode = "select"
@@ -138,7 +129,6 @@ class Viewport(QtWidgets.QWidget):
         self.show_hull = True
         self.heatmap = False
         self.ghost = False
-        self._press: tuple[int, int] | None = None
         self.picking = ViewPicker(sc)
         self.lod = LevelOfDetail(
             session, sc, self.plotter.ren_win, lambda: self.handle.dragging, self.render
@@ -151,9 +141,8 @@ class Viewport(QtWidgets.QWidget):
             lambda: self.mode,
             self.lod.catch_up,
         )
-        # Clicks are watched at the Qt level: VTK's interactor style grabs the focus on a press,
-        # so VTK observers of the interactor never see the matching release.
-        self.plotter.installEventFilter(self)
+        self.clicks = ClickPlacement(session, self.picking, self)
+        self._click_filter = ClickFilter(self.plotter, self.handle_click, lambda: self.handle.drags)
 
     def _shown_controls(self) -> NDArray[np.float64]:
         shown = self.scene.shown_controls
@@ -170,7 +159,6 @@ class Viewport(QtWidgets.QWidget):
         self.lod.build(pts, faces)
         self.handle.set_radius(style.HANDLE_RADIUS_FRAC * self.scene.diag)
         self.scene.set_ghost(self.ghost)
-        self.picking.locator_dirty = True
         self.clear_view_line()
         self.select(-1)
         self.update_controls()
@@ -222,15 +210,11 @@ class Viewport(QtWidgets.QWidget):
         Live (default: :attr:`live`) with a proxy, only the proxy's rows are deformed and drawn
         and None is returned; otherwise the full mesh is, and its (N, 3) points are returned.
         """
-        out = self.lod.show_deformed(controls, self.live if live is None else live)
-        if out is not None:
-            self.picking.locator_dirty = True
-        return out
+        return self.lod.show_deformed(controls, self.live if live is None else live)
 
     def show_points(self, points: NDArray[np.float64]) -> None:
         """Move the organ's vertices to ``points`` (N, 3) in place (normals, heat map, proxy)."""
         self.lod.show_points(points)
-        self.picking.locator_dirty = True
 
     def render(self) -> None:
         """Render now (on the GUI thread)."""
@@ -272,15 +256,9 @@ class Viewport(QtWidgets.QWidget):
     def camera_preset(self, name: str) -> None:
         """Look at the organ from preset ``name`` (LPS: anterior, posterior, left, right,
         superior, inferior), framing it and the shown control points."""
-        s = self.session
-        if s.has_mesh:
-            pts = np.asarray(s.rest_points, dtype=np.float64)
-            shown = self.scene.shown_controls
-            if shown is not None:
-                keep = self.show_hull | ~np.asarray(s.controls.is_hull, dtype=bool)
-                pts = np.vstack([pts, shown[keep]]) if len(shown) == len(keep) else pts
-            w, h = self.plotter.width() or 1, self.plotter.height() or 1
-            self.scene.camera_preset(name, pts, w / h)
+        if self.session.has_mesh:
+            aspect = (self.plotter.width() or 1) / (self.plotter.height() or 1)
+            self.scene.camera_preset(name, self.scene.fit_points(), aspect)
         self.render()
 
     def camera_state(self) -> dict:
@@ -348,48 +326,9 @@ class Viewport(QtWidgets.QWidget):
 
     # ------------------------------------------------------------------ clicks
     def handle_click(self, x: float, y: float) -> str | None:
-        """What a click at display (x, y) does in the current mode (the mouse calls this too).
-
-        Returns
-        -------
-        str or None
-            ``"selected"``, ``"placed"``, ``"line"`` (a view line was drawn) or None.
-        """
-        if not self.session.has_mesh:
-            return None
-        if self.mode in ("select", "deform"):
-            i = self.nearest_control(x, y)
-            if i >= 0 or self.mode == "select":
-                self.select(i)
-            return "selected" if i >= 0 else None
-        if self.mode == "surface":
-            hit = self.pick_surface(x, y)
-            if hit is None:
-                self.message.emit("No organ under the cursor: click on the surface.")
-                return None
-            p, n = hit
-            return self._place(p + self.surface_offset * n)
-        if self.view_line is None:  # viewline
-            self.set_view_line(*self.ray(x, y))
-            self.message.emit(
-                "Now rotate the view and click on the yellow line to place the point."
-            )
-            return "line"
-        if not self.picking.near_line(x, y):
-            self.message.emit("Click on the yellow line (rotate first) - or press Esc to drop it.")
-            return None
-        p = self.picking.point_on_line(x, y)
-        if p is None:
-            self.message.emit("Rotate the view first: along the line itself the depth is unknown.")
-            return None
-        self.clear_view_line()
-        return self._place(p)
-
-    def _place(self, xyz: NDArray) -> str:
-        i = self.session.add_control(np.asarray(xyz, dtype=np.float64))
-        self.placed.emit(int(i))
-        self.select(int(i))
-        return "placed"
+        """What a click at display (x, y) does in the current mode (the mouse calls this too):
+        ``"selected"``, ``"placed"``, ``"line"`` (a view line was drawn) or None."""
+        return self.clicks.click(x, y)
 
     def set_view_line(self, origin: NDArray, direction: NDArray) -> None:
         """Show the 3D line ``origin + s direction`` (clipped to around the organ)."""
@@ -402,34 +341,6 @@ class Viewport(QtWidgets.QWidget):
 
     def clear_view_line(self) -> None:
         self.picking.clear_line()
-
-    def eventFilter(self, obj: QtCore.QObject, ev: QtCore.QEvent) -> bool:  # noqa: N802 - Qt API
-        kind = ev.type()
-        if obj is self.plotter and kind in (ev.MouseButtonPress, ev.MouseButtonRelease):
-            if ev.button() == QtCore.Qt.LeftButton:
-                if kind == ev.MouseButtonPress:
-                    self._press = (ev.x(), ev.y())
-                    self.handle.moved_since_press = False
-                else:
-                    self._released(ev.x(), ev.y())
-        return False
-
-    def qt_to_display(self, x: float, y: float) -> tuple[float, float]:
-        """Qt widget pixel (origin top-left, logical) -> VTK display pixel (bottom-left, device)."""
-        scale = self.plotter.devicePixelRatioF()
-        return x * scale, (self.plotter.height() - y - 1) * scale
-
-    def _released(self, x: int, y: int) -> None:
-        if self._press is None:
-            return
-        x0, y0 = self._press
-        self._press = None
-        if self.handle.moved_since_press or max(abs(x - x0), abs(y - y0)) > CLICK_SLOP_PX:
-            return
-        try:
-            self.handle_click(*self.qt_to_display(x, y))
-        except Exception as exc:  # an event filter must not raise: route to the excepthook
-            sys.excepthook(type(exc), exc, exc.__traceback__)
 
     # ------------------------------------------------------------------ dragging
     @property
@@ -473,7 +384,7 @@ class Viewport(QtWidgets.QWidget):
 
     def close(self) -> bool:  # noqa: D102 - pyvistaqt interactors must be closed explicitly
         self.handle.close()
-        self.plotter.removeEventFilter(self)
+        self._click_filter.close()
         self.picking.picker.RemoveAllLocators()
         self.plotter.close()
         return super().close()

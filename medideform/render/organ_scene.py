@@ -19,23 +19,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from medideform.core.normals import NormalsMaker
 from medideform.render import style
-
-#: Hull points are in binary corner order (bit 0 = x, 1 = y, 2 = z): edges join corners one bit
-#: apart.
-HULL_EDGES = [(a, a | (1 << b)) for a in range(8) for b in range(3) if not a & (1 << b)]
+from medideform.render.glyphs import ControlGlyphs, material
 
 
 def vtk_faces(faces: NDArray[np.int64]) -> NDArray[np.int64]:
     """pyvista's flat cell array ``[3, a, b, c, 3, ...]`` of (M, 3) triangles."""
     return np.hstack([np.full((len(faces), 1), 3, dtype=np.int64), faces]).ravel()
-
-
-def _material(prop: vtk.vtkProperty, material: dict[str, float]) -> None:
-    prop.SetAmbient(material["ambient"])
-    prop.SetDiffuse(material["diffuse"])
-    prop.SetSpecular(material["specular"])
-    prop.SetSpecularPower(material["specular_power"])
-    prop.SetInterpolationToGouraud()
 
 
 class _Surface:
@@ -121,11 +110,13 @@ class OrganScene:
         self.organ_actor.SetMapper(self.full.mapper)
         prop = self.organ_actor.GetProperty()
         prop.SetColor(*style.ORGAN_COLOR)
-        _material(prop, style.ORGAN_MATERIAL)
+        material(prop, style.ORGAN_MATERIAL)
         self.organ_actor.VisibilityOff()
         self.renderer.AddActor(self.organ_actor)
         self._build_ghost()
-        self._build_controls()
+        self.controls = ControlGlyphs(self.renderer)
+        self.free_actor, self.hull_actor = self.controls.free_actor, self.controls.hull_actor
+        self.box_actor, self.label_actor = self.controls.box_actor, self.controls.label_actor
         self._build_overlays()
 
     # ------------------------------------------------------------------ actors
@@ -140,59 +131,6 @@ class OrganScene:
         self.ghost_actor.PickableOff()
         self.ghost_actor.VisibilityOff()
         self.renderer.AddActor(self.ghost_actor)
-
-    def _glyph_actor(self, pd: pv.PolyData, src: vtk.vtkAlgorithm, color: tuple) -> vtk.vtkActor:
-        mapper = vtk.vtkGlyph3DMapper()
-        mapper.SetInputData(pd)
-        mapper.SetSourceConnection(src.GetOutputPort())
-        mapper.ScalingOff()
-        mapper.OrientOff()
-        actor = vtk.vtkActor()
-        actor.SetMapper(mapper)
-        actor.GetProperty().SetColor(*color)
-        _material(actor.GetProperty(), style.GLYPH_MATERIAL)
-        actor.PickableOff()
-        self.renderer.AddActor(actor)
-        return actor
-
-    def _build_controls(self) -> None:
-        self._free_pd = pv.PolyData()
-        self._hull_pd = pv.PolyData()
-        self._sphere_src = vtk.vtkSphereSource()
-        self._sphere_src.SetThetaResolution(style.SPHERE_RESOLUTION[0])
-        self._sphere_src.SetPhiResolution(style.SPHERE_RESOLUTION[1])
-        self._cube_src = vtk.vtkCubeSource()
-        self.free_actor = self._glyph_actor(self._free_pd, self._sphere_src, style.FREE_COLOR)
-        self.hull_actor = self._glyph_actor(self._hull_pd, self._cube_src, style.HULL_COLOR)
-        self._box_pd = pv.PolyData()
-        mapper = vtk.vtkPolyDataMapper()
-        mapper.SetInputData(self._box_pd)
-        self.box_actor = vtk.vtkActor()
-        self.box_actor.SetMapper(mapper)
-        self.box_actor.GetProperty().SetColor(*style.HULL_COLOR)
-        self.box_actor.GetProperty().SetOpacity(style.HULL_BOX_OPACITY)
-        self.box_actor.PickableOff()
-        self.renderer.AddActor(self.box_actor)
-        self._labels = vtk.vtkLabeledDataMapper()
-        self._labels.SetInputData(self._free_pd)
-        self._labels.SetLabelModeToLabelFieldData()
-        self._labels.SetFieldDataName("labels")
-        tp = self._labels.GetLabelTextProperty()
-        tp.SetColor(*style.TEXT_COLOR)
-        tp.SetFontSize(style.LABEL_FONT_PX)
-        tp.SetBold(True)
-        tp.ShadowOn()
-        {"left": tp.SetJustificationToLeft, "right": tp.SetJustificationToRight}[
-            style.LABEL_JUSTIFICATION
-        ]()
-        {"bottom": tp.SetVerticalJustificationToBottom, "top": tp.SetVerticalJustificationToTop}[
-            style.LABEL_VERTICAL
-        ]()
-        self.label_actor = vtk.vtkActor2D()
-        self.label_actor.SetMapper(self._labels)
-        self.renderer.AddActor(self.label_actor)
-        self._control_key: tuple | None = None
-        self.shown_controls: NDArray[np.float64] | None = None
 
     def _build_overlays(self) -> None:
         self._line_src = vtk.vtkLineSource()
@@ -254,15 +192,10 @@ class OrganScene:
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         self.center = (lo + hi) / 2
         self.diag = float(np.linalg.norm(hi - lo)) or 1.0
-        self._sphere_src.SetRadius(style.FREE_RADIUS_FRAC * self.diag)
-        h = style.HULL_SIZE_FRAC * self.diag
-        self._cube_src.SetXLength(h)
-        self._cube_src.SetYLength(h)
-        self._cube_src.SetZLength(h)
+        self.controls.set_size(self.diag)
         self.heat_max, self.fixed_heat = 0.0, False
         self._color_by()
         self.organ_actor.VisibilityOn()
-        self._control_key = None
 
     @property
     def mesh(self) -> pv.PolyData:
@@ -365,48 +298,19 @@ class OrganScene:
         show_hull: bool = True,
         show_free: bool = True,
     ) -> None:
-        """Draw the control points at ``points`` (n, 3); hull ones when ``show_hull``, free ones
-        (with ``labels``) when ``show_free``. Same count and kinds as before: moved in place."""
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        hull = np.asarray(is_hull, dtype=bool).reshape(-1)
-        self.shown_controls = pts
-        key = (hull.tobytes(), tuple(labels or ()))
-        if key == self._control_key:
-            # Only the positions moved (a frame of the motion): write them in place.
-            self._free_pd.points[:] = pts[~hull]
-            self._free_pd.GetPoints().Modified()
-            if hull.any():
-                self._hull_pd.points[:] = pts[hull]
-                self._hull_pd.GetPoints().Modified()
-                if len(self._box_pd.points) == 8:
-                    self._box_pd.points[:] = pts[hull]
-                    self._box_pd.GetPoints().Modified()
-        else:
-            self._control_key = key
-            self._rebuild_controls(pts, hull, labels)
-        free = bool(show_free and (~hull).any())
-        self.free_actor.SetVisibility(free)
-        self.label_actor.SetVisibility(free and labels is not None)
-        for a in (self.hull_actor, self.box_actor):
-            a.SetVisibility(bool(show_hull and hull.any()))
+        """Draw the control points (see :meth:`ControlGlyphs.set_controls`)."""
+        self.controls.set_controls(
+            points, is_hull, labels, show_hull=show_hull, show_free=show_free
+        )
 
-    def _rebuild_controls(self, pts: NDArray, hull: NDArray, labels: list[str] | None) -> None:
-        free_pd = pv.PolyData(pts[~hull].copy()) if (~hull).any() else pv.PolyData()
-        if labels is not None:
-            arr = vtk.vtkStringArray()
-            arr.SetName("labels")
-            for lab, h in zip(labels, hull, strict=True):
-                if not h:
-                    arr.InsertNextValue(str(lab))
-            free_pd.GetPointData().AddArray(arr)
-        self._free_pd.ShallowCopy(free_pd)
-        self._hull_pd.ShallowCopy(pv.PolyData(pts[hull].copy()) if hull.any() else pv.PolyData())
-        if hull.sum() == 8:
-            box = pv.PolyData(pts[hull].copy())
-            box.lines = np.array([[2, a, b] for a, b in HULL_EDGES]).ravel()
-            self._box_pd.ShallowCopy(box)
-        else:
-            self._box_pd.ShallowCopy(pv.PolyData())
+    @property
+    def shown_controls(self) -> NDArray[np.float64] | None:
+        """The control points as drawn now (n, 3), hidden ones included; None before any."""
+        return self.controls.points
+
+    def fit_points(self) -> NDArray[np.float64]:
+        """What a camera preset frames: the rest organ and the shown control points."""
+        return np.vstack([self.full.rest, self.controls.visible_points()])
 
     # ------------------------------------------------------------------ view line
     def set_view_line(self, a: NDArray, b: NDArray) -> None:

@@ -146,16 +146,12 @@ class OffscreenScene:
         sc.set_ghost(opts.ghost)
 
         self._controls: tuple[NDArray[np.bool_], list[str] | None] | None = None
-        self._fit_points = self._rest
         if controls is not None:
             c = np.asarray(controls, dtype=np.float64).reshape(-1, 3)
             hull = np.zeros(len(c), bool) if is_hull is None else np.asarray(is_hull, bool)
             names = None if labels is None else [str(v) for v in labels]
             self._controls = (hull, names)
-            self._show_controls(c)
-            shown = (~hull & opts.show_controls) | (hull & opts.show_hull)
-            # What is drawn should be in the picture: shown controls join the camera fit.
-            self._fit_points = np.vstack([self._rest, c[shown]])
+            self._show_controls(c)  # what is drawn joins the camera fit
         if opts.show_time:
             sc.set_time_text("", self.size[1])
         self.set_camera(opts.camera)
@@ -185,7 +181,7 @@ class OffscreenScene:
                     f"unknown camera {name!r}; choose one of: {', '.join(CAMERA_PRESETS)}"
                 )
             w, h = self.size
-            self.scene.camera_preset(name, self._fit_points, w / h)
+            self.scene.camera_preset(name, self.scene.fit_points(), w / h)
         cam = self.plotter.camera
         cam.parallel_projection = bool(self.options.parallel)
         # Fixed generous clipping planes: the organ moves, and a per-frame reset would be
