@@ -5,13 +5,16 @@ Playback is measured three ways in the same run: the window with its level-of-de
 (what a user sees while playing), the window at full detail, and a bare tuned pyvistaqt loop
 (no MSAA, no auto-update, points assigned and rendered, nothing else) at the full mesh's and
 at the proxy's size, the same view size. The window's CPU time per frame is split into its
-stages (motion, deform, normals, metrics, glyphs, render, and Qt: the rest of the frame).
+stages (motion, deform, normals, metrics, glyphs, render, and Qt: the rest of the frame), and
+the CPU time the window's process and its GUI thread spend per frame outside the render call
+(software GL rasterizes in helper threads of the process: the process CPU inside the render is
+printed too). ``--profile`` adds the top functions of a cProfile of one proxy playback.
 
 Runs a real MainWindow (needs a display: `make bench` uses Xvfb when there is none) and prints
 a table; it asserts nothing about time.
 
     .venv/bin/python bench/bench_gui.py [--vertices 100000] [--free 22] [--play-seconds 4]
-                                        [--rounds 3]
+                                        [--rounds 3] [--profile]
 
 The four playbacks alternate, ``--rounds`` times (``--play-seconds`` each), and the median of
 each is printed: on a shared machine the load drifts between minutes.
@@ -44,6 +47,9 @@ def rss_mb() -> float:
 
 
 STAGES = ("motion", "deform", "normals", "metrics", "glyphs", "render")
+#: CPU clocks summed over a playback: the process's (all threads) and the GUI thread's, whole
+#: frames and inside the render call alone.
+CLOCKS = ("process cpu", "gui thread cpu", "render process cpu", "render gui thread cpu")
 
 
 def bare_loop(
@@ -87,6 +93,7 @@ def main() -> None:
     ap.add_argument("--free", type=int, default=22)
     ap.add_argument("--play-seconds", type=float, default=4.0)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--profile", action="store_true", help="cProfile one proxy playback")
     args = ap.parse_args()
 
     from PyQt5 import QtCore
@@ -105,6 +112,7 @@ def main() -> None:
     win.show()
     s = win.session
     results: dict[str, float] = {}
+    profile_text: list = []
 
     def wait(cond, timeout=600.0):
         loop = QtCore.QEventLoop()
@@ -175,7 +183,7 @@ def main() -> None:
         results["proxy triangles"] = vp.proxy.n_cells if k else 0
         # CPU seconds per stage, frames and wall seconds summed over the rounds
         split = {
-            label: {"frames": 0.0, "wall": 0.0, **{st: 0.0 for st in STAGES}}
+            label: {"frames": 0.0, "wall": 0.0, **{st: 0.0 for st in STAGES + CLOCKS}}
             for label in ("full", "proxy")
         }
 
@@ -183,17 +191,25 @@ def main() -> None:
             vp.lod_enabled = lod
             f0 = win.timeline.frames_shown
             c0 = dict(vp.cpu)
+            p0, g0 = time.process_time(), time.thread_time()
             win.play(True)
             t2 = time.perf_counter()
             wait(lambda: time.perf_counter() - t2 > args.play_seconds)
             frames = win.timeline.frames_shown - f0
             wall = time.perf_counter() - t2
+            p1, g1 = time.process_time(), time.thread_time()
             win.play(False)
             acc = split[label]
             acc["frames"] += frames
             acc["wall"] += wall
-            for st in STAGES:
-                acc[st] += vp.cpu[st] - c0.get(st, 0.0)
+            acc["process cpu"] += p1 - p0
+            acc["gui thread cpu"] += g1 - g0
+            for st, key in (
+                *((st, st) for st in STAGES),
+                ("render process cpu", "render_process"),
+                ("render gui thread cpu", "render_thread"),
+            ):
+                acc[st] += vp.cpu[key] - c0.get(key, 0.0)
             vp.lod_enabled = True
             return frames / wall
 
@@ -232,6 +248,25 @@ def main() -> None:
             per["Qt and the rest"] = 1000 * acc["wall"] / n_frames - sum(per.values())
             for st, ms in per.items():
                 results[f"{label}: {st} per frame (ms)"] = ms
+            per_clock = {c: 1000 * acc[c] / n_frames for c in CLOCKS}
+            results[f"{label}: process CPU per frame outside the render (ms)"] = (
+                per_clock["process cpu"] - per_clock["render process cpu"]
+            )
+            results[f"{label}: GUI thread CPU per frame outside the render (ms)"] = (
+                per_clock["gui thread cpu"] - per_clock["render gui thread cpu"]
+            )
+            results[f"{label}: process CPU per frame inside the render (ms)"] = per_clock[
+                "render process cpu"
+            ]
+        if args.profile:
+            import cProfile
+            import pstats
+
+            prof = cProfile.Profile()
+            prof.enable()
+            play("proxy", True)
+            prof.disable()
+            profile_text.append(pstats.Stats(prof).sort_stats("tottime"))
         results["view size (pixels)"] = size[0] * size[1]
         results["memory, resident (MB)"] = rss_mb()
         win.close()
@@ -242,6 +277,9 @@ def main() -> None:
     print("| measure | value |\n|---|---:|")
     for k, v in results.items():
         print(f"| {k} | {v:.2f} |")
+    for stats in profile_text:
+        print("\ncProfile of one proxy playback (GUI thread, by own time):")
+        stats.print_stats(15)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Record a video of the motion: MP4 or GIF, fps, cycles, any frame size (larger than the window too).
+"""Record a video of the motion: MP4 or GIF, fps, cycles, any frame size (larger than the window).
 
 The recording runs in a separate process, ``medideform animate SESSION.mdf.json --video ...
 --progress-lines``, started with ``QProcess``: the window stays fully usable (a second pyvista

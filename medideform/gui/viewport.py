@@ -224,10 +224,13 @@ class Viewport(QtWidgets.QWidget):
             self.software_gl = any(k in caps for k in SOFTWARE_GL)
             if caps and not self.software_gl:
                 self.renderer.UseFXAAOn()
-        t0 = time.perf_counter()
+        t0, p0, g0 = time.perf_counter(), time.process_time(), time.thread_time()
         self.plotter.ren_win.Render()
-        self.cpu["render"] += time.perf_counter() - t0
-        self.cpu["renders"] += 1
+        cpu = self.cpu
+        cpu["render"] += time.perf_counter() - t0
+        cpu["render_process"] += time.process_time() - p0  # software GL's helper threads too
+        cpu["render_thread"] += time.thread_time() - g0
+        cpu["renders"] += 1
 
     # ------------------------------------------------------------------ look
     def set_show_hull(self, on: bool) -> None:

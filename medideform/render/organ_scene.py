@@ -276,8 +276,8 @@ class OrganScene:
         """Show the rest pose translucent."""
         self.ghost_actor.SetVisibility(bool(on) and self.full.data.n_points > 0)
         # Order-independent translucency adds full-view passes that cost ~40 ms a frame in
-        # software GL. Only the ghost (a surface seen through itself) needs it; the one other
-        # translucent prop, the hull box's lines, blends the same without it.
+        # software GL. Only the ghost (a surface seen through itself) needs it; it is the one
+        # translucent prop.
         self.renderer.SetUseOIT(bool(on))
 
     def set_time_text(self, text: str | None, frame_height: int = 720) -> None:

@@ -36,8 +36,9 @@ ORGAN_PALETTE = (
 FREE_COLOR = (1.00, 0.62, 0.10)
 #: Hull control points (cubes joined by the hull box, when shown).
 HULL_COLOR = (0.62, 0.65, 0.70)
-#: Opacity of the hull box's edges.
-HULL_BOX_OPACITY = 0.5
+#: The hull box's edges: the hull colour dimmed towards the background, opaque (a translucent
+#: prop costs every frame a translucent render pass under software GL).
+HULL_BOX_COLOR = (0.40, 0.43, 0.48)
 #: The selected point's draggable handle, and its colour while dragged.
 HANDLE_COLOR = (0.20, 0.80, 1.00)
 HANDLE_ACTIVE_COLOR = (1.0, 1.0, 1.0)
