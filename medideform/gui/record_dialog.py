@@ -245,8 +245,11 @@ class RecordDialog(QtWidgets.QDialog):
         form.addRow("Size", size_row)
         self.heatmap = QtWidgets.QCheckBox("Displacement heat map")
         self.ghost = QtWidgets.QCheckBox("Rest-pose ghost")
+        # Off by default: the eight hull points sit far outside the organ and widen the frame.
+        self.hull = QtWidgets.QCheckBox("Hull points (as in the window)")
         form.addRow("", self.heatmap)
         form.addRow("", self.ghost)
+        form.addRow("", self.hull)
         self.progress = QtWidgets.QProgressBar()
         self.progress.setRange(0, 1)
         self.progress.setValue(0)
@@ -320,6 +323,8 @@ class RecordDialog(QtWidgets.QDialog):
             opts.append("--heatmap")
         if self.ghost.isChecked():
             opts.append("--ghost")
+        if self.hull.isChecked():
+            opts.append("--show-hull")
         self.job = RecordJob(
             tmp,
             out,

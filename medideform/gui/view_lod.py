@@ -46,6 +46,8 @@ class LevelOfDetail:
         Its desired update rate tells a user's drag; every render first asks :meth:`choose`.
     dragging : callable
         A handle drag is in progress.
+    render : callable
+        Renders the view now (after catching up to full detail).
     """
 
     def __init__(

@@ -1,10 +1,11 @@
 """The 3D view: organ, rest-pose ghost, hull and free control points, the selected point's handle.
 
-One ``QtInteractor`` holds the scene. The organ is one actor whose points are updated in place
-each frame. Control points are drawn by two glyph actors (hull: grey cubes joined by the hull
-box; free: orange spheres with labels) and only the *selected* point carries a draggable
-``vtkSphereWidget`` - one widget, whatever the number of points (many widgets are slow and
-quirky). A click (press and release without moving) picks; a press-and-drag rotates as usual.
+One ``QtInteractor`` holds the scene, built by :class:`~medideform.render.organ_scene.OrganScene`
+(the recorder's builder too, so a video looks like the window). The view is composed of pieces,
+each in its module: :class:`~medideform.gui.view_lod.LevelOfDetail` (the proxy while playing or
+dragging), :class:`~medideform.gui.view_picking.ViewPicker` (rays, picks, the view line),
+:class:`~medideform.gui.view_handle.HandleDrag` (the one draggable handle on the selected point)
+and :mod:`~medideform.gui.view_clicks` (clicks and what they do in each mode).
 
 Modes
 -----

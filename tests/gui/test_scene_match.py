@@ -2,7 +2,7 @@
 
 A real window under Xvfb shows the liver mid-breath; the recorder's off-screen scene draws the
 same frame with the window's camera at the window's view size. The organ covers the same pixels
-and has the same mean colour in both.
+and has the same mean colour in both; the hull points and box are drawn alike.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from gui_helpers import open_and_wait
 
+from medideform.render import style
 from medideform.render.record import prepare_scene, scene_renderer
 from medideform.render.scene import SceneOptions
 
@@ -25,6 +26,15 @@ def organ_mask(img: np.ndarray) -> np.ndarray:
     red/green ~1.6, the organ ~2)."""
     r, g, b = (img[..., k].astype(int) for k in range(3))
     mask = (r > 60) & (r > 1.8 * g) & (r > 1.8 * b)
+    h, w = mask.shape
+    mask[int((1 - AXES_CORNER) * h) :, : int(AXES_CORNER * w)] = False
+    return mask
+
+
+def hull_mask(img: np.ndarray) -> np.ndarray:
+    """The hull's light grey cubes and box edges: brighter than the background, colourless."""
+    rgb = img.astype(int)
+    mask = (rgb.sum(axis=2) > 255 * sum(style.BACKGROUND[1]) + 60) & (np.ptp(rgb, axis=2) < 40)
     h, w = mask.shape
     mask[int((1 - AXES_CORNER) * h) :, : int(AXES_CORNER * w)] = False
     return mask
@@ -60,3 +70,7 @@ def test_recorded_frame_looks_like_the_window(qtbot, window, liver) -> None:
     print(f"organ IoU {iou:.4f}; mean colour window {colour_a.round(1)} video {colour_b.round(1)}")
     assert iou > 0.97
     assert np.abs(colour_a - colour_b).max() < 6.0  # of 255
+    # The hull, shown in the window, is drawn alike in the video asked to show it.
+    ha, hb = hull_mask(shown), hull_mask(frame)
+    assert ha.sum() > 200
+    assert (ha & hb).sum() / (ha | hb).sum() > 0.9
