@@ -67,6 +67,8 @@ HINTS = {
     "viewline": "Click a pixel: its view ray becomes a line; rotate, then click on the line.",
     "deform": "Drag a point's handle: the organ follows live. Leave the mode to reset.",
 }
+#: The view gets a native window (see Viewport.__init__).
+NATIVE_VIEW = True
 #: OpenGL renderer names of software rasterizers (no anti-aliasing there: it costs the frame rate).
 SOFTWARE_GL = ("llvmpipe", "softpipe", "SwiftShader", "Software Rasterizer")
 
@@ -105,6 +107,10 @@ class Viewport(QtWidgets.QWidget):
     def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
+        # A native window of its own: Qt then composes the GL view inside it alone, not the whole
+        # main window with every frame (under software GL that composition is a full-window
+        # textured draw and copy), and the docks' repaints are plain raster flushes.
+        self.setAttribute(QtCore.Qt.WA_NativeWindow, NATIVE_VIEW)
         # No multi-sampling: with software GL (llvmpipe: remote desktops, VMs, CI) 4x MSAA makes
         # every frame ~3x slower; on a GPU, FXAA (switched on at first show) smooths the edges.
         # auto_update=False: pyvistaqt otherwise re-renders 5 times a second whatever happens,
