@@ -96,7 +96,9 @@ class OrganScene:
         self.renderer = plotter.renderer
         plotter.set_background(style.BACKGROUND[0], top=style.BACKGROUND[1])
         plotter.remove_all_lights()
-        plotter.enable_lightkit()
+        {"light kit": plotter.enable_lightkit, "three lights": plotter.enable_3_lights}[
+            style.LIGHTING
+        ]()
         self.heatmap = False
         self.heat_max = 0.0
         self.fixed_heat = False

@@ -73,8 +73,10 @@ HEAT_BAR = dict(
 ORGAN_MATERIAL = dict(ambient=0.12, diffuse=0.85, specular=0.30, specular_power=22.0)
 #: The control glyphs' material.
 GLYPH_MATERIAL = dict(ambient=0.15, diffuse=0.85, specular=0.40, specular_power=20.0)
-#: pyvista's light kit: a key, fill and back light and two head lights (its default plotter
-#: lighting): both the window's and the recorder's plotter get it explicitly.
+#: pyvista's light kit (key, fill, two back lights and a head light; its default plotter
+#: lighting), or "three lights": both the window's and the recorder's plotter get it
+#: explicitly. Under software GL each light costs per pixel: the kit's five take ~11 ms more
+#: CPU per 1000x720 frame than one head light (measured under llvmpipe).
 LIGHTING = "light kit"
 #: Glyph sizes as fractions of the organ's bounding-box diagonal.
 FREE_RADIUS_FRAC = 0.012
