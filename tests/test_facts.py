@@ -32,9 +32,6 @@ PENDING = {
     ("medideform/session", "max frames"),
     ("medideform/session", "control label"),
     ("medideform/session", "percent guess"),
-    ("medideform/render/scene.py", "default frame size"),
-    ("medideform/render/scene.py", "frame side"),
-    ("medideform/render/record.py", "default frame size"),
 }
 
 

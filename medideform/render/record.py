@@ -8,10 +8,11 @@ from pathlib import Path
 
 from medideform.animation import Progress, Timings, max_displacement_over, run_animation
 from medideform.errors import ExportError
+from medideform.formats import VIDEO_SUFFIXES
+from medideform.limits import DEFAULT_FRAME_SIZE
 from medideform.render.scene import OffscreenScene, SceneOptions, check_size
 
 #: Video containers we write.
-VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
 def check_video_path(path: str | Path, protect=()) -> Path:
@@ -57,7 +58,7 @@ def record_video(
     cycles: float = 1.0,
     frames: int | None = None,
     speed: float = 1.0,
-    size: tuple[int, int] = (1280, 720),
+    size: tuple[int, int] = DEFAULT_FRAME_SIZE,
     options: SceneOptions | None = None,
     progress: Progress | None = None,
     timings: Timings | None = None,

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 # Re-exported: older callers import them from here.
 from medideform.core.normals import NormalsMaker, vertex_normals  # noqa: F401
+from medideform.limits import DEFAULT_FRAME_SIZE, MAX_FRAME_SIDE, MIN_FRAME_SIDE
 from medideform.render.style import (  # noqa: F401
     BACKGROUND,
     CAMERA_PRESETS,
@@ -35,7 +36,7 @@ from medideform.render.style import (  # noqa: F401
 )
 
 #: Smallest and largest frame side in pixels.
-MIN_SIZE, MAX_SIZE = 16, 8192
+MIN_SIZE, MAX_SIZE = MIN_FRAME_SIDE, MAX_FRAME_SIDE
 
 
 @dataclass
@@ -60,7 +61,7 @@ class SceneOptions:
         (headless machines) renders about 3x slower with 4 samples.
     """
 
-    size: tuple[int, int] = (1280, 720)
+    size: tuple[int, int] = DEFAULT_FRAME_SIZE
     heatmap: bool = False
     heat_max: float | None = None
     ghost: bool = False
