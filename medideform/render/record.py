@@ -12,8 +12,6 @@ from medideform.formats import VIDEO_SUFFIXES
 from medideform.limits import DEFAULT_FRAME_SIZE
 from medideform.render.scene import OffscreenScene, SceneOptions, check_size
 
-#: Video containers we write.
-
 
 def check_video_path(path: str | Path, protect=()) -> Path:
     """Validate a video target: a known suffix, not the input mesh; returns it as a Path."""
