@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from medideform.errors import Cancelled, ExportError
 
 #: Formats of a frame series.
-SERIES_FORMATS = ("vtp", "stl")
+SERIES_FORMATS = ("vtp", "stl", "vtkhdf")
 #: Timing stages reported, in order.
 STAGES = ("load", "weights", "setup", "deformation", "metrics", "rendering", "encoding", "export")
 #: The stages of the per-frame loop (frames per second are computed over these).
@@ -193,7 +193,7 @@ def run_animation(
         for part in parts:
             prefix = series.prefix if part[0] is None else f"{series.prefix}_{part[0]}"
             index = series_index_path(series.directory, prefix, series.fmt)
-            if index.is_file():
+            if index.is_file() and index not in files:  # a .vtkhdf is its own index
                 files.append(index)
     ejection = None
     if metrics and session.requested_ejection_fraction() is not None:

@@ -105,7 +105,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="write a video")
     p.add_argument("--export-dir", metavar="DIR", help="write one mesh per frame here")
-    p.add_argument("--format", default="vtp", help="frame series format: vtp (+ .pvd) or stl")
+    p.add_argument(
+        "--format",
+        default="vtp",
+        help="frame series format: vtp (a file per frame + .pvd), stl (+ .stl.series), or "
+        "vtkhdf (one transient VTKHDF file, topology stored once; ParaView 5.12 or later)",
+    )
     p.add_argument("--metrics", metavar="OUT.csv", help="write per-frame metrics as CSV")
     p.add_argument(
         "--gltf",
@@ -705,12 +710,17 @@ def _summary(
             f"max displacement: {max(r['max_displacement_mm'] for r in result.rows):.2f} mm",
             file=out,
         )
-    shown = [p for p in written if p.suffix != "" and p.suffix.lower() != f".{args.format}"]
-    series = [p for p in written if p not in shown]
-    for p in shown:
-        print(f"wrote {p}", file=out)
-    if series:
-        print(f"wrote {len(series)} {args.format} frames in {series[0].parent}", file=out)
+    fmt = args.format.lower().lstrip(".")
+    # A .vtkhdf holds every frame as a time step: it is listed like the other outputs.
+    per_frame = [p for p in written if fmt != "vtkhdf" and p.suffix.lower() == f".{fmt}"]
+    frame_files = set(per_frame)
+    for p in written:
+        if p.suffix == "" or p in frame_files:
+            continue
+        steps = f" ({n} frames as time steps)" if p.suffix.lower() == ".vtkhdf" else ""
+        print(f"wrote {p}{steps}", file=out)
+    if per_frame:
+        print(f"wrote {len(per_frame)} {args.format} frames in {per_frame[0].parent}", file=out)
     if not written:
         print("wrote nothing (add --video, --export-dir, --metrics, --gltf or --html)", file=out)
     loop = result.timings.frame_seconds()

@@ -65,6 +65,9 @@ def series_bytes(n_points: int, n_faces: int, frames: int, fmt: str = "vtp") -> 
     if fmt == "stl":
         per = 84 + 50 * n_faces
         return per * frames
+    if fmt == "vtkhdf":
+        # Topology once (int64), then points, normals (float32) and displacement per step.
+        return VTP_HEADER_BYTES + 32 * n_faces + 60 * n_points * frames + PVD_ENTRY_BYTES * frames
     per = VTP_HEADER_BYTES + 24 * n_points + 32 * n_faces
     return per * frames + PVD_ENTRY_BYTES * frames
 
@@ -140,8 +143,8 @@ def check_weights_memory(n_points: int, n_controls: int) -> int:
     if avail is not None and need > MEMORY_FRACTION * avail:
         raise MedideformError(
             f"the weights of {n_points} vertices x {n_controls} control points need about "
-            f"{format_bytes(need)} of memory, {format_bytes(avail)} available; use fewer control points "
-            "(or --decimate the mesh)"
+            f"{format_bytes(need)} of memory, {format_bytes(avail)} available; "
+            "use fewer control points (or --decimate the mesh)"
         )
     return need
 

@@ -1,4 +1,4 @@
-"""Frame-series export: one mesh file per frame (VTP or STL), plus a time index for ParaView.
+"""Frame-series export: one mesh file per frame (VTP or STL), or one transient VTKHDF file.
 
 Every frame has the same faces and the same vertex order, so a CFD/FSI user can follow each
 vertex through time. Files are ``<prefix>_<zero-padded index>.<fmt>``. A time index lists
@@ -9,11 +9,14 @@ point ``Normals`` and, given the rest pose, a ``displacement`` vector per vertex
 rest, in millimetres, along the file's axes). VTP frames hold raw, uncompressed binary data
 (32-bit topology): about 92 bytes per vertex, 2.4x the zlib-compressed size, but written at
 about the disk's speed (the first frame by VTK's own XML writer, the others as its bytes with
-the changing arrays replaced, :class:`_VtpTemplate`). A series is written into a staging
-folder beside the target (a temporary name of :mod:`medideform.io.atomic`) and replaces the old series in one
-step at the end (:func:`commit_series`), so an interrupted or failed export leaves the old series
-intact, and a finished one is complete: a reader never sees a mix of old and new frames under
-one index.
+the changing arrays replaced, :class:`_VtpTemplate`). The ``vtkhdf`` format writes the whole
+series as ``<prefix>.vtkhdf`` (:mod:`medideform.io.vtkhdf`): the same arrays, every frame a
+time step, the topology stored once (60 bytes a vertex per frame; ParaView 5.12 or later).
+
+A series is written into a staging folder beside the target (a temporary name of
+:mod:`medideform.io.atomic`) and replaces the old series in one step at the end
+(:func:`commit_series`), so an interrupted or failed export leaves the old series intact, and
+a finished one is complete: a reader never sees a mix of old and new frames under one index.
 
 This module talks to VTK directly (no dependency on :mod:`medideform.io.meshes`) because it
 writes one fixed topology many times: the polydata is built once and only its points change.
@@ -47,8 +50,11 @@ from medideform.io.atomic import (
     write_bytes_atomic,
 )
 from medideform.io.units import INTERNAL, FileFrame
+from medideform.io.vtkhdf import VtkHdfSeries
 
-FORMATS = ("vtp", "stl")
+FORMATS = ("vtp", "stl", "vtkhdf")
+#: Formats with a file per frame (a VTKHDF series is one file holding every step).
+FILE_PER_FRAME = ("vtp", "stl")
 #: Minimum digits of the frame number (more when there are more frames).
 MIN_DIGITS = 4
 #: Binary STL headers hold 80 bytes.
@@ -72,12 +78,19 @@ def pvd_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
     return Path(directory) / f"{prefix}.pvd"
 
 
+def vtkhdf_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
+    """The one file of a VTKHDF series (every frame a time step of it; its own index)."""
+    return Path(directory) / f"{prefix}.vtkhdf"
+
+
 def series_index_path(
     directory: str | os.PathLike, prefix: str = "frame", fmt: str = "vtp"
 ) -> Path:
     """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
     if str(fmt).lower().lstrip(".") == "vtp":
         return pvd_path(directory, prefix)
+    if str(fmt).lower().lstrip(".") == "vtkhdf":
+        return vtkhdf_path(directory, prefix)
     return Path(directory) / f"{prefix}.{str(fmt).lower().lstrip('.')}{SERIES_SUFFIX}"
 
 
@@ -351,7 +364,8 @@ def write_frame_series(
         Triangles, shared by every frame.
     times : sequence of float, length T
         Time of each frame in seconds, strictly increasing; T frames are expected.
-    fmt : {"vtp", "stl"}
+    fmt : {"vtp", "stl", "vtkhdf"}
+        ``vtkhdf`` writes ``<prefix>.vtkhdf`` (one file per organ) instead of a file per frame.
     prefix : str
         File-name prefix.
     progress : callable(done, total) -> bool, optional
@@ -387,7 +401,7 @@ def write_frame_series(
     """
     fmt = str(fmt).lower().lstrip(".")
     if fmt not in FORMATS:
-        raise ExportError(f"frame series format {fmt!r} must be 'vtp' or 'stl'")
+        raise ExportError(f"frame series format {fmt!r} must be 'vtp', 'stl' or 'vtkhdf'")
     if not prefix or any(ch in prefix for ch in "/\\\0") or prefix in (".", ".."):
         raise ExportError(f"frame file prefix {prefix!r} must be a plain file name")
     t = _check_times(times)
@@ -463,7 +477,7 @@ def write_frame_series(
                 raise ExportError(f"frame {i} has non-finite vertex positions")
             for w in writers:
                 pw = np.ascontiguousarray(p[w.v0 : w.v1])
-                if fmt == "vtp":
+                if fmt != "stl":
                     if w.normals is None:
                         from medideform.core.normals import NormalsMaker
 
@@ -483,6 +497,11 @@ def write_frame_series(
                         if not out_frame.is_internal:
                             disp[:] = out_frame.directions_from_lps(disp)
                         arrays.append((DISPLACEMENT_ARRAY, disp))
+                    if fmt == "vtkhdf":
+                        if w.hdf is None:
+                            w.hdf = _open_vtkhdf(stage, w, arrays, t, out_frame)
+                        w.hdf.write(i, pw, [a for _, a in arrays[1:]])
+                        continue
                     if w.template is not None:
                         w.template.write(stage / w.names[i], [a for _, a in arrays])
                         written.append(directory / w.names[i])
@@ -511,6 +530,10 @@ def write_frame_series(
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled("frame export cancelled; the old series (if any) is untouched")
         for w in writers:
+            if fmt == "vtkhdf":
+                w.hdf.close()
+                written.append(vtkhdf_path(directory, w.prefix))
+                continue
             staged = [stage / n for n in w.names]
             index = series_index_path(stage, w.prefix, fmt)
             if fmt == "vtp":
@@ -519,6 +542,9 @@ def write_frame_series(
                 write_series_index(index, staged, t)
         commit_series(stage, directory, prefix)
     except BaseException as exc:
+        for w in writers:
+            if w.hdf is not None:
+                w.hdf.abort()
         with contextlib.suppress(OSError):
             shutil.rmtree(stage)
         _remove_empty(created)
@@ -542,7 +568,7 @@ def is_series_name(name: str, prefix: str = "frame") -> bool:
     organ = rf"(?:_{PART_NAME_RE})?"
     return (
         re.fullmatch(
-            rf"{re.escape(prefix)}{organ}(_\d+\.(?:{'|'.join(FORMATS)})|\.pvd"
+            rf"{re.escape(prefix)}{organ}(_\d+\.(?:{'|'.join(FILE_PER_FRAME)})|\.pvd|\.vtkhdf"
             rf"|\.stl{re.escape(SERIES_SUFFIX)})",
             name,
         )
@@ -568,6 +594,19 @@ class _PartWriter:
     template: _VtpTemplate | None = None
     normals_out: NDArray[np.float32] | None = None
     disp_out: NDArray[np.float64] | None = None
+    hdf: VtkHdfSeries | None = None
+
+
+def _open_vtkhdf(stage: Path, w: _PartWriter, arrays, times, out_frame: FileFrame) -> VtkHdfSeries:
+    """The VTKHDF file of one series, laid out for every step from frame 0's arrays."""
+    from medideform.io.units import SPACE_TAG, UNITS_TAG
+
+    specs = [
+        (name, a.dtype, a.shape[1], "Normals" if name == NORMALS_ARRAY else None)
+        for name, a in arrays[1:]
+    ]
+    field = {SPACE_TAG: out_frame.space, UNITS_TAG: out_frame.unit}
+    return VtkHdfSeries(vtkhdf_path(stage, w.prefix), w.tri, len(arrays[0][1]), times, specs, field)
 
 
 def _part_writers(
@@ -728,7 +767,7 @@ def recover_staging(folder: Path) -> None:
         return
     if target.is_dir():
         for entry in list(folder.iterdir()):
-            if re.fullmatch(r".+(_\d+\.(?:vtp|stl)|\.pvd)", entry.name):
+            if re.fullmatch(r".+(_\d+\.(?:vtp|stl)|\.pvd|\.vtkhdf)", entry.name):
                 continue
             dest = target / entry.name
             if not (dest.exists() or dest.is_symlink()):

@@ -226,6 +226,42 @@ def test_stl_series_gif_and_parameters(work):
     assert "ejection" not in r.stdout
 
 
+def test_vtkhdf_series_one_file_with_every_frame_as_a_time_step(work):
+    """--format vtkhdf: one file VTK's HDF reader plays, its times those of the metrics CSV,
+    step 0 the rest pose, the topology the input's; replaced whole by a VTP export after."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as SDDP
+    from vtkmodules.vtkIOHDF import vtkHDFReader
+
+    out = work / "hdf"
+    args = [str(work / "ball.vtp"), "--motion", "heartbeat", "--frames", "6"]
+    args += ["--metrics", str(out / "m.csv"), "--export-dir", str(out / "series")]
+    r = animate(work, *args, "--format", "vtkhdf")
+    assert r.returncode == 0, r.stderr
+    path = out / "series" / "frame.vtkhdf"
+    assert f"wrote {path} (6 frames as time steps)" in r.stdout
+    assert sorted(p.name for p in (out / "series").iterdir()) == ["frame.vtkhdf"]
+    with open(out / "m.csv", newline="") as fh:
+        times = [float(row[0]) for row in list(csv.reader(fh))[1:]]
+    reader = vtkHDFReader()
+    reader.SetFileName(str(path))
+    reader.UpdateInformation()
+    steps = reader.GetOutputInformation(0).Get(SDDP.TIME_STEPS())
+    np.testing.assert_allclose(steps, times, atol=1e-5)
+    rest, ncells = read_vtp(work / "ball.vtp")
+    shapes = []
+    for t in steps:
+        reader.UpdateTimeStep(t)
+        o = reader.GetOutput()
+        assert o.GetNumberOfPolys() == ncells
+        shapes.append(vtk_to_numpy(o.GetPoints().GetData()).copy())
+    np.testing.assert_allclose(shapes[0], rest, atol=1e-6)  # frame 0 is the rest pose
+    assert np.abs(shapes[3] - shapes[0]).max() > 0.1  # it moves
+    r = animate(work, *args)  # the default VTP series replaces it
+    assert r.returncode == 0, r.stderr
+    assert not path.exists() and (out / "series" / "frame.pvd").is_file()
+
+
 @pytest.mark.parametrize(
     "organ, motion",
     [

@@ -424,3 +424,132 @@ def test_every_frame_after_the_first_is_what_vtk_writes_for_it(tmp_path, mesh):
     reader.set_active_time_value(reader.time_values[3])
     block = reader.read()[0]
     np.testing.assert_allclose(block.points, frames[3][len(points) :] * flip / 1000.0, rtol=1e-15)
+
+
+# ------------------------------------------------------------------ transient VTKHDF series
+def _hdf_reader(path):
+    from vtkmodules.vtkIOHDF import vtkHDFReader
+
+    r = vtkHDFReader()
+    r.SetFileName(str(path))
+    r.UpdateInformation()
+    return r
+
+
+def _hdf_step(reader, t):
+    reader.UpdateTimeStep(t)
+    out = reader.GetOutput()
+    pd = out.GetPointData()
+    return (
+        out,
+        vtk_to_numpy(out.GetPoints().GetData()),
+        vtk_to_numpy(out.GetPolys().GetConnectivityArray()).reshape(-1, 3),
+        pd,
+    )
+
+
+def test_vtkhdf_series_is_one_file_vtk_plays_step_by_step(tmp_path, mesh):
+    """VTK's vtkHDFReader finds every time step (seconds), and each step's points, normals and
+    displacement equal the VTP frame of the same step; the topology is stored once."""
+    import h5py
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as SDDP
+
+    points, faces = mesh
+    n = 6
+    times = [0.125 * k + 0.5 for k in range(n)]
+    files = write_frame_series(
+        tmp_path / "h", _frames(points, n), faces, times, fmt="vtkhdf", rest=points
+    )
+    assert [f.name for f in files] == ["frame.vtkhdf"]
+    assert [p.name for p in (tmp_path / "h").iterdir()] == ["frame.vtkhdf"]
+    vtp = write_frame_series(tmp_path / "v", _frames(points, n), faces, times, rest=points)
+    reader = _hdf_reader(files[0])
+    assert reader.GetNumberOfSteps() == n
+    info = reader.GetOutputInformation(0)
+    np.testing.assert_array_equal(info.Get(SDDP.TIME_STEPS()), times)
+    for k, (t, exp) in enumerate(zip(times, _frames(points, n), strict=True)):
+        out, pts, conn, pd = _hdf_step(reader, t)
+        np.testing.assert_array_equal(pts, exp)  # float64, vertex order kept
+        np.testing.assert_array_equal(conn, faces)
+        normals = pd.GetNormals()
+        assert normals is not None and normals.GetName() == "Normals"
+        np.testing.assert_array_equal(vtk_to_numpy(normals), _point_array(vtp[k], "Normals"))
+        np.testing.assert_allclose(
+            vtk_to_numpy(pd.GetArray("displacement")), exp - points, rtol=0, atol=1e-9
+        )
+        field = out.GetFieldData()
+        assert field.GetAbstractArray("SPACE").GetValue(0) == "LPS"
+        assert field.GetAbstractArray("UNITS").GetValue(0) == "mm"
+    with h5py.File(files[0], "r") as f:
+        root = f["VTKHDF"]
+        assert list(root.attrs["Version"]) == [2, 0] and root.attrs["Type"] == b"PolyData"
+        assert root["Polygons/Connectivity"].shape == (faces.size,)  # once, not per step
+        assert root["Points"].shape == (n * len(points), 3)
+        np.testing.assert_array_equal(root["Steps/CellOffsets"][...], 0)
+    # Smaller than the VTP frames, which repeat the topology.
+    assert files[0].stat().st_size < sum(p.stat().st_size for p in vtp if p.suffix == ".vtp")
+
+
+def test_vtkhdf_in_ras_metres_and_per_organ(tmp_path, mesh):
+    """Points in the file's unit and space, the displacement in mm along the file's axes, and
+    one file per organ of a multi-organ mesh, each with its own vertices and triangles."""
+    from medideform.io.units import FileFrame
+
+    points, faces = mesh
+    # Two "organs": the sphere twice, the second shifted.
+    both = np.vstack([points, points + [100.0, 0, 0]])
+    tri = np.vstack([faces, faces + len(points)])
+    n, m = len(points), len(faces)
+    parts = [("liver", 0, n, 0, m), ("spleen", n, 2 * n, m, 2 * m)]
+    frame = FileFrame("m", "RAS")
+    files = write_frame_series(
+        tmp_path,
+        (both * (1 + 0.01 * k) for k in range(3)),
+        tri,
+        [0, 1, 2],
+        fmt="vtkhdf",
+        rest=both,
+        parts=parts,
+        file_frame=frame,
+    )
+    assert [f.name for f in files] == ["frame_liver.vtkhdf", "frame_spleen.vtkhdf"]
+    for f, (_, v0, v1, _, _) in zip(files, parts, strict=True):
+        reader = _hdf_reader(f)
+        for k in range(3):
+            out, pts, conn, pd = _hdf_step(reader, float(k))
+            lps = both[v0:v1] * (1 + 0.01 * k)
+            np.testing.assert_allclose(pts, frame.from_lps_mm(lps), rtol=1e-12)
+            np.testing.assert_array_equal(conn, faces)
+            np.testing.assert_allclose(
+                vtk_to_numpy(pd.GetArray("displacement")),
+                frame.directions_from_lps(lps - both[v0:v1]),
+                atol=1e-9,
+            )
+            assert out.GetFieldData().GetAbstractArray("SPACE").GetValue(0) == "RAS"
+            assert out.GetFieldData().GetAbstractArray("UNITS").GetValue(0) == "m"
+
+
+def test_vtkhdf_replaces_an_old_series_whole_and_leaves_nothing_on_failure(tmp_path, mesh):
+    points, faces = mesh
+    folder = tmp_path / "out"
+    write_frame_series(folder, _frames(points, 3), faces, [0, 1, 2])  # a VTP series
+    (folder / "notes.txt").write_text("mine")
+    write_frame_series(folder, _frames(points, 2), faces, [0, 1], fmt="vtkhdf")
+    assert sorted(p.name for p in folder.iterdir()) == ["frame.vtkhdf", "notes.txt"]
+    before = (folder / "frame.vtkhdf").read_bytes()
+
+    def frames():
+        yield points
+        bad = points.copy()
+        bad[0, 0] = np.nan
+        yield bad
+
+    with pytest.raises(ExportError, match="non-finite"):
+        write_frame_series(folder, frames(), faces, [0, 1], fmt="vtkhdf")
+    with pytest.raises(Cancelled):
+        write_frame_series(
+            folder, _frames(points, 4), faces, range(4), fmt="vtkhdf", progress=lambda d, t: d < 2
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging folder left
+    assert sorted(p.name for p in folder.iterdir()) == ["frame.vtkhdf", "notes.txt"]
+    assert (folder / "frame.vtkhdf").read_bytes() == before
