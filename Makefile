@@ -31,11 +31,9 @@ run: sysdeps $(STAMP)
 test: sysdeps sysdeps-test webdeps $(STAMP)
 	bash scripts/with-display.sh $(PY) -m pytest -q -p no:cacheprovider $(PYTEST_ARGS)
 
+# Every bench (bench/README.md), then issue 15's figures as ratios to baselines of the same run.
 bench: $(STAMP)
-	$(PY) bench/bench_weights.py
-	$(PY) bench/bench_animate.py
-	$(PY) bench/bench_batch.py
-	bash scripts/with-display.sh $(PY) bench/bench_gui.py
+	bash scripts/with-display.sh $(PY) bench/run_all.py $(BENCH_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check medideform plugins tests bench

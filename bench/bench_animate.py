@@ -8,11 +8,12 @@ excluded (the cache filled by the first case), and smaller frames. Prints a tabl
 asserts a time (the machine may be shared, so compare figures within one run only).
 
 Then issue 15's figures, each a ratio to a baseline measured in the same run (medians of
-``--reps`` alternating runs): the frame-series export per frame against numpy writing the
-same bytes to the same disk (target <= 2x), and the per-frame metrics (volume, displacement)
-against the 5 ms target and against the numpy version they replaced.
+``--reps`` runs, alternating with their baselines): the frame-series export per frame, as VTP
+frames + .pvd and as one transient VTKHDF file, against numpy writing the same bytes to the
+same folder (target <= 2x), also without the normals' arithmetic; and the per-frame metrics
+(volume, displacement) against the 5 ms target and against the numpy version they replaced.
 
-    python bench/bench_animate.py [--vertices 100000] [--cycles 1] [--mesh PATH] [--reps 5]
+    python bench/bench_animate.py [--vertices 100000] [--cycles 1] [--mesh PATH] [--reps 10]
 """
 
 from __future__ import annotations
@@ -29,8 +30,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 STAGE_RE = re.compile(r"([a-z]+) ([0-9.]+) s")
-#: Frames of each timed series (the heartbeat's 25 frames per cycle).
-SERIES_FRAMES = 25
+#: Frames of each timed series.
+SERIES_FRAMES = 30
+#: Formats whose export is timed against numpy.
+SERIES_FORMATS = ("vtp", "vtkhdf")
 #: Issue 15's targets: export <= 2x numpy's write of the same bytes, metrics <= 5 ms/frame.
 EXPORT_RATIO_TARGET = 2.0
 METRICS_MS_TARGET = 5.0
@@ -102,10 +105,14 @@ def _median_ms(samples: list[float], frames: int) -> float:
 
 
 def series_figures(mesh: Path, work: Path, reps: int) -> dict:
-    """Export ms/frame of ``write_frame_series`` (frames made beforehand, so only the writer
-    is timed: normals, displacement, files, index, the one-step replace) against numpy
-    writing the same bytes (``ndarray.tofile``, one file per frame) in the same folder, and
-    VTK's own XML writer with zlib level 1 (what the export did before) on the same frame."""
+    """Export ms/frame of ``write_frame_series`` for each format (frames made beforehand, so
+    only the writer is timed: normals, displacement, files, index, the one-step replace)
+    against numpy writing the same bytes to the same folder: for VTP one ``ndarray.tofile`` per
+    frame file of the same size, for VTKHDF the same bytes as the one file, a frame's worth
+    per ``tofile`` into one open file. Every run of every kind alternates with the others
+    (the order rotating), and each figure is the median; the vertex normals of the frames are
+    timed alone in the same rounds (arithmetic the export does, not bytes it writes). Also
+    VTK's own XML writer with zlib level 1 (what the export did before) on a few frames."""
     import numpy as np
 
     from medideform.core.normals import NormalsMaker
@@ -115,51 +122,64 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     wobble = np.sin(rest / max(float(np.ptp(rest)), 1e-9) * 6.0)
     frames = [rest + 0.02 * k * wobble for k in range(SERIES_FRAMES)]
     times = [k / 25.0 for k in range(SERIES_FRAMES)]
-    ours, raw, zlib = [], [], []
-    target = work / "series"
-    files = S.write_frame_series(target, frames[:2], faces, times[:2], rest=rest)  # compiled
-    sizes = [files[0].stat().st_size] * SERIES_FRAMES
-    blob = np.frombuffer(os.urandom(max(sizes)), dtype=np.uint8)
-    plain = work / "numpy"
+    runs: dict[str, list[float]] = {}
+    sizes: dict[str, list[int]] = {}
+    for fmt in SERIES_FORMATS:  # compiled, and the sizes the baselines write
+        files = S.write_frame_series(work / fmt, frames, faces, times, rest=rest, fmt=fmt)
+        sizes[fmt] = [f.stat().st_size for f in files if f.suffix == f".{fmt}"]
+    blob = np.frombuffer(os.urandom(max(max(v) for v in sizes.values())), dtype=np.uint8)
 
-    def ours_run() -> None:
-        nonlocal sizes
-        shutil.rmtree(target, ignore_errors=True)
-        t0 = time.perf_counter()
-        files = S.write_frame_series(target, frames, faces, times, rest=rest)
-        ours.append(time.perf_counter() - t0)
-        sizes = [f.stat().st_size for f in files]
+    def ours(fmt: str):
+        def run() -> None:
+            shutil.rmtree(work / fmt, ignore_errors=True)
+            t0 = time.perf_counter()
+            S.write_frame_series(work / fmt, frames, faces, times, rest=rest, fmt=fmt)
+            runs.setdefault(fmt, []).append(time.perf_counter() - t0)
 
-    def numpy_run() -> None:
+        return run
+
+    def numpy_files() -> None:  # the VTP series' bytes, a file per frame
+        plain = work / "numpy_vtp"
         shutil.rmtree(plain, ignore_errors=True)
         plain.mkdir()
         t0 = time.perf_counter()
-        for k, n in enumerate(sizes):
+        for k, n in enumerate(sizes["vtp"]):
             blob[:n].tofile(plain / f"frame_{k:04d}.bin")
-        raw.append(time.perf_counter() - t0)
+        runs.setdefault("numpy_vtp", []).append(time.perf_counter() - t0)
+
+    def numpy_one_file() -> None:  # the VTKHDF file's bytes, a frame's worth per call
+        plain = work / "numpy_vtkhdf"
+        shutil.rmtree(plain, ignore_errors=True)
+        plain.mkdir()
+        per, left = divmod(sizes["vtkhdf"][0], SERIES_FRAMES)
+        t0 = time.perf_counter()
+        with open(plain / "frame.bin", "wb") as fh:
+            blob[:left].tofile(fh)
+            for _ in range(SERIES_FRAMES):
+                blob[:per].tofile(fh)
+        runs.setdefault("numpy_vtkhdf", []).append(time.perf_counter() - t0)
 
     normals = NormalsMaker(faces, len(rest))
     out = np.empty((len(rest), 3), dtype=np.float32)
-    shading = []
 
-    def normals_run() -> None:  # the part of the export that is arithmetic, not bytes
+    def normals_run() -> None:
         t0 = time.perf_counter()
         for p in frames:
             normals(p, out=out)
-        shading.append(time.perf_counter() - t0)
+        runs.setdefault("normals", []).append(time.perf_counter() - t0)
 
+    kinds = [ours("vtp"), numpy_files, ours("vtkhdf"), numpy_one_file, normals_run]
     for rep in range(reps):
-        normals_run()
-        # Alternating which goes first: the page cache's write-back of one run's dirty pages
-        # slows whichever writes next.
-        for run in (ours_run, numpy_run) if rep % 2 == 0 else (numpy_run, ours_run):
+        # Rotating the order: the page cache's write-back of one run's dirty pages slows
+        # whichever writes next, and the machine may be shared.
+        for run in kinds[rep % len(kinds) :] + kinds[: rep % len(kinds)]:
             run()
     # The previous export: VTK's XML writer, appended, zlib level 1 (a few frames suffice).
     from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter
 
     poly = S._polydata(rest, faces)
     few = 5
-    for _ in range(max(1, reps // 2)):
+    for _ in range(max(1, reps // 4)):
         t0 = time.perf_counter()
         for k in range(few):
             S._set_points(poly, frames[k])
@@ -171,16 +191,15 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
             w.SetInputData(poly)
             w.SetFileName(str(work / f"zlib_{k}.vtp"))
             w.Write()
-        zlib.append((time.perf_counter() - t0) / few * SERIES_FRAMES)
-    shutil.rmtree(target, ignore_errors=True)
-    return {
-        "vertices": len(rest),
-        "mb": float(np.mean(sizes)) / 1e6,
-        "export": _median_ms(ours, SERIES_FRAMES),
-        "numpy": _median_ms(raw, SERIES_FRAMES),
-        "zlib": _median_ms(zlib, SERIES_FRAMES),
-        "normals": _median_ms(shading, SERIES_FRAMES),
-    }
+        runs.setdefault("zlib", []).append((time.perf_counter() - t0) / few * SERIES_FRAMES)
+    for fmt in SERIES_FORMATS:
+        shutil.rmtree(work / fmt, ignore_errors=True)
+    figures = {k: _median_ms(v, SERIES_FRAMES) for k, v in runs.items()}
+    figures["vertices"] = len(rest)
+    figures["reps"] = reps
+    figures["mb_vtp"] = float(np.mean(sizes["vtp"])) / 1e6
+    figures["mb_vtkhdf"] = sizes["vtkhdf"][0] / SERIES_FRAMES / 1e6
+    return figures
 
 
 def metrics_figures(mesh: Path, reps: int) -> dict:
@@ -227,19 +246,25 @@ def metrics_figures(mesh: Path, reps: int) -> dict:
 def print_issue15(series: dict, metrics: dict) -> None:
     print(
         f"\nissue 15, frames at disk speed ({series['vertices']} vertices, {SERIES_FRAMES} "
-        f"frames, {series['mb']:.1f} MB per VTP frame, medians):"
+        f"frames, medians of {series['reps']} alternating runs):"
     )
-    ratio = series["export"] / series["numpy"]
+    labels = {
+        "vtp": f"VTP + .pvd, {series['mb_vtp']:.1f} MB a frame (topology in every file)",
+        "vtkhdf": f"VTKHDF, {series['mb_vtkhdf']:.1f} MB a frame (topology once)",
+    }
+    for fmt in SERIES_FORMATS:
+        ours, base = series[fmt], series[f"numpy_{fmt}"]
+        io_only = ours - series["normals"]
+        print(
+            f"  {labels[fmt]}: export {ours:.1f} ms/frame vs numpy writing the same bytes "
+            f"{base:.1f} ms/frame: {ours / base:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
+            f"without computing the normals ({series['normals']:.1f} ms/frame) "
+            f"{io_only:.1f} ms/frame: {io_only / base:.2f}x"
+        )
     print(
-        f"  export {series['export']:.1f} ms/frame vs numpy writing the same bytes "
-        f"{series['numpy']:.1f} ms/frame: {ratio:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
-        f"VTK XML zlib-1 (before) {series['zlib']:.1f} ms/frame: "
-        f"{series['export'] / series['zlib']:.2f}x of it"
-    )
-    rest = series["export"] - series["normals"]
-    print(
-        f"  of which vertex normals {series['normals']:.1f} ms/frame (computed, not written); "
-        f"the rest {rest:.1f} ms/frame: {rest / series['numpy']:.2f}x numpy's write"
+        f"  before: VTK XML writer, zlib level 1: {series['zlib']:.1f} ms/frame "
+        f"(VTP now {series['vtp'] / series['zlib']:.2f}x of it, "
+        f"VTKHDF {series['vtkhdf'] / series['zlib']:.2f}x)"
     )
     print(
         f"  metrics {metrics['metrics']:.2f} ms/frame (target <= {METRICS_MS_TARGET:g} ms: "
@@ -253,7 +278,7 @@ def main() -> None:
     ap.add_argument("--vertices", type=int, default=100_000)
     ap.add_argument("--cycles", type=float, default=1.0, help="heartbeat cycles (25 frames each)")
     ap.add_argument("--mesh", type=Path, default=None, help="use this mesh instead")
-    ap.add_argument("--reps", type=int, default=5, help="runs per issue-15 figure (median)")
+    ap.add_argument("--reps", type=int, default=10, help="runs per issue-15 figure (median)")
     ap.add_argument(
         "--only-issue15",
         action="store_true",

@@ -33,6 +33,7 @@ import re
 import shutil
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -315,23 +316,43 @@ class _VtpTemplate:
             return None
         return cls(data, slots)
 
-    def write(self, path: Path, values: Sequence[NDArray]) -> None:
+    def write(self, path: Path, values: Sequence[NDArray | Future]) -> None:
         """Write a frame whose changing arrays hold ``values`` (in the order given to
-        :meth:`from_file`, same dtypes and sizes)."""
-        pieces: list = []
-        at = 0
-        for k in self._in_file_order:
-            start, stop, dtype = self.slots[k]
-            v = np.ascontiguousarray(values[k], dtype=dtype)
-            if v.nbytes != stop - start:
-                raise ExportError(
-                    f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}"
-                )
-            pieces += [self.data[at:start], memoryview(v.reshape(-1)).cast("B")]
-            at = stop
-        pieces.append(self.data[at:])
-        with open(path, "wb") as fh:
-            fh.writelines(pieces)
+        :meth:`from_file`, same dtypes and sizes). A value still being computed (a
+        ``Future``) is written last, at its offset, once it is ready."""
+        fd = os.open(
+            path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_BINARY", 0), 0o666
+        )
+        try:
+            at = 0
+            for k in self._in_file_order:  # the bytes that never change
+                start, stop, _ = self.slots[k]
+                _pwrite_all(fd, self.data[at:start], at)
+                at = stop
+            _pwrite_all(fd, self.data[at:], at)
+            later = [k for k in range(len(values)) if isinstance(values[k], Future)]
+            for k in [k for k in range(len(values)) if k not in later] + later:
+                start, stop, dtype = self.slots[k]
+                v = np.ascontiguousarray(resolved(values[k]), dtype=dtype)
+                if v.nbytes != stop - start:
+                    raise ExportError(
+                        f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}"
+                    )
+                _pwrite_all(fd, memoryview(v.reshape(-1)).cast("B"), start)
+        finally:
+            os.close(fd)
+
+
+def resolved(value: NDArray | Future) -> NDArray:
+    """The array, or the result of the ``Future`` computing it."""
+    return value.result() if isinstance(value, Future) else value
+
+
+def _pwrite_all(fd: int, data: memoryview, offset: int) -> None:
+    """Write all of ``data`` at ``offset`` (``pwrite`` may write less than asked)."""
+    done = 0
+    while done < len(data):
+        done += os.pwrite(fd, data[done:], offset + done)
 
 
 def write_frame_series(
@@ -444,6 +465,7 @@ def write_frame_series(
 
     written: list[Path] = []
     writers = _part_writers(prefix, parts, tri, total, fmt)
+    pool = ThreadPoolExecutor(1, thread_name_prefix="normals") if fmt != "stl" else None
     try:
         it = iter(frames)
         for i in range(total):
@@ -486,7 +508,14 @@ def write_frame_series(
                         # before the next is computed, and fresh pages cost as much as the maths.
                         w.normals_out = np.empty((len(pw), 3), dtype=np.float32)
                         w.disp_out = np.empty((len(pw), 3))
-                    arrays = [("Points", pw), (NORMALS_ARRAY, w.normals(pw, out=w.normals_out))]
+                    if pool is not None and (w.template is not None or w.hdf is not None):
+                        # Computed in a helper thread while this frame's other arrays are
+                        # written (the compiled kernel releases the GIL, and so does pwrite);
+                        # the writers write it last, so the two overlap.
+                        nrm = pool.submit(w.normals, pw, out=w.normals_out)
+                    else:
+                        nrm = w.normals(pw, out=w.normals_out)
+                    arrays = [("Points", pw), (NORMALS_ARRAY, nrm)]
                     disp = None
                     if rest_pts is not None:
                         # Displacement in millimetres along the file's axes (rotated, never
@@ -551,6 +580,10 @@ def write_frame_series(
         if isinstance(exc, OSError) and not isinstance(exc, ExportError):
             raise ExportError(f"{directory}: frame export failed ({exc.strerror or exc})") from None
         raise
+    finally:
+        if pool is not None:
+            # After an error a frame's normals may still be computing into its buffer.
+            pool.shutdown(wait=True, cancel_futures=True)
     return written
 
 

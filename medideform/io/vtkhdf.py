@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -168,13 +169,16 @@ class VtkHdfSeries:
         self._slots.append((int(offset), self.n_points * comps * dt.itemsize, dt, comps))
         return ds
 
-    def write(self, step: int, points: NDArray, arrays: Sequence[NDArray] = ()) -> None:
+    def write(self, step: int, points: NDArray, arrays: Sequence[NDArray | Future] = ()) -> None:
         """Write step ``step``: its points (N, 3), then the point arrays in the constructor's
-        order."""
+        order; an array still being computed (a ``Future``) is written last, when ready."""
         values = [points, *arrays]
         if len(values) != len(self._slots):
             raise ExportError(f"{self.path.name}: {len(values)} arrays for {len(self._slots)}")
-        for (offset, size, dt, comps), v in zip(self._slots, values, strict=True):
+        later = [k for k, v in enumerate(values) if isinstance(v, Future)]
+        for k in [k for k in range(len(values)) if k not in later] + later:
+            offset, size, dt, comps = self._slots[k]
+            v = values[k].result() if k in later else values[k]
             # Little-endian and C-ordered as the file says; no copy when it already is.
             a = np.ascontiguousarray(v, dtype=dt)
             if a.size != self.n_points * comps:
