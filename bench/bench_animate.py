@@ -56,7 +56,9 @@ def make_mesh(target: int, out: Path) -> Path:
     return path
 
 
-def run_case(mesh: Path, cache: Path, out: Path, *, size: str, cycles: float, series: bool) -> dict:
+def run_case(
+    mesh: Path, cache: Path, out: Path, *, size: str, cycles: float, series: str | None
+) -> dict:
     args = [
         sys.executable,
         "-m",
@@ -77,7 +79,7 @@ def run_case(mesh: Path, cache: Path, out: Path, *, size: str, cycles: float, se
         str(cache),
     ]
     if series:
-        args += ["--export-dir", str(out / "frames"), "--format", "vtp"]
+        args += ["--export-dir", str(out / "frames"), "--format", series]
     t0 = time.perf_counter()
     proc = subprocess.run(args, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -296,10 +298,11 @@ def main() -> None:
             print_issue15(disk, metrics)
             return
         cases = [
-            ("1280x720 mp4+vtp+csv, weights included", "1280x720", True),
-            ("1280x720 mp4+vtp+csv, weights cached", "1280x720", True),
-            ("1280x720 mp4+csv, weights cached", "1280x720", False),
-            ("640x480 mp4+csv, weights cached", "640x480", False),
+            ("1280x720 mp4+vtp+csv, weights included", "1280x720", "vtp"),
+            ("1280x720 mp4+vtp+csv, weights cached", "1280x720", "vtp"),
+            ("1280x720 mp4+vtkhdf+csv, weights cached", "1280x720", "vtkhdf"),
+            ("1280x720 mp4+csv, weights cached", "1280x720", None),
+            ("640x480 mp4+csv, weights cached", "640x480", None),
         ]
         rows = []
         for label, size, series in cases:

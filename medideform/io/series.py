@@ -51,7 +51,7 @@ from medideform.io.atomic import (
     write_bytes_atomic,
 )
 from medideform.io.units import INTERNAL, FileFrame
-from medideform.io.vtkhdf import VtkHdfSeries
+from medideform.io.vtkhdf import VtkHdfSeries, pwrite_all
 
 FORMATS = ("vtp", "stl", "vtkhdf")
 #: Formats with a file per frame (a VTKHDF series is one file holding every step).
@@ -327,9 +327,9 @@ class _VtpTemplate:
             at = 0
             for k in self._in_file_order:  # the bytes that never change
                 start, stop, _ = self.slots[k]
-                _pwrite_all(fd, self.data[at:start], at)
+                pwrite_all(fd, self.data[at:start], at)
                 at = stop
-            _pwrite_all(fd, self.data[at:], at)
+            pwrite_all(fd, self.data[at:], at)
             later = [k for k in range(len(values)) if isinstance(values[k], Future)]
             for k in [k for k in range(len(values)) if k not in later] + later:
                 start, stop, dtype = self.slots[k]
@@ -338,7 +338,7 @@ class _VtpTemplate:
                     raise ExportError(
                         f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}"
                     )
-                _pwrite_all(fd, memoryview(v.reshape(-1)).cast("B"), start)
+                pwrite_all(fd, memoryview(v.reshape(-1)).cast("B"), start)
         finally:
             os.close(fd)
 
@@ -346,13 +346,6 @@ class _VtpTemplate:
 def resolved(value: NDArray | Future) -> NDArray:
     """The array, or the result of the ``Future`` computing it."""
     return value.result() if isinstance(value, Future) else value
-
-
-def _pwrite_all(fd: int, data: memoryview, offset: int) -> None:
-    """Write all of ``data`` at ``offset`` (``pwrite`` may write less than asked)."""
-    done = 0
-    while done < len(data):
-        done += os.pwrite(fd, data[done:], offset + done)
 
 
 def write_frame_series(

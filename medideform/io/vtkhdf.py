@@ -51,6 +51,18 @@ VERSION = (2, 0)
 CELL_GROUPS = ("Vertices", "Lines", "Polygons", "Strips")
 
 
+def pwrite_all(fd: int, data: memoryview, offset: int) -> None:
+    """Write all of ``data`` at ``offset`` of ``fd`` (``pwrite`` may write less than asked;
+    where there is no ``pwrite``, as on Windows, a seek then writes, from one thread only)."""
+    done = 0
+    while done < len(data):
+        if hasattr(os, "pwrite"):
+            done += os.pwrite(fd, data[done:], offset + done)
+        else:  # Windows
+            os.lseek(fd, offset + done, os.SEEK_SET)
+            done += os.write(fd, data[done:])
+
+
 def _int64(values) -> NDArray[np.int64]:
     return np.ascontiguousarray(values, dtype=np.int64)
 
@@ -183,10 +195,7 @@ class VtkHdfSeries:
             a = np.ascontiguousarray(v, dtype=dt)
             if a.size != self.n_points * comps:
                 raise ExportError(f"{self.path.name}: step {step} array has {a.shape}")
-            buf = memoryview(a.reshape(-1)).cast("B")
-            at, done = offset + step * size, 0
-            while done < size:  # pwrite may write less than asked (signals, huge buffers)
-                done += os.pwrite(self._fd, buf[done:], at + done)
+            pwrite_all(self._fd, memoryview(a.reshape(-1)).cast("B"), offset + step * size)
         self._done[step] = True
 
     def close(self) -> None:

@@ -553,3 +553,20 @@ def test_vtkhdf_replaces_an_old_series_whole_and_leaves_nothing_on_failure(tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no staging folder left
     assert sorted(p.name for p in folder.iterdir()) == ["frame.vtkhdf", "notes.txt"]
     assert (folder / "frame.vtkhdf").read_bytes() == before
+
+
+def test_series_written_where_there_is_no_pwrite(tmp_path, mesh, monkeypatch):
+    """Windows has no os.pwrite: the writers seek and write instead, with the same files."""
+    points, faces = mesh
+    n = 3
+    ref_vtp = write_frame_series(tmp_path / "a", _frames(points, n), faces, [0, 1, 2])
+    ref_hdf = write_frame_series(tmp_path / "b", _frames(points, n), faces, [0, 1, 2], fmt="vtkhdf")
+    monkeypatch.delattr(os, "pwrite")
+    vtp = write_frame_series(tmp_path / "c", _frames(points, n), faces, [0, 1, 2])
+    hdf = write_frame_series(tmp_path / "d", _frames(points, n), faces, [0, 1, 2], fmt="vtkhdf")
+    for a, b in zip(ref_vtp, vtp, strict=True):
+        assert a.read_bytes() == b.read_bytes()
+    reader = _hdf_reader(hdf[0])
+    for k, exp in enumerate(_frames(points, n)):
+        np.testing.assert_array_equal(_hdf_step(reader, float(k))[1], exp)
+    assert hdf[0].stat().st_size == ref_hdf[0].stat().st_size
