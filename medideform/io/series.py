@@ -87,7 +87,8 @@ def vtkhdf_path(directory: str | os.PathLike, prefix: str = "frame") -> Path:
 def series_index_path(
     directory: str | os.PathLike, prefix: str = "frame", fmt: str = "vtp"
 ) -> Path:
-    """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP) or ``.stl.series`` (STL)."""
+    """The time index :func:`write_frame_series` writes: ``.pvd`` (VTP), ``.stl.series`` (STL),
+    or for VTKHDF the ``.vtkhdf`` file itself (its steps carry their times)."""
     if str(fmt).lower().lstrip(".") == "vtp":
         return pvd_path(directory, prefix)
     if str(fmt).lower().lstrip(".") == "vtkhdf":
