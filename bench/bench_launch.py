@@ -80,21 +80,24 @@ def main() -> None:
     )
     args = ap.parse_args()
     got: dict[str, list[dict]] = {"setup": [], "cold": []}
-    compile_s = []
-    for r in range(max(args.runs, args.cold_runs)):
-        cases = [c for c, k in (("setup", args.runs), ("cold", args.cold_runs)) if r < k]
-        for case in cases if r % 2 == 0 else cases[::-1]:
-            with tempfile.TemporaryDirectory(prefix="bench_launch_") as d:
+    with tempfile.TemporaryDirectory(prefix="bench_launch_setup_") as setup:
+        # The set-up compiles once; each "after set-up" round is a new process loading it.
+        done = subprocess.run(
+            [sys.executable, "-m", "medideform.core.compile_kernels"],
+            env=dict(os.environ, NUMBA_CACHE_DIR=setup),
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+        compile_s = float(done.split(" in ")[-1].split()[0])
+        for r in range(max(args.runs, args.cold_runs)):
+            cases = [c for c, k in (("setup", args.runs), ("cold", args.cold_runs)) if r < k]
+            for case in cases if r % 2 == 0 else cases[::-1]:
                 if case == "setup":
-                    done = subprocess.run(
-                        [sys.executable, "-m", "medideform.core.compile_kernels"],
-                        env=dict(os.environ, NUMBA_CACHE_DIR=d),
-                        check=True,
-                        capture_output=True,
-                        text=True,
-                    ).stdout
-                    compile_s.append(float(done.split(" in ")[-1].split()[0]))
-                got[case].append(child(Path(d), args.points, args.free))
+                    got[case].append(child(Path(setup), args.points, args.free))
+                    continue
+                with tempfile.TemporaryDirectory(prefix="bench_launch_cold_") as d:
+                    got[case].append(child(Path(d), args.points, args.free))
     if not all(g["cached"] for g in got["setup"]) or any(g["cached"] for g in got["cold"]):
         print("warning: the cache state was not the one intended", file=sys.stderr)
 
@@ -115,7 +118,7 @@ def main() -> None:
     print(
         f"  without the cache: import + compile {cold_load:.1f} s, first solve {cold_first:.3f} s; "
         f"load / compile {load / cold_load:.2f}x (the set-up's own compile "
-        f"{float(np.median(compile_s)):.1f} s)"
+        f"{compile_s:.1f} s)"
     )
 
 
