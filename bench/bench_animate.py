@@ -19,6 +19,7 @@ same folder (target <= 2x), also without the normals' arithmetic; and the per-fr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import shutil
@@ -125,7 +126,19 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     frames = [rest + 0.02 * k * wobble for k in range(SERIES_FRAMES)]
     times = [k / 25.0 for k in range(SERIES_FRAMES)]
     runs: dict[str, list[float]] = {}
+    cpu: dict[str, list[float]] = {}
     sizes: dict[str, list[int]] = {}
+
+    @contextlib.contextmanager
+    def timed(kind: str):
+        # Wall seconds, and CPU seconds of every thread of this process (user + system: the
+        # kernel's copy into the page cache included), which the machine's other load
+        # disturbs less than the wall clock.
+        t0, c0 = time.perf_counter(), time.process_time()
+        yield
+        runs.setdefault(kind, []).append(time.perf_counter() - t0)
+        cpu.setdefault(kind, []).append(time.process_time() - c0)
+
     for fmt in SERIES_FORMATS:  # compiled, and the sizes the baselines write
         files = S.write_frame_series(work / fmt, frames, faces, times, rest=rest, fmt=fmt)
         sizes[fmt] = [f.stat().st_size for f in files if f.suffix == f".{fmt}"]
@@ -134,9 +147,8 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     def ours(fmt: str):
         def run() -> None:
             shutil.rmtree(work / fmt, ignore_errors=True)
-            t0 = time.perf_counter()
-            S.write_frame_series(work / fmt, frames, faces, times, rest=rest, fmt=fmt)
-            runs.setdefault(fmt, []).append(time.perf_counter() - t0)
+            with timed(fmt):
+                S.write_frame_series(work / fmt, frames, faces, times, rest=rest, fmt=fmt)
 
         return run
 
@@ -144,31 +156,27 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
         plain = work / "numpy_vtp"
         shutil.rmtree(plain, ignore_errors=True)
         plain.mkdir()
-        t0 = time.perf_counter()
-        for k, n in enumerate(sizes["vtp"]):
-            blob[:n].tofile(plain / f"frame_{k:04d}.bin")
-        runs.setdefault("numpy_vtp", []).append(time.perf_counter() - t0)
+        with timed("numpy_vtp"):
+            for k, n in enumerate(sizes["vtp"]):
+                blob[:n].tofile(plain / f"frame_{k:04d}.bin")
 
     def numpy_one_file() -> None:  # the VTKHDF file's bytes, a frame's worth per call
         plain = work / "numpy_vtkhdf"
         shutil.rmtree(plain, ignore_errors=True)
         plain.mkdir()
         per, left = divmod(sizes["vtkhdf"][0], SERIES_FRAMES)
-        t0 = time.perf_counter()
-        with open(plain / "frame.bin", "wb") as fh:
+        with timed("numpy_vtkhdf"), open(plain / "frame.bin", "wb") as fh:
             blob[:left].tofile(fh)
             for _ in range(SERIES_FRAMES):
                 blob[:per].tofile(fh)
-        runs.setdefault("numpy_vtkhdf", []).append(time.perf_counter() - t0)
 
     normals = NormalsMaker(faces, len(rest))
     out = np.empty((len(rest), 3), dtype=np.float32)
 
     def normals_run() -> None:
-        t0 = time.perf_counter()
-        for p in frames:
-            normals(p, out=out)
-        runs.setdefault("normals", []).append(time.perf_counter() - t0)
+        with timed("normals"):
+            for p in frames:
+                normals(p, out=out)
 
     kinds = [ours("vtp"), numpy_files, ours("vtkhdf"), numpy_one_file, normals_run]
     for rep in range(reps):
@@ -197,6 +205,7 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     for fmt in SERIES_FORMATS:
         shutil.rmtree(work / fmt, ignore_errors=True)
     figures = {k: _median_ms(v, SERIES_FRAMES) for k, v in runs.items()}
+    figures.update({f"cpu_{k}": _median_ms(v, SERIES_FRAMES) for k, v in cpu.items()})
     figures["vertices"] = len(rest)
     figures["reps"] = reps
     figures["mb_vtp"] = float(np.mean(sizes["vtp"])) / 1e6
@@ -262,6 +271,13 @@ def print_issue15(series: dict, metrics: dict) -> None:
             f"{base:.1f} ms/frame: {ours / base:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
             f"without computing the normals ({series['normals']:.1f} ms/frame) "
             f"{io_only:.1f} ms/frame: {io_only / base:.2f}x"
+        )
+        c_ours, c_base = series[f"cpu_{fmt}"], series[f"cpu_numpy_{fmt}"]
+        print(
+            f"    CPU time (all threads, user + system): export {c_ours:.1f} ms/frame vs numpy "
+            f"{c_base:.1f} ms/frame: {c_ours / c_base:.2f}x; without the normals "
+            f"({series['cpu_normals']:.1f} ms/frame) "
+            f"{(c_ours - series['cpu_normals']) / c_base:.2f}x"
         )
     print(
         f"  before: VTK XML writer, zlib level 1: {series['zlib']:.1f} ms/frame "
