@@ -192,7 +192,7 @@ def run_animation(
         for part in parts:
             prefix = series.prefix if part[0] is None else f"{series.prefix}_{part[0]}"
             index = series_index_path(series.directory, prefix, series.fmt)
-            if index.is_file():
+            if index.is_file() and index not in files:  # a .vtkhdf is its own index
                 files.append(index)
     ejection = None
     if metrics and session.requested_ejection_fraction() is not None:

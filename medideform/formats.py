@@ -26,7 +26,7 @@ GLB_SUFFIXES = (".glb",)
 #: The self-contained animation page.
 HTML_SUFFIXES = (".html", ".htm")
 #: Formats of a frame series (one mesh file per frame).
-SERIES_FORMATS = ("vtp", "stl")
+SERIES_FORMATS = ("vtp", "stl", "vtkhdf")
 #: Video containers written.
 VIDEO_SUFFIXES = (".mp4", ".gif")
 #: Label maps (segmentations), read through SimpleITK.

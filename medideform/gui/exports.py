@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from PyQt5 import QtCore, QtWidgets
 
+from medideform.formats import SERIES_FORMATS
 from medideform.gui.errors import ErrorReporter
 from medideform.gui.files import default_dir
 from medideform.gui.record_dialog import RecordDialog
@@ -148,8 +149,8 @@ class ExportController(QtCore.QObject):
         fmt, ok = QtWidgets.QInputDialog.getItem(
             self.parent_widget,
             "Frame series",
-            "Format (VTP comes with a .pvd for ParaView):",
-            ["vtp", "stl"],
+            "Format (VTP comes with a .pvd for ParaView; VTKHDF is one file, ParaView 5.12+):",
+            list(SERIES_FORMATS),
             0,
             False,
         )
