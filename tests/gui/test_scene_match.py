@@ -45,7 +45,7 @@ def test_recorded_frame_looks_like_the_window(qtbot, window, liver) -> None:
     vp.setFixedSize(*VIEW)
     qtbot.waitUntil(lambda: (vp.plotter.width(), vp.plotter.height()) == VIEW, timeout=5_000)
     open_and_wait(qtbot, window, liver, motion="breathing", suggested=True)
-    window.camera_actions["left"].trigger()
+    window.acts.cameras["left"].trigger()
     t = 0.3 * s.period
     window.timeline.seek(t)
     vp.render()
