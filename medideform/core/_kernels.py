@@ -29,6 +29,8 @@ import numpy as np
 from numba import njit, prange
 
 _BIG = 1e300
+# Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
+_PAD = 8
 # Reassociation and contraction let LLVM vectorize the sums over controls (SIMD sqrt and
 # division); no flag that assumes away NaN or infinity, which the row checks rely on.
 _FM = {"reassoc", "contract"}
@@ -405,7 +407,8 @@ def _s_continuation(
     cx,
     cy,
     cz,
-    controls,
+    vt,
+    mask,
     coincident,
     qx,
     qy,
@@ -425,7 +428,7 @@ def _s_continuation(
     Returns (converged, iterations).
     """
     total = 0
-    _directions(cx, cy, cz, controls, coincident, qx, qy, qz, inv_d)
+    _directions(cx, cy, cz, vt, mask, coincident, qx, qy, qz, inv_d)
     _cold_start(qx, qy, qz, y)
     ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
     total += used
@@ -442,7 +445,8 @@ def _s_continuation(
             cx + nt * (px - cx),
             cy + nt * (py - cy),
             cz + nt * (pz - cz),
-            controls,
+            vt,
+            mask,
             coincident,
             qx,
             qy,
@@ -473,22 +477,28 @@ def _s_continuation(
             if h < 1e-6:
                 break
     if tau < 1.0:
-        _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+        _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
         _s_residual(y[0], y[1], y[2], qx, qy, qz, inv_d, t)
         return False, total
     return True, total
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
-    """Unit directions to the controls and 1/d; returns the index of a coincident control or -1."""
-    n = controls.shape[0]
+def _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d):
+    """Unit directions to the controls and 1/d; returns the index of a coincident control or -1.
+
+    ``vt`` (3, m) holds the controls' coordinates as rows (contiguous per axis, so the loop
+    vectorizes: reading an (n, 3) array by column kept it scalar), ``mask`` (m,) is 1 for a
+    real control and 0 for padding, whose direction and 1/d become exactly 0 (the sums over
+    controls then ignore it, and the loop count is a multiple of the vector width).
+    """
+    n = vt.shape[1]
     for i in range(n):
-        dx = controls[i, 0] - px
-        dy = controls[i, 1] - py
-        dz = controls[i, 2] - pz
+        dx = vt[0, i] - px
+        dy = vt[1, i] - py
+        dz = vt[2, i] - pz
         d = np.sqrt(dx * dx + dy * dy + dz * dz)
-        inv = 1.0 / d
+        inv = mask[i] / d
         qx[i] = dx * inv
         qy[i] = dy * inv
         qz[i] = dz * inv
@@ -502,6 +512,33 @@ def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
             best = inv_d[i]
             hit = i
     return hit if not best * coincident < 1.0 else -1
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _soa_controls(controls, pad):
+    """The controls as (3, m) rows and a (m,) mask, m = n rounded up to a multiple of ``pad``.
+
+    Padding sits far outside the controls' bounding box (never coincident with a point); its
+    mask is 0, so its direction and 1/d are exactly 0 and it adds nothing to any sum.
+    """
+    n = controls.shape[0]
+    m = (n + pad - 1) // pad * pad
+    vt = np.empty((3, m))
+    mask = np.zeros(m)
+    lo = np.inf
+    hi = -np.inf
+    for i in range(n):
+        for a in range(3):
+            vt[a, i] = controls[i, a]
+            lo = min(lo, controls[i, a])
+            hi = max(hi, controls[i, a])
+        mask[i] = 1.0
+    far = hi + 10.0 * (hi - lo) + 1.0
+    for i in range(n, m):
+        vt[0, i] = far
+        vt[1, i] = far
+        vt[2, i] = far
+    return vt, mask
 
 
 _MORTON_BITS = 6  # per axis: 2^18 cells; points sharing a cell are close enough to warm-start
@@ -577,25 +614,29 @@ def _unit_row(k, hit, out, status, iters, err):
     err[k] = 0.0
 
 
-@njit(cache=True, error_model="numpy", nogil=True, inline="always")
-def _store_row(k, w, n, controls, px, py, pz, out, err):
-    """Normalize w into out[k] and record |sum_i alpha_i v_i - p|, computed from the row itself."""
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _store_row(k, w, n, vt, px, py, pz, out, err):
+    """Normalize w into out[k] and record |sum_i alpha_i v_i - p|, computed from the row itself
+    (NaN when a weight is negative or not a number). Branch-free, so it vectorizes."""
     sw = 0.0
     for i in range(n):
         sw += w[i]
     inv = 1.0 / sw
-    e0 = -px
-    e1 = -py
-    e2 = -pz
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    bad = 0.0
     for i in range(n):
         a = w[i] * inv
-        if not a >= 0.0:
-            e0 = np.nan  # a negative weight fails the row
-        e0 += a * controls[i, 0]
-        e1 += a * controls[i, 1]
-        e2 += a * controls[i, 2]
+        bad += 0.0 if a >= 0.0 else 1.0
+        e0 += a * vt[0, i]
+        e1 += a * vt[1, i]
+        e2 += a * vt[2, i]
         out[k, i] = a
-    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e0 -= px
+    e1 -= py
+    e2 -= pz
+    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
@@ -641,12 +682,15 @@ def s_celestial_rows(
         cx += controls[i, 0] / n
         cy += controls[i, 1] / n
         cz += controls[i, 2] / n
+    # Padded to a multiple of the vector width: no scalar remainder in the sums over controls.
+    vt, mask = _soa_controls(controls, _PAD)
+    mp = vt.shape[1]
     for b in prange(nblocks):
-        qx = np.empty(n)
-        qy = np.empty(n)
-        qz = np.empty(n)
-        inv_d = np.empty(n)
-        t = np.empty(n)
+        qx = np.empty(mp)
+        qy = np.empty(mp)
+        qz = np.empty(mp)
+        inv_d = np.empty(mp)
+        t = np.empty(mp)
         w = np.empty(n)
         kbuf = np.empty((2, 9))
         sens = np.zeros(10)
@@ -656,7 +700,7 @@ def s_celestial_rows(
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
             px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-            hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+            hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
                 y_out[k, 0] = y_out[k, 1] = y_out[k, 2] = np.nan
@@ -701,7 +745,8 @@ def s_celestial_rows(
                     cx,
                     cy,
                     cz,
-                    controls,
+                    vt,
+                    mask,
                     coincident,
                     qx,
                     qy,
@@ -720,7 +765,7 @@ def s_celestial_rows(
             y_out[k, 0], y_out[k, 1], y_out[k, 2] = y[0], y[1], y[2]
             for i in range(n):
                 w[i] = t[i] * t[i] * inv_d[i]
-            _store_row(k, w, n, controls, px, py, pz, out, err)
+            _store_row(k, w, n, vt, px, py, pz, out, err)
             status[k] = 1 if ok else 0
             iters[k] = used
 
@@ -766,6 +811,7 @@ def t_celestial_rows(
     # Scratch arrays per block of points, not per point: an allocation per point cost more
     # than the solve on 30 controls.
     nblocks = (stop - start + block - 1) // block
+    vt, mask = _soa_controls(controls, 1)
     for b in prange(nblocks):
         qx = np.empty(n)
         qy = np.empty(n)
@@ -776,7 +822,7 @@ def t_celestial_rows(
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
             px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-            hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+            hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
                 continue
@@ -818,7 +864,7 @@ def t_celestial_rows(
                     h11 += ei * qy[i] * qy[i]
                     h12 += ei * qy[i] * qz[i]
                     h22 += ei * qz[i] * qz[i]
-                # sum beta_i q_i = grad f, so |grad f| / sum(beta_i / d_i) is the reproduction error.
+                # sum beta_i q_i = grad f: |grad f| / sum(beta_i / d_i) is the reproduction error.
                 gn = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                 if gn <= tol * sw:
                     converged = True
@@ -851,7 +897,7 @@ def t_celestial_rows(
                     break
             for i in range(n):
                 w[i] = (s[i] + e[i]) * inv_d[i]
-            _store_row(k, w, n, controls, px, py, pz, out, err)
+            _store_row(k, w, n, vt, px, py, pz, out, err)
             status[k] = 1 if converged else 0
             iters[k] = it
 
