@@ -31,6 +31,8 @@ from numba import njit, prange
 _BIG = 1e300
 # Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
 _PAD = 8
+# _s_fast tries the first-order last step when |G| is within this factor of the tolerance.
+_LIN_TRY = 1e6
 # Reassociation and contraction let LLVM vectorize the sums over controls (SIMD sqrt and
 # division); no flag that assumes away NaN or infinity, which the row checks rely on.
 _FM = {"reassoc", "contract"}
@@ -358,6 +360,169 @@ def _s_newton(
             kbuf[0, i] = kbuf[1, i]
     y[0], y[1], y[2] = y0, y1, y2
     return converged, it
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _s_full(y0, y1, y2, qx, qy, qz, inv_d, t, c, ri, k, sens):
+    """One pass that has it all: t, and per control c_i = t_i / R_i and 1 / R_i (for the
+    first-order update of t in _s_lin); G, |G| and sum t_i^2 / d_i; the Jacobian dG/dy into
+    k (9, row-major, as _s_eval) and dG/dp at fixed y into sens[:9] (as _s_residual_sens).
+    Still one square root and one division per control: the rest are multiply-adds."""
+    n = qx.shape[0]
+    rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+    z0, z1, z2 = y0 * f, y1 * f, y2 * f
+    g0 = g1 = g2 = sw = 0.0
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    b0 = b1 = b2 = 0.0
+    p0 = p1 = p2 = 0.0
+    e00 = e01 = e02 = e11 = e12 = e22 = 0.0
+    for i in range(n):
+        x, yq, zq = qx[i], qy[i], qz[i]
+        s = x * z0 + yq * z1 + zq * z2
+        r = np.sqrt(s * s + rho)
+        u = r + abs(s)
+        h = 1.0 / (u * r)
+        ti = u if s >= 0.0 else rho * r * h
+        rinv = u * h
+        ci = ti * rinv
+        t[i] = ti
+        c[i] = ci
+        ri[i] = rinv
+        bt = ti * ti
+        di = inv_d[i]
+        g0 += bt * x
+        g1 += bt * yq
+        g2 += bt * zq
+        sw += bt * di
+        ct = ci * ti
+        a00 += ct * x * x
+        a01 += ct * x * yq
+        a02 += ct * x * zq
+        a11 += ct * yq * yq
+        a12 += ct * yq * zq
+        a22 += ct * zq * zq
+        b0 += ci * x
+        b1 += ci * yq
+        b2 += ci * zq
+        e = ct * di
+        p0 += e * x
+        p1 += e * yq
+        p2 += e * zq
+        wq = 2.0 * e * s + bt * di
+        e00 += wq * x * x
+        e01 += wq * x * yq
+        e02 += wq * x * zq
+        e11 += wq * yq * yq
+        e12 += wq * yq * zq
+        e22 += wq * zq * zq
+    j00 = 2.0 * (a00 - b0 * z0)
+    j01 = 2.0 * (a01 - b0 * z1)
+    j02 = 2.0 * (a02 - b0 * z2)
+    j10 = 2.0 * (a01 - b1 * z0)
+    j11 = 2.0 * (a11 - b1 * z1)
+    j12 = 2.0 * (a12 - b1 * z2)
+    j20 = 2.0 * (a02 - b2 * z0)
+    j21 = 2.0 * (a12 - b2 * z1)
+    j22 = 2.0 * (a22 - b2 * z2)
+    jy0 = cc * (j00 * y0 + j01 * y1 + j02 * y2)
+    jy1 = cc * (j10 * y0 + j11 * y1 + j12 * y2)
+    jy2 = cc * (j20 * y0 + j21 * y1 + j22 * y2)
+    k[0] = f * j00 + jy0 * y0
+    k[1] = f * j01 + jy0 * y1
+    k[2] = f * j02 + jy0 * y2
+    k[3] = f * j10 + jy1 * y0
+    k[4] = f * j11 + jy1 * y1
+    k[5] = f * j12 + jy1 * y2
+    k[6] = f * j20 + jy2 * y0
+    k[7] = f * j21 + jy2 * y1
+    k[8] = f * j22 + jy2 * y2
+    sens[0] = e00 - 2.0 * p0 * z0 - sw
+    sens[1] = e01 - 2.0 * p0 * z1
+    sens[2] = e02 - 2.0 * p0 * z2
+    sens[3] = e01 - 2.0 * p1 * z0
+    sens[4] = e11 - 2.0 * p1 * z1 - sw
+    sens[5] = e12 - 2.0 * p1 * z2
+    sens[6] = e02 - 2.0 * p2 * z0
+    sens[7] = e12 - 2.0 * p2 * z1
+    sens[8] = e22 - 2.0 * p2 * z2 - sw
+    return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _s_lin(y0, y1, y2, d0, d1, d2, qx, qy, qz, inv_d, t, c, ri):
+    """The last Newton step without a last pass: t at y + d to first order from the c and 1/R
+    that _s_full left at y (dt_i = c_i q_i . dz - (z . dz) / R_i, dz = dz/dy d), in place;
+    returns G, |G| and sum t_i^2 / d_i of those t. Their error is O(|d|^2), which the caller
+    accepts only when this G meets the tolerance: G / sum(t_i^2 / d_i) is exactly the row's
+    reproduction error, and the stored row is verified again from its own values."""
+    n = qx.shape[0]
+    rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+    yd = cc * (y0 * d0 + y1 * d1 + y2 * d2)
+    dz0 = f * d0 + yd * y0
+    dz1 = f * d1 + yd * y1
+    dz2 = f * d2 + yd * y2
+    zdz = f * (y0 * dz0 + y1 * dz1 + y2 * dz2)
+    g0 = g1 = g2 = sw = 0.0
+    for i in range(n):
+        x, yq, zq = qx[i], qy[i], qz[i]
+        ti = t[i] + c[i] * (x * dz0 + yq * dz1 + zq * dz2) - zdz * ri[i]
+        t[i] = ti
+        bt = ti * ti
+        g0 += bt * x
+        g1 += bt * yq
+        g2 += bt * zq
+        sw += bt * inv_d[i]
+    return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _s_fast(y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, max_iter, chord, max_step=3.0):
+    """The common case in few passes: plain Newton steps that descend, the first with the
+    neighbour's Jacobian ``kbuf[0]`` when ``chord``, each later one with this point's own
+    (from _s_full, which also leaves dG/dp in ``sens`` for the next point's prediction), and
+    the last one taken to first order (_s_lin) when that already meets the tolerance.
+    Returns (converged, iterations); not converged means "not the common case": ``y`` is
+    left where it started and the caller runs the robust _s_newton from there. On success
+    t holds the converged ray lengths at ``y`` and ``sens[9]`` says whether ``kbuf[0]`` and
+    ``sens`` belong to this point."""
+    y0, y1, y2 = y[0], y[1], y[2]
+    k = kbuf[0]
+    if chord:
+        g0, g1, g2, gn, sw = _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+        exact = False
+    else:
+        g0, g1, g2, gn, sw = _s_full(y0, y1, y2, qx, qy, qz, inv_d, t, c, ri, k, sens)
+        exact = True
+        sens[9] = 1.0
+    it = 0
+    while True:
+        if gn <= tol * sw:
+            y[0], y[1], y[2] = y0, y1, y2
+            return True, it
+        if it >= max_iter:
+            return False, it
+        it += 1
+        d0, d1, d2, ok = _solve3(
+            k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], -g0, -g1, -g2
+        )
+        if not ok:
+            return False, it
+        dn = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if dn > max_step:
+            return False, it
+        if exact and gn <= _LIN_TRY * tol * sw:
+            h0, h1, h2, hn, hw = _s_lin(y0, y1, y2, d0, d1, d2, qx, qy, qz, inv_d, t, c, ri)
+            if hn <= tol * hw:
+                y[0], y[1], y[2] = y0 + d0, y1 + d1, y2 + d2
+                return True, it
+        n0, n1, n2 = y0 + d0, y1 + d1, y2 + d2
+        h0, h1, h2, hn, hw = _s_full(n0, n1, n2, qx, qy, qz, inv_d, t, c, ri, k, sens)
+        sens[9] = 1.0
+        if not hn < gn:
+            sens[9] = 0.0
+            return False, it
+        y0, y1, y2, g0, g1, g2, gn, sw = n0, n1, n2, h0, h1, h2, hn, hw
+        exact = True
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
@@ -691,10 +856,13 @@ def s_celestial_rows(
         qz = np.empty(mp)
         inv_d = np.empty(mp)
         t = np.empty(mp)
+        c = np.empty(mp)
+        ri = np.empty(mp)
         w = np.empty(n)
         kbuf = np.empty((2, 9))
         sens = np.zeros(10)
         y = np.zeros(3)
+        y_start = np.zeros(3)
         have_warm = False
         ppx = ppy = ppz = 0.0
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
@@ -710,9 +878,15 @@ def s_celestial_rows(
             if use_init:
                 y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
                 if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
-                    ok, used = _s_newton(
-                        y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
+                    ok, used = _s_fast(
+                        y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, False
                     )
+                    if not ok:
+                        y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                        ok, more = _s_newton(
+                            y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
+                        )
+                        used += more
             elif warm and have_warm:
                 if sens[9] == 1.0:
                     # First-order prediction from the neighbour: dy = -K^-1 (dG/dp) dp, with
@@ -730,13 +904,26 @@ def s_celestial_rows(
                         y[0] += e0
                         y[1] += e1
                         y[2] += e2
-                ok, used = _s_newton(
-                    y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack, True, sens
+                y_start[0], y_start[1], y_start[2] = y[0], y[1], y[2]
+                ok, used = _s_fast(
+                    y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, True
                 )
+                if not ok:
+                    y[0], y[1], y[2] = y_start[0], y_start[1], y_start[2]
+                    ok, more = _s_newton(
+                        y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack, True, sens
+                    )
+                    used += more
             if not ok:
                 _cold_start(qx, qy, qz, y)
-                ok, more = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
+                ok, more = _s_fast(y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, max_iter, False)
                 used += more
+                if not ok:
+                    _cold_start(qx, qy, qz, y)
+                    ok, more = _s_newton(
+                        y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, False, sens
+                    )
+                    used += more
             if not ok:
                 ok, more = _s_continuation(
                     px,
