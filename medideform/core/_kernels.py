@@ -32,7 +32,7 @@ _BIG = 1e300
 # Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
 _PAD = 8
 # _s_fast tries the first-order last step when |G| is within this factor of the tolerance.
-_LIN_TRY = 1e6
+_LIN_TRY = 1e8
 # Reassociation and contraction let LLVM vectorize the sums over controls (SIMD sqrt and
 # division); no flag that assumes away NaN or infinity, which the row checks rely on.
 _FM = {"reassoc", "contract"}
@@ -780,6 +780,30 @@ def _unit_row(k, hit, out, status, iters, err):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _store_s_row(k, t, inv_d, n, vt, px, py, pz, out, err):
+    """_store_row for S-Celestial's w_i = t_i^2 / d_i, formed on the fly (no pass to fill w)."""
+    sw = 0.0
+    for i in range(n):
+        sw += t[i] * t[i] * inv_d[i]
+    inv = 1.0 / sw
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    bad = 0.0
+    for i in range(n):
+        a = t[i] * t[i] * inv_d[i] * inv
+        bad += 0.0 if a >= 0.0 else 1.0
+        e0 += a * vt[0, i]
+        e1 += a * vt[1, i]
+        e2 += a * vt[2, i]
+        out[k, i] = a
+    e0 -= px
+    e1 -= py
+    e2 -= pz
+    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
 def _store_row(k, w, n, vt, px, py, pz, out, err):
     """Normalize w into out[k] and record |sum_i alpha_i v_i - p|, computed from the row itself
     (NaN when a weight is negative or not a number). Branch-free, so it vectorizes."""
@@ -804,6 +828,67 @@ def _store_row(k, w, n, vt, px, py, pz, out, err):
     err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
 
 
+@njit(cache=True, error_model="numpy", nogil=True)
+def _sensitivity(valid, k, sens, jn):
+    """jn = dy/dp = -K^-1 (dG/dp) of a converged point (row-major 3x3), NaN when not valid."""
+    ok = valid
+    if ok:
+        for col in range(3):
+            x0, x1, x2, good = _solve3(
+                k[0],
+                k[1],
+                k[2],
+                k[3],
+                k[4],
+                k[5],
+                k[6],
+                k[7],
+                k[8],
+                -sens[col],
+                -sens[3 + col],
+                -sens[6 + col],
+            )
+            ok = ok and good
+            jn[col], jn[3 + col], jn[6 + col] = x0, x1, x2
+    if not ok:
+        for i in range(9):
+            jn[i] = np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _predict_change(y, dp0, dp1, dp2, jn, y_init, j_init, y_out, kp):
+    """Incremental start of a point from its own old solution ``y`` (in place) plus the change
+    that its neighbour at position ``kp`` (solved just before, into ``y_out[kp]``) saw, to
+    first order in the step between them: y_old + (y_new - y_old)(kp) + (J_new - J_old)(kp) dp,
+    with J = dy/dp. The change is a smooth field much smaller than y, so this is far closer
+    than y_old alone (which misses the edit's whole effect) or the neighbour's first-order
+    prediction (which misses y's curvature): on the 100k sphere, one control moved, median
+    errors 7.7e-3, 2.8e-4 and 6.7e-6. Left as y_old when a term is missing (NaN)."""
+    e0 = y_out[kp, 0] - y_init[kp, 0]
+    e1 = y_out[kp, 1] - y_init[kp, 1]
+    e2 = y_out[kp, 2] - y_init[kp, 2]
+    for r in range(3):
+        dj0 = jn[3 * r] - j_init[kp, 3 * r]
+        dj1 = jn[3 * r + 1] - j_init[kp, 3 * r + 1]
+        dj2 = jn[3 * r + 2] - j_init[kp, 3 * r + 2]
+        v = dj0 * dp0 + dj1 * dp1 + dj2 * dp2
+        if r == 0:
+            e0 += v
+        elif r == 1:
+            e1 += v
+        else:
+            e2 += v
+    if (
+        np.isfinite(e0)
+        and np.isfinite(e1)
+        and np.isfinite(e2)
+        and e0 * e0 + e1 * e1 + e2 * e2 < 1.0
+    ):
+        y[0] += e0
+        y[1] += e1
+        y[2] += e2
+
+
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
 def s_celestial_rows(
     points,
@@ -816,8 +901,10 @@ def s_celestial_rows(
     block,
     warm,
     y_init,
+    j_init,
     use_init,
     y_out,
+    j_out,
     warm_max_iter,
     max_iter,
     max_backtrack,
@@ -832,11 +919,14 @@ def s_celestial_rows(
     across blocks; within a block each point starts from its predecessor's solution when
     ``warm`` (the caller orders points along a space-filling curve), with at most
     ``warm_max_iter`` iterations before a restart from the linearized start. With ``use_init``
-    each point k starts instead from its own ``y_init[k]`` (its solution for a slightly
-    different set of controls: the solution does not depend on the controls' order), capped
-    and restarted alike. Every point's final ``y`` goes to ``y_out[k]`` (NaN for a point on a
-    control, which has none). ``err`` receives each row's reproduction error, recomputed from
-    the normalized row.
+    the point at ``order[j]`` starts instead from its own ``y_init[j]`` (its solution for a
+    slightly different set of controls: the solution does not depend on the controls' order)
+    corrected by the change its predecessor saw (_predict_change), capped and restarted
+    alike. Every point's final ``y`` goes to ``y_out[j]`` and its dy/dp to ``j_out[j]`` when
+    that has rows (NaN for a point on a control, which has none). The per-point state is
+    indexed by position in ``order``, not by point: read and written in sequence, where by
+    point it cost a cache miss per array and point (slower than the pass it saved). ``err``
+    receives each row's reproduction error, recomputed from the normalized row.
     """
     n = controls.shape[0]
     m = stop - start
@@ -858,31 +948,39 @@ def s_celestial_rows(
         t = np.empty(mp)
         c = np.empty(mp)
         ri = np.empty(mp)
-        w = np.empty(n)
         kbuf = np.empty((2, 9))
         sens = np.zeros(10)
         y = np.zeros(3)
         y_start = np.zeros(3)
+        jn = np.full(9, np.nan)  # dy/dp of the previous point's solution (NaN: none)
         have_warm = False
         ppx = ppy = ppz = 0.0
+        kp = -1
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
             px, py, pz = points[k, 0], points[k, 1], points[k, 2]
             hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
-                y_out[k, 0] = y_out[k, 1] = y_out[k, 2] = np.nan
+                y_out[j, 0] = y_out[j, 1] = y_out[j, 2] = np.nan
+                if j_out.shape[0]:
+                    for i in range(9):
+                        j_out[j, i] = np.nan
                 continue
             ok = False
             used = 0
             if use_init:
-                y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                y[0], y[1], y[2] = y_init[j, 0], y_init[j, 1], y_init[j, 2]
                 if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
+                    if have_warm:
+                        _predict_change(
+                            y, px - ppx, py - ppy, pz - ppz, jn, y_init, j_init, y_out, kp
+                        )
                     ok, used = _s_fast(
                         y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, False
                     )
                     if not ok:
-                        y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                        y[0], y[1], y[2] = y_init[j, 0], y_init[j, 1], y_init[j, 2]
                         ok, more = _s_newton(
                             y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
                         )
@@ -949,10 +1047,13 @@ def s_celestial_rows(
                 used += more
             have_warm = ok
             ppx, ppy, ppz = px, py, pz
-            y_out[k, 0], y_out[k, 1], y_out[k, 2] = y[0], y[1], y[2]
-            for i in range(n):
-                w[i] = t[i] * t[i] * inv_d[i]
-            _store_row(k, w, n, vt, px, py, pz, out, err)
+            kp = j
+            y_out[j, 0], y_out[j, 1], y_out[j, 2] = y[0], y[1], y[2]
+            _sensitivity(ok and sens[9] == 1.0, kbuf[0], sens, jn)
+            if j_out.shape[0]:
+                for i in range(9):
+                    j_out[j, i] = jn[i]
+            _store_s_row(k, t, inv_d, n, vt, px, py, pz, out, err)
             status[k] = 1 if ok else 0
             iters[k] = used
 
@@ -1101,6 +1202,7 @@ def compile_all() -> None:
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
         ys = np.zeros((2, 3))
+        js = np.zeros((2, 9))
         s_celestial_rows(
             pts,
             order,
@@ -1112,8 +1214,10 @@ def compile_all() -> None:
             64,
             True,
             ys,
+            js,
             False,
             ys,
+            js,
             12,
             200,
             40,

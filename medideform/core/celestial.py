@@ -69,16 +69,30 @@ class SolverState:
     """Opaque per-point S-Celestial solver state, from ``return_state=True``.
 
     Holds each point's solution in the solver's own variable (the centre of its wrapping
-    sphere, which does not depend on the order of the controls) together with the points and
-    controls it was solved for. Pass it as ``start=`` to re-solve after a small edit.
+    sphere, which does not depend on the order of the controls) and its derivative with
+    respect to the point (3x3, row-major; NaN where the solver did not leave one), together
+    with the points and controls it was solved for. Pass it as ``start=`` to re-solve after a
+    small edit. Internally the per-point arrays are kept in the solver's processing order
+    (``order``), which the next solve reuses so it reads them in sequence.
     """
 
-    __slots__ = ("points", "controls", "y")
+    __slots__ = ("points", "controls", "order", "y_seq", "jac_seq")
 
-    def __init__(self, points: NDArray, controls: NDArray, y: NDArray) -> None:
+    def __init__(
+        self, points: NDArray, controls: NDArray, order: NDArray, y_seq: NDArray, jac_seq: NDArray
+    ) -> None:
         self.points = points
         self.controls = controls
-        self.y = y
+        self.order = order
+        self.y_seq = y_seq
+        self.jac_seq = jac_seq
+
+    @property
+    def y(self) -> NDArray:
+        """(N, 3) each point's solution, by point (NaN for a point on a control)."""
+        y = np.empty_like(self.y_seq)
+        y[self.order] = self.y_seq
+        return y
 
     def __repr__(self) -> str:
         return f"SolverState({len(self.points)} points, {len(self.controls)} controls)"
@@ -106,9 +120,9 @@ def _one_row_apart(old: NDArray, new: NDArray) -> bool:
     return True
 
 
-def _usable_start(start: SolverState | None, p: NDArray, v: NDArray) -> NDArray | None:
-    """The per-point starts of ``start`` when it was solved for these points and controls one
-    edit apart, else None (a cold solve)."""
+def _usable_start(start: SolverState | None, p: NDArray, v: NDArray) -> SolverState | None:
+    """``start`` when it was solved for these points and controls one edit apart, else None
+    (a cold solve)."""
     if start is None:
         return None
     if not isinstance(start, SolverState):
@@ -117,9 +131,14 @@ def _usable_start(start: SolverState | None, p: NDArray, v: NDArray) -> NDArray 
         )
     if start.points.shape != p.shape or not np.array_equal(start.points, p):
         return None
+    m = len(p)
+    if start.order.shape != (m,) or start.y_seq.shape != (m, 3) or start.jac_seq.shape != (m, 9):
+        return None  # the kernel indexes these unchecked
+    if m and not (start.order.min() >= 0 and start.order.max() < m):
+        return None
     if not _one_row_apart(start.controls, v):
         return None
-    return start.y
+    return start
 
 
 def _describe(indices: NDArray, total: int) -> str:
@@ -143,14 +162,17 @@ def _solve(
     from medideform.core import _kernels
 
     p, v = _check_inputs(points, controls)
-    y_init = _usable_start(start_state, p, v)
+    init = _usable_start(start_state, p, v)
     y_out = np.empty((len(p), 3))
+    # dy/dp of every point only when a state is returned (the next incremental call uses it).
+    j_out = np.empty((len(p) if want_state else 0, 9))
     n_pts, n = len(p), len(v)
     if dtype not in (np.float64, np.float32):
         raise ValueError("dtype must be numpy.float64 or numpy.float32")
     out = np.empty((n_pts, n), dtype=dtype)
     if n_pts == 0:
-        return (out, SolverState(p.copy(), v.copy(), y_out)) if want_state else out
+        state = SolverState(p.copy(), v.copy(), np.arange(0, dtype=np.intp), y_out, j_out)
+        return (out, state) if want_state else out
     extent = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
     v_rel = v - v.mean(axis=0)
     p_rel = p - v.mean(axis=0)
@@ -169,8 +191,11 @@ def _solve(
                 f"{n} control points; enlarge the hull margin or add control points around them",
                 indices=bad,
             )
-    if not warm_start or y_init is not None:
-        # Each point starts from its own previous solution: keep memory order.
+    if init is not None:
+        # The order the state was solved in: its per-point arrays are read in sequence, and
+        # each point's predecessor is the one whose change predicts its own.
+        order = init.order
+    elif not warm_start:
         order = np.arange(n_pts, dtype=np.intp)
     chunk = max(1, int(chunk_size or C.CHUNK_SIZE))
     status = np.empty(n_pts, dtype=np.int8)
@@ -191,9 +216,11 @@ def _solve(
                 coincident,
                 C.WARM_BLOCK,
                 warm_start,
-                y_out if y_init is None else y_init,
-                y_init is not None,
+                y_out if init is None else init.y_seq,
+                j_out if init is None else init.jac_seq,
+                init is not None,
                 y_out,
+                j_out,
                 C.WARM_MAX_ITER,
                 C.MAX_ITER,
                 C.MAX_BACKTRACK,
@@ -231,7 +258,7 @@ def _solve(
         mean_iter=float(iters.mean()),
         max_iter=int(iters.max()),
         worst_residual=worst,
-        incremental=float(y_init is not None),
+        incremental=float(init is not None),
     )
     if bad.any():
         bad = np.flatnonzero(bad)
@@ -241,7 +268,7 @@ def _solve(
             indices=bad,
         )
     if want_state:
-        return out, SolverState(p.copy(), v.copy(), y_out)
+        return out, SolverState(p.copy(), v.copy(), order, y_out, j_out)
     return out
 
 
@@ -279,7 +306,9 @@ def s_celestial_weights(
         The state of an earlier call on the same points whose controls differ from
         ``controls`` by one moved row (same count, rows matched by index), or one added or
         removed row (matched by equal coordinates). Each point then starts from its own
-        previous solution (capped, with a cold restart), and the rows are verified as always;
+        previous solution plus the change its neighbour along the space-filling curve saw,
+        to first order in the step between them (capped, with a cold restart), and the rows
+        are verified as always;
         the result equals a cold solve's to the solver's tolerance. A state that does not
         match is ignored (a cold solve).
 

@@ -112,3 +112,39 @@ def test_a_point_that_was_on_a_control_restarts_cold(solved):
     assert used == 1.0
     assert_valid_rows(w_inc, points, moved)
     assert np.abs(w_inc - w_cold).max() <= EQUAL
+
+
+def test_the_state_keeps_each_point_with_its_own_solution(solved):
+    # The state is kept in the solver's processing order; by point it must still give each
+    # point the solution it has when solved on its own.
+    points, controls, _, state = solved
+    y = state.y
+    for i in (0, 7, len(points) // 2, len(points) - 1):
+        _, alone = s_celestial_weights(points[i : i + 1], controls, return_state=True)
+        assert np.abs(alone.y[0] - y[i]).max() <= 1e-8
+
+
+def test_a_mixed_chain_of_edits_keeps_equal_to_cold(solved):
+    # Each incremental result seeds the next: add, move the added one, remove another.
+    points, controls, _, state = solved
+    added = np.vstack([controls, points.mean(axis=0) + np.array([0.5, -1.0, 2.0])])
+    moved = added.copy()
+    moved[-1] += np.array([1.5, 0.5, -0.5])
+    removed = np.delete(moved, 14, axis=0)
+    for new in (added, moved, removed):
+        w_inc, state, used, w_cold = incremental_then_cold(points, new, state)
+        assert used == 1.0
+        assert_valid_rows(w_inc, points, new)
+        assert np.abs(w_inc - w_cold).max() <= EQUAL
+
+
+def test_a_damaged_state_falls_back_to_a_cold_solve(solved):
+    points, controls, _, state = solved
+    moved = controls.copy()
+    moved[12] += 0.5
+    damaged = SolverState(
+        state.points, state.controls, state.order[:-1], state.y_seq, state.jac_seq
+    )
+    w_inc = s_celestial_weights(points, moved, start=damaged)
+    assert celestial.last_stats["incremental"] == 0.0
+    assert np.array_equal(w_inc, s_celestial_weights(points, moved))
