@@ -26,9 +26,39 @@ iteration count. The caller verifies every row again before returning anything.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 _BIG = 1e300
+#: Rows ahead whose output lines are prefetched for writing (rows go to scattered places).
+_PREFETCH_AHEAD = 6
+
+
+@intrinsic
+def _prefetch_write(typingctx, arr, i, j):
+    """Hint the CPU to fetch the cache line of ``arr[i, j]`` for writing (LLVM's prefetch):
+    the S kernel writes each row where its point is, far from the previous one, and the
+    line's read-for-ownership otherwise stalls the solve of the next point."""
+    sig = types.void(arr, i, j)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], args[2]])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # rw = 1 (write), locality = 3 (keep), cache type = 1 (data)
+        args_ = [builder.bitcast(ptr, i8p), ir.Constant(i32, 1), ir.Constant(i32, 3)]
+        builder.call(fn, args_ + [ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 # Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
 _PAD = 8
 # _s_fast tries the first-order last step when |G| is within this factor of the tolerance.
@@ -913,7 +943,10 @@ def s_celestial_rows(
     iters,
     err,
 ):
-    """S-Celestial rows for points[order[start:stop]], written to out[order[k]].
+    """S-Celestial rows of the points at positions start:stop of ``order``: ``points[j]`` is
+    the point ``order[j]`` (the caller gathers them in processing order, so they are read in
+    sequence: read by point along the curve, each was a cache miss, a quarter of the time on
+    a randomly ordered 100k sphere), and its row goes to ``out[order[j]]``.
 
     Points are processed in blocks of ``block`` consecutive entries of ``order``, in parallel
     across blocks; within a block each point starts from its predecessor's solution when
@@ -958,7 +991,12 @@ def s_celestial_rows(
         kp = -1
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
-            px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+            if j + _PREFETCH_AHEAD < stop:
+                ahead = order[j + _PREFETCH_AHEAD]
+                for i in range(0, n, 8):  # 8 doubles per 64-byte line
+                    _prefetch_write(out, ahead, i)
+                _prefetch_write(out, ahead, n - 1)
+            px, py, pz = points[j, 0], points[j, 1], points[j, 2]
             hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)

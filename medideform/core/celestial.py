@@ -203,11 +203,13 @@ def _solve(
     err = np.empty(n_pts)
     # The kernels stop on the reproduction error |sum beta_i q_i| / sum w_i, a length.
     tol = C.RESIDUAL_TOL * extent
+    if scheme == "s":
+        p_seq = p_rel[order]  # in processing order: the kernel reads them in sequence
     for start in range(0, n_pts, chunk):
         stop = min(n_pts, start + chunk)
         if scheme == "s":
             _kernels.s_celestial_rows(
-                p_rel,
+                p_seq,
                 order,
                 start,
                 stop,
