@@ -688,6 +688,7 @@ def _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d):
     controls then ignore it, and the loop count is a multiple of the vector width).
     """
     n = vt.shape[1]
+    near = 0.0
     for i in range(n):
         dx = vt[0, i] - px
         dy = vt[1, i] - py
@@ -698,15 +699,18 @@ def _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d):
         qy[i] = dy * inv
         qz[i] = dz * inv
         inv_d[i] = inv
-    # The nearest control in a loop of its own: tracking its index above kept LLVM from
-    # vectorizing the square roots and divisions. d = 0 gives inv_d = inf, the largest.
+        # A count, not an index: tracking the index here kept LLVM from vectorizing the
+        # square roots and divisions. d = 0 gives inv_d = inf, which counts.
+        near += 0.0 if inv * coincident < 1.0 else 1.0
+    if near == 0.0:
+        return -1
     hit = 0
     best = inv_d[0]
     for i in range(1, n):
         if inv_d[i] > best:
             best = inv_d[i]
             hit = i
-    return hit if not best * coincident < 1.0 else -1
+    return hit
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
