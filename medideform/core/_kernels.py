@@ -61,8 +61,10 @@ def _prefetch_write(typingctx, arr, i, j):
 
 # Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
 _PAD = 8
-# _s_fast tries the first-order last step when |G| is within this factor of the tolerance.
-_LIN_TRY = 1e8
+# _s_fast takes the last Newton step to first order only when the step is below this (in y):
+# the rows' error is then O(step^2) ~ 1e-12, where a test on |G| alone (which only sees the
+# three reproduced coordinates) let weights differ from the exact ones by 2e-10.
+_LIN_STEP = 1e-6
 # Reassociation and contraction let LLVM vectorize the sums over controls (SIMD sqrt and
 # division); no flag that assumes away NaN or infinity, which the row checks rely on.
 _FM = {"reassoc", "contract"}
@@ -540,7 +542,7 @@ def _s_fast(y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, max_iter, chord, ma
         dn = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if dn > max_step:
             return False, it
-        if exact and gn <= _LIN_TRY * tol * sw:
+        if exact and dn <= _LIN_STEP:
             h0, h1, h2, hn, hw = _s_lin(y0, y1, y2, d0, d1, d2, qx, qy, qz, inv_d, t, c, ri)
             if hn <= tol * hw:
                 y[0], y[1], y[2] = y0 + d0, y1 + d1, y2 + d2
