@@ -26,9 +26,45 @@ iteration count. The caller verifies every row again before returning anything.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 _BIG = 1e300
+#: Rows ahead whose output lines are prefetched for writing (rows go to scattered places).
+_PREFETCH_AHEAD = 6
+
+
+@intrinsic
+def _prefetch_write(typingctx, arr, i, j):
+    """Hint the CPU to fetch the cache line of ``arr[i, j]`` for writing (LLVM's prefetch):
+    the S kernel writes each row where its point is, far from the previous one, and the
+    line's read-for-ownership otherwise stalls the solve of the next point."""
+    sig = types.void(arr, i, j)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1], args[2]])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0")
+        # rw = 1 (write), locality = 3 (keep), cache type = 1 (data)
+        args_ = [builder.bitcast(ptr, i8p), ir.Constant(i32, 1), ir.Constant(i32, 3)]
+        builder.call(fn, args_ + [ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# Controls are padded to a multiple of this (AVX2 holds 4 doubles; 8 also suits AVX-512).
+_PAD = 8
+# _s_fast takes the last Newton step to first order only when the step is below this (in y):
+# the rows' error is then O(step^2) ~ 1e-12, where a test on |G| alone (which only sees the
+# three reproduced coordinates) let weights differ from the exact ones by 2e-10.
+_LIN_STEP = 1e-6
 # Reassociation and contraction let LLVM vectorize the sums over controls (SIMD sqrt and
 # division); no flag that assumes away NaN or infinity, which the row checks rely on.
 _FM = {"reassoc", "contract"}
@@ -358,6 +394,169 @@ def _s_newton(
     return converged, it
 
 
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _s_full(y0, y1, y2, qx, qy, qz, inv_d, t, c, ri, k, sens):
+    """One pass that has it all: t, and per control c_i = t_i / R_i and 1 / R_i (for the
+    first-order update of t in _s_lin); G, |G| and sum t_i^2 / d_i; the Jacobian dG/dy into
+    k (9, row-major, as _s_eval) and dG/dp at fixed y into sens[:9] (as _s_residual_sens).
+    Still one square root and one division per control: the rest are multiply-adds."""
+    n = qx.shape[0]
+    rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+    z0, z1, z2 = y0 * f, y1 * f, y2 * f
+    g0 = g1 = g2 = sw = 0.0
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    b0 = b1 = b2 = 0.0
+    p0 = p1 = p2 = 0.0
+    e00 = e01 = e02 = e11 = e12 = e22 = 0.0
+    for i in range(n):
+        x, yq, zq = qx[i], qy[i], qz[i]
+        s = x * z0 + yq * z1 + zq * z2
+        r = np.sqrt(s * s + rho)
+        u = r + abs(s)
+        h = 1.0 / (u * r)
+        ti = u if s >= 0.0 else rho * r * h
+        rinv = u * h
+        ci = ti * rinv
+        t[i] = ti
+        c[i] = ci
+        ri[i] = rinv
+        bt = ti * ti
+        di = inv_d[i]
+        g0 += bt * x
+        g1 += bt * yq
+        g2 += bt * zq
+        sw += bt * di
+        ct = ci * ti
+        a00 += ct * x * x
+        a01 += ct * x * yq
+        a02 += ct * x * zq
+        a11 += ct * yq * yq
+        a12 += ct * yq * zq
+        a22 += ct * zq * zq
+        b0 += ci * x
+        b1 += ci * yq
+        b2 += ci * zq
+        e = ct * di
+        p0 += e * x
+        p1 += e * yq
+        p2 += e * zq
+        wq = 2.0 * e * s + bt * di
+        e00 += wq * x * x
+        e01 += wq * x * yq
+        e02 += wq * x * zq
+        e11 += wq * yq * yq
+        e12 += wq * yq * zq
+        e22 += wq * zq * zq
+    j00 = 2.0 * (a00 - b0 * z0)
+    j01 = 2.0 * (a01 - b0 * z1)
+    j02 = 2.0 * (a02 - b0 * z2)
+    j10 = 2.0 * (a01 - b1 * z0)
+    j11 = 2.0 * (a11 - b1 * z1)
+    j12 = 2.0 * (a12 - b1 * z2)
+    j20 = 2.0 * (a02 - b2 * z0)
+    j21 = 2.0 * (a12 - b2 * z1)
+    j22 = 2.0 * (a22 - b2 * z2)
+    jy0 = cc * (j00 * y0 + j01 * y1 + j02 * y2)
+    jy1 = cc * (j10 * y0 + j11 * y1 + j12 * y2)
+    jy2 = cc * (j20 * y0 + j21 * y1 + j22 * y2)
+    k[0] = f * j00 + jy0 * y0
+    k[1] = f * j01 + jy0 * y1
+    k[2] = f * j02 + jy0 * y2
+    k[3] = f * j10 + jy1 * y0
+    k[4] = f * j11 + jy1 * y1
+    k[5] = f * j12 + jy1 * y2
+    k[6] = f * j20 + jy2 * y0
+    k[7] = f * j21 + jy2 * y1
+    k[8] = f * j22 + jy2 * y2
+    sens[0] = e00 - 2.0 * p0 * z0 - sw
+    sens[1] = e01 - 2.0 * p0 * z1
+    sens[2] = e02 - 2.0 * p0 * z2
+    sens[3] = e01 - 2.0 * p1 * z0
+    sens[4] = e11 - 2.0 * p1 * z1 - sw
+    sens[5] = e12 - 2.0 * p1 * z2
+    sens[6] = e02 - 2.0 * p2 * z0
+    sens[7] = e12 - 2.0 * p2 * z1
+    sens[8] = e22 - 2.0 * p2 * z2 - sw
+    return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _s_lin(y0, y1, y2, d0, d1, d2, qx, qy, qz, inv_d, t, c, ri):
+    """The last Newton step without a last pass: t at y + d to first order from the c and 1/R
+    that _s_full left at y (dt_i = c_i q_i . dz - (z . dz) / R_i, dz = dz/dy d), in place;
+    returns G, |G| and sum t_i^2 / d_i of those t. Their error is O(|d|^2), which the caller
+    accepts only when this G meets the tolerance: G / sum(t_i^2 / d_i) is exactly the row's
+    reproduction error, and the stored row is verified again from its own values."""
+    n = qx.shape[0]
+    rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+    yd = cc * (y0 * d0 + y1 * d1 + y2 * d2)
+    dz0 = f * d0 + yd * y0
+    dz1 = f * d1 + yd * y1
+    dz2 = f * d2 + yd * y2
+    zdz = f * (y0 * dz0 + y1 * dz1 + y2 * dz2)
+    g0 = g1 = g2 = sw = 0.0
+    for i in range(n):
+        x, yq, zq = qx[i], qy[i], qz[i]
+        ti = t[i] + c[i] * (x * dz0 + yq * dz1 + zq * dz2) - zdz * ri[i]
+        t[i] = ti
+        bt = ti * ti
+        g0 += bt * x
+        g1 += bt * yq
+        g2 += bt * zq
+        sw += bt * inv_d[i]
+    return g0, g1, g2, np.sqrt(g0 * g0 + g1 * g1 + g2 * g2), sw
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _s_fast(y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, max_iter, chord, max_step=3.0):
+    """The common case in few passes: plain Newton steps that descend, the first with the
+    neighbour's Jacobian ``kbuf[0]`` when ``chord``, each later one with this point's own
+    (from _s_full, which also leaves dG/dp in ``sens`` for the next point's prediction), and
+    the last one taken to first order (_s_lin) when that already meets the tolerance.
+    Returns (converged, iterations); not converged means "not the common case": ``y`` is
+    left where it started and the caller runs the robust _s_newton from there. On success
+    t holds the converged ray lengths at ``y`` and ``sens[9]`` says whether ``kbuf[0]`` and
+    ``sens`` belong to this point."""
+    y0, y1, y2 = y[0], y[1], y[2]
+    k = kbuf[0]
+    if chord:
+        g0, g1, g2, gn, sw = _s_residual(y0, y1, y2, qx, qy, qz, inv_d, t)
+        exact = False
+    else:
+        g0, g1, g2, gn, sw = _s_full(y0, y1, y2, qx, qy, qz, inv_d, t, c, ri, k, sens)
+        exact = True
+        sens[9] = 1.0
+    it = 0
+    while True:
+        if gn <= tol * sw:
+            y[0], y[1], y[2] = y0, y1, y2
+            return True, it
+        if it >= max_iter:
+            return False, it
+        it += 1
+        d0, d1, d2, ok = _solve3(
+            k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], -g0, -g1, -g2
+        )
+        if not ok:
+            return False, it
+        dn = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if dn > max_step:
+            return False, it
+        if exact and dn <= _LIN_STEP:
+            h0, h1, h2, hn, hw = _s_lin(y0, y1, y2, d0, d1, d2, qx, qy, qz, inv_d, t, c, ri)
+            if hn <= tol * hw:
+                y[0], y[1], y[2] = y0 + d0, y1 + d1, y2 + d2
+                return True, it
+        n0, n1, n2 = y0 + d0, y1 + d1, y2 + d2
+        h0, h1, h2, hn, hw = _s_full(n0, n1, n2, qx, qy, qz, inv_d, t, c, ri, k, sens)
+        sens[9] = 1.0
+        if not hn < gn:
+            sens[9] = 0.0
+            return False, it
+        y0, y1, y2, g0, g1, g2, gn, sw = n0, n1, n2, h0, h1, h2, hn, hw
+        exact = True
+
+
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
 def _moments(qx, qy, qz):
     """S = sum_i q_i and the 6 entries of M = sum_i q_i q_i^T (m00, m01, m02, m11, m12, m22):
@@ -405,7 +604,8 @@ def _s_continuation(
     cx,
     cy,
     cz,
-    controls,
+    vt,
+    mask,
     coincident,
     qx,
     qy,
@@ -425,7 +625,7 @@ def _s_continuation(
     Returns (converged, iterations).
     """
     total = 0
-    _directions(cx, cy, cz, controls, coincident, qx, qy, qz, inv_d)
+    _directions(cx, cy, cz, vt, mask, coincident, qx, qy, qz, inv_d)
     _cold_start(qx, qy, qz, y)
     ok, used = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
     total += used
@@ -442,7 +642,8 @@ def _s_continuation(
             cx + nt * (px - cx),
             cy + nt * (py - cy),
             cz + nt * (pz - cz),
-            controls,
+            vt,
+            mask,
             coincident,
             qx,
             qy,
@@ -473,35 +674,72 @@ def _s_continuation(
             if h < 1e-6:
                 break
     if tau < 1.0:
-        _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+        _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
         _s_residual(y[0], y[1], y[2], qx, qy, qz, inv_d, t)
         return False, total
     return True, total
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d):
-    """Unit directions to the controls and 1/d; returns the index of a coincident control or -1."""
-    n = controls.shape[0]
+def _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d):
+    """Unit directions to the controls and 1/d; returns the index of a coincident control or -1.
+
+    ``vt`` (3, m) holds the controls' coordinates as rows (contiguous per axis, so the loop
+    vectorizes: reading an (n, 3) array by column kept it scalar), ``mask`` (m,) is 1 for a
+    real control and 0 for padding, whose direction and 1/d become exactly 0 (the sums over
+    controls then ignore it, and the loop count is a multiple of the vector width).
+    """
+    n = vt.shape[1]
+    near = 0.0
     for i in range(n):
-        dx = controls[i, 0] - px
-        dy = controls[i, 1] - py
-        dz = controls[i, 2] - pz
+        dx = vt[0, i] - px
+        dy = vt[1, i] - py
+        dz = vt[2, i] - pz
         d = np.sqrt(dx * dx + dy * dy + dz * dz)
-        inv = 1.0 / d
+        inv = mask[i] / d
         qx[i] = dx * inv
         qy[i] = dy * inv
         qz[i] = dz * inv
         inv_d[i] = inv
-    # The nearest control in a loop of its own: tracking its index above kept LLVM from
-    # vectorizing the square roots and divisions. d = 0 gives inv_d = inf, the largest.
+        # A count, not an index: tracking the index here kept LLVM from vectorizing the
+        # square roots and divisions. d = 0 gives inv_d = inf, which counts.
+        near += 0.0 if inv * coincident < 1.0 else 1.0
+    if near == 0.0:
+        return -1
     hit = 0
     best = inv_d[0]
     for i in range(1, n):
         if inv_d[i] > best:
             best = inv_d[i]
             hit = i
-    return hit if not best * coincident < 1.0 else -1
+    return hit
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _soa_controls(controls, pad):
+    """The controls as (3, m) rows and a (m,) mask, m = n rounded up to a multiple of ``pad``.
+
+    Padding sits far outside the controls' bounding box (never coincident with a point); its
+    mask is 0, so its direction and 1/d are exactly 0 and it adds nothing to any sum.
+    """
+    n = controls.shape[0]
+    m = (n + pad - 1) // pad * pad
+    vt = np.empty((3, m))
+    mask = np.zeros(m)
+    lo = np.inf
+    hi = -np.inf
+    for i in range(n):
+        for a in range(3):
+            vt[a, i] = controls[i, a]
+            lo = min(lo, controls[i, a])
+            hi = max(hi, controls[i, a])
+        mask[i] = 1.0
+    far = hi + 10.0 * (hi - lo) + 1.0
+    for i in range(n, m):
+        vt[0, i] = far
+        vt[1, i] = far
+        vt[2, i] = far
+    return vt, mask
 
 
 _MORTON_BITS = 6  # per axis: 2^18 cells; points sharing a cell are close enough to warm-start
@@ -577,25 +815,114 @@ def _unit_row(k, hit, out, status, iters, err):
     err[k] = 0.0
 
 
-@njit(cache=True, error_model="numpy", nogil=True, inline="always")
-def _store_row(k, w, n, controls, px, py, pz, out, err):
-    """Normalize w into out[k] and record |sum_i alpha_i v_i - p|, computed from the row itself."""
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _store_s_row(k, t, inv_d, n, vt, px, py, pz, out, err):
+    """_store_row for S-Celestial's w_i = t_i^2 / d_i, formed on the fly (no pass to fill w)."""
+    sw = 0.0
+    for i in range(n):
+        sw += t[i] * t[i] * inv_d[i]
+    inv = 1.0 / sw
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    bad = 0.0
+    for i in range(n):
+        a = t[i] * t[i] * inv_d[i] * inv
+        bad += 0.0 if a >= 0.0 else 1.0
+        e0 += a * vt[0, i]
+        e1 += a * vt[1, i]
+        e2 += a * vt[2, i]
+        out[k, i] = a
+    e0 -= px
+    e1 -= py
+    e2 -= pz
+    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _store_row(k, w, n, vt, px, py, pz, out, err):
+    """Normalize w into out[k] and record |sum_i alpha_i v_i - p|, computed from the row itself
+    (NaN when a weight is negative or not a number). Branch-free, so it vectorizes."""
     sw = 0.0
     for i in range(n):
         sw += w[i]
     inv = 1.0 / sw
-    e0 = -px
-    e1 = -py
-    e2 = -pz
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
+    bad = 0.0
     for i in range(n):
         a = w[i] * inv
-        if not a >= 0.0:
-            e0 = np.nan  # a negative weight fails the row
-        e0 += a * controls[i, 0]
-        e1 += a * controls[i, 1]
-        e2 += a * controls[i, 2]
+        bad += 0.0 if a >= 0.0 else 1.0
+        e0 += a * vt[0, i]
+        e1 += a * vt[1, i]
+        e2 += a * vt[2, i]
         out[k, i] = a
-    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    e0 -= px
+    e1 -= py
+    e2 -= pz
+    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _sensitivity(valid, k, sens, jn):
+    """jn = dy/dp = -K^-1 (dG/dp) of a converged point (row-major 3x3), NaN when not valid."""
+    ok = valid
+    if ok:
+        for col in range(3):
+            x0, x1, x2, good = _solve3(
+                k[0],
+                k[1],
+                k[2],
+                k[3],
+                k[4],
+                k[5],
+                k[6],
+                k[7],
+                k[8],
+                -sens[col],
+                -sens[3 + col],
+                -sens[6 + col],
+            )
+            ok = ok and good
+            jn[col], jn[3 + col], jn[6 + col] = x0, x1, x2
+    if not ok:
+        for i in range(9):
+            jn[i] = np.nan
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _predict_change(y, dp0, dp1, dp2, jn, y_init, j_init, y_out, kp):
+    """Incremental start of a point from its own old solution ``y`` (in place) plus the change
+    that its neighbour at position ``kp`` (solved just before, into ``y_out[kp]``) saw, to
+    first order in the step between them: y_old + (y_new - y_old)(kp) + (J_new - J_old)(kp) dp,
+    with J = dy/dp. The change is a smooth field much smaller than y, so this is far closer
+    than y_old alone (which misses the edit's whole effect) or the neighbour's first-order
+    prediction (which misses y's curvature): on the 100k sphere, one control moved, median
+    errors 7.7e-3, 2.8e-4 and 6.7e-6. Left as y_old when a term is missing (NaN)."""
+    e0 = y_out[kp, 0] - y_init[kp, 0]
+    e1 = y_out[kp, 1] - y_init[kp, 1]
+    e2 = y_out[kp, 2] - y_init[kp, 2]
+    for r in range(3):
+        dj0 = jn[3 * r] - j_init[kp, 3 * r]
+        dj1 = jn[3 * r + 1] - j_init[kp, 3 * r + 1]
+        dj2 = jn[3 * r + 2] - j_init[kp, 3 * r + 2]
+        v = dj0 * dp0 + dj1 * dp1 + dj2 * dp2
+        if r == 0:
+            e0 += v
+        elif r == 1:
+            e1 += v
+        else:
+            e2 += v
+    if (
+        np.isfinite(e0)
+        and np.isfinite(e1)
+        and np.isfinite(e2)
+        and e0 * e0 + e1 * e1 + e2 * e2 < 1.0
+    ):
+        y[0] += e0
+        y[1] += e1
+        y[2] += e2
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
@@ -610,8 +937,10 @@ def s_celestial_rows(
     block,
     warm,
     y_init,
+    j_init,
     use_init,
     y_out,
+    j_out,
     warm_max_iter,
     max_iter,
     max_backtrack,
@@ -620,17 +949,23 @@ def s_celestial_rows(
     iters,
     err,
 ):
-    """S-Celestial rows for points[order[start:stop]], written to out[order[k]].
+    """S-Celestial rows of the points at positions start:stop of ``order``: ``points[j]`` is
+    the point ``order[j]`` (the caller gathers them in processing order, so they are read in
+    sequence: read by point along the curve, each was a cache miss, a quarter of the time on
+    a randomly ordered 100k sphere), and its row goes to ``out[order[j]]``.
 
     Points are processed in blocks of ``block`` consecutive entries of ``order``, in parallel
     across blocks; within a block each point starts from its predecessor's solution when
     ``warm`` (the caller orders points along a space-filling curve), with at most
     ``warm_max_iter`` iterations before a restart from the linearized start. With ``use_init``
-    each point k starts instead from its own ``y_init[k]`` (its solution for a slightly
-    different set of controls: the solution does not depend on the controls' order), capped
-    and restarted alike. Every point's final ``y`` goes to ``y_out[k]`` (NaN for a point on a
-    control, which has none). ``err`` receives each row's reproduction error, recomputed from
-    the normalized row.
+    the point at ``order[j]`` starts instead from its own ``y_init[j]`` (its solution for a
+    slightly different set of controls: the solution does not depend on the controls' order)
+    corrected by the change its predecessor saw (_predict_change), capped and restarted
+    alike. Every point's final ``y`` goes to ``y_out[j]`` and its dy/dp to ``j_out[j]`` when
+    that has rows (NaN for a point on a control, which has none). The per-point state is
+    indexed by position in ``order``, not by point: read and written in sequence, where by
+    point it cost a cache miss per array and point (slower than the pass it saved). ``err``
+    receives each row's reproduction error, recomputed from the normalized row.
     """
     n = controls.shape[0]
     m = stop - start
@@ -641,34 +976,59 @@ def s_celestial_rows(
         cx += controls[i, 0] / n
         cy += controls[i, 1] / n
         cz += controls[i, 2] / n
+    # Padded to a multiple of the vector width: no scalar remainder in the sums over controls.
+    vt, mask = _soa_controls(controls, _PAD)
+    mp = vt.shape[1]
     for b in prange(nblocks):
-        qx = np.empty(n)
-        qy = np.empty(n)
-        qz = np.empty(n)
-        inv_d = np.empty(n)
-        t = np.empty(n)
-        w = np.empty(n)
+        qx = np.empty(mp)
+        qy = np.empty(mp)
+        qz = np.empty(mp)
+        inv_d = np.empty(mp)
+        t = np.empty(mp)
+        c = np.empty(mp)
+        ri = np.empty(mp)
         kbuf = np.empty((2, 9))
         sens = np.zeros(10)
         y = np.zeros(3)
+        y_start = np.zeros(3)
+        jn = np.full(9, np.nan)  # dy/dp of the previous point's solution (NaN: none)
         have_warm = False
         ppx = ppy = ppz = 0.0
+        kp = -1
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
-            px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-            hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+            if j + _PREFETCH_AHEAD < stop:
+                ahead = order[j + _PREFETCH_AHEAD]
+                for i in range(0, n, 8):  # 8 doubles per 64-byte line
+                    _prefetch_write(out, ahead, i)
+                _prefetch_write(out, ahead, n - 1)
+            px, py, pz = points[j, 0], points[j, 1], points[j, 2]
+            hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
-                y_out[k, 0] = y_out[k, 1] = y_out[k, 2] = np.nan
+                y_out[j, 0] = y_out[j, 1] = y_out[j, 2] = np.nan
+                if j_out.shape[0]:
+                    for i in range(9):
+                        j_out[j, i] = np.nan
                 continue
             ok = False
             used = 0
             if use_init:
-                y[0], y[1], y[2] = y_init[k, 0], y_init[k, 1], y_init[k, 2]
+                y[0], y[1], y[2] = y_init[j, 0], y_init[j, 1], y_init[j, 2]
                 if np.isfinite(y[0]) and np.isfinite(y[1]) and np.isfinite(y[2]):
-                    ok, used = _s_newton(
-                        y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
+                    if have_warm:
+                        _predict_change(
+                            y, px - ppx, py - ppy, pz - ppz, jn, y_init, j_init, y_out, kp
+                        )
+                    ok, used = _s_fast(
+                        y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, False
                     )
+                    if not ok:
+                        y[0], y[1], y[2] = y_init[j, 0], y_init[j, 1], y_init[j, 2]
+                        ok, more = _s_newton(
+                            y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack
+                        )
+                        used += more
             elif warm and have_warm:
                 if sens[9] == 1.0:
                     # First-order prediction from the neighbour: dy = -K^-1 (dG/dp) dp, with
@@ -686,13 +1046,26 @@ def s_celestial_rows(
                         y[0] += e0
                         y[1] += e1
                         y[2] += e2
-                ok, used = _s_newton(
-                    y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack, True, sens
+                y_start[0], y_start[1], y_start[2] = y[0], y[1], y[2]
+                ok, used = _s_fast(
+                    y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, True
                 )
+                if not ok:
+                    y[0], y[1], y[2] = y_start[0], y_start[1], y_start[2]
+                    ok, more = _s_newton(
+                        y, qx, qy, qz, inv_d, t, kbuf, tol, warm_max_iter, max_backtrack, True, sens
+                    )
+                    used += more
             if not ok:
                 _cold_start(qx, qy, qz, y)
-                ok, more = _s_newton(y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack)
+                ok, more = _s_fast(y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, max_iter, False)
                 used += more
+                if not ok:
+                    _cold_start(qx, qy, qz, y)
+                    ok, more = _s_newton(
+                        y, qx, qy, qz, inv_d, t, kbuf, tol, max_iter, max_backtrack, False, sens
+                    )
+                    used += more
             if not ok:
                 ok, more = _s_continuation(
                     px,
@@ -701,7 +1074,8 @@ def s_celestial_rows(
                     cx,
                     cy,
                     cz,
-                    controls,
+                    vt,
+                    mask,
                     coincident,
                     qx,
                     qy,
@@ -717,10 +1091,13 @@ def s_celestial_rows(
                 used += more
             have_warm = ok
             ppx, ppy, ppz = px, py, pz
-            y_out[k, 0], y_out[k, 1], y_out[k, 2] = y[0], y[1], y[2]
-            for i in range(n):
-                w[i] = t[i] * t[i] * inv_d[i]
-            _store_row(k, w, n, controls, px, py, pz, out, err)
+            kp = j
+            y_out[j, 0], y_out[j, 1], y_out[j, 2] = y[0], y[1], y[2]
+            _sensitivity(ok and sens[9] == 1.0, kbuf[0], sens, jn)
+            if j_out.shape[0]:
+                for i in range(9):
+                    j_out[j, i] = jn[i]
+            _store_s_row(k, t, inv_d, n, vt, px, py, pz, out, err)
             status[k] = 1 if ok else 0
             iters[k] = used
 
@@ -766,6 +1143,7 @@ def t_celestial_rows(
     # Scratch arrays per block of points, not per point: an allocation per point cost more
     # than the solve on 30 controls.
     nblocks = (stop - start + block - 1) // block
+    vt, mask = _soa_controls(controls, 1)
     for b in prange(nblocks):
         qx = np.empty(n)
         qy = np.empty(n)
@@ -776,7 +1154,7 @@ def t_celestial_rows(
         for j in range(start + b * block, min(stop, start + (b + 1) * block)):
             k = order[j]
             px, py, pz = points[k, 0], points[k, 1], points[k, 2]
-            hit = _directions(px, py, pz, controls, coincident, qx, qy, qz, inv_d)
+            hit = _directions(px, py, pz, vt, mask, coincident, qx, qy, qz, inv_d)
             if hit >= 0:
                 _unit_row(k, hit, out, status, iters, err)
                 continue
@@ -818,7 +1196,7 @@ def t_celestial_rows(
                     h11 += ei * qy[i] * qy[i]
                     h12 += ei * qy[i] * qz[i]
                     h22 += ei * qz[i] * qz[i]
-                # sum beta_i q_i = grad f, so |grad f| / sum(beta_i / d_i) is the reproduction error.
+                # sum beta_i q_i = grad f: |grad f| / sum(beta_i / d_i) is the reproduction error.
                 gn = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                 if gn <= tol * sw:
                     converged = True
@@ -851,7 +1229,7 @@ def t_celestial_rows(
                     break
             for i in range(n):
                 w[i] = (s[i] + e[i]) * inv_d[i]
-            _store_row(k, w, n, controls, px, py, pz, out, err)
+            _store_row(k, w, n, vt, px, py, pz, out, err)
             status[k] = 1 if converged else 0
             iters[k] = it
 
@@ -868,6 +1246,7 @@ def compile_all() -> None:
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
         ys = np.zeros((2, 3))
+        js = np.zeros((2, 9))
         s_celestial_rows(
             pts,
             order,
@@ -879,8 +1258,10 @@ def compile_all() -> None:
             64,
             True,
             ys,
+            js,
             False,
             ys,
+            js,
             12,
             200,
             40,
