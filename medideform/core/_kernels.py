@@ -1,14 +1,15 @@
 """numba kernels of the Celestial solvers (one point per loop iteration, 3x3 algebra by hand).
 
-S-Celestial is solved in the smooth form of SOLVER-NOTES item 9: the wrapping sphere becomes a
-unit sphere centred at ``z`` (|z| < 1), ray lengths ``t_i = s_i + sqrt(s_i^2 + rho)`` with
+S-Celestial is solved in a smooth form of the paper's section 4 (the wrapping sphere rescaled to
+unit size): it becomes a unit sphere centred at ``z`` (|z| < 1), ray lengths
+``t_i = s_i + sqrt(s_i^2 + rho)`` with
 ``s_i = q_i . z`` and ``rho = 1 - |z|^2``, and ``beta_i = t_i^2``. Newton runs in ``y`` with
 ``z = tanh(|y|) y / |y|``, so the open ball is all of R^3 and no step can leave it, and
 ``rho = 1 / cosh(|y|)^2`` is computed from ``y`` directly, which keeps it exact where the
 solution runs towards the boundary of the ball (points near the controls' hull).
 
-Why tanh rather than SOLVER-NOTES' ``y / sqrt(1 + |y|^2)``: near a hull face the smallest weights
-scale like ``rho^2``. With the algebraic map that is a power of ``|y|`` and Newton crawls
+Why tanh rather than the algebraic map ``y / sqrt(1 + |y|^2)``: near a hull face the smallest
+weights scale like ``rho^2``. With the algebraic map that is a power of ``|y|`` and Newton crawls
 (``|y|`` grows by ~25% per step: 39 iterations at barycentric 1e-8, none converging past 1e-7);
 with tanh it is an exponential of ``|y|``, for which Newton is fast, as it is for T-Celestial.
 
