@@ -1,12 +1,13 @@
-"""The heartbeat's ejection fraction on the mesh: measured, solved for and cached.
+"""The ejection fraction on the mesh: measured, solved for and cached.
 
-A motion parameter ``ejection_fraction`` with ``ejection_basis = "mesh"`` asks for what the MESH
-ejects. The plugin can only move the controls, and the mesh between them and the fixed hull
-follows only part of the way, so the session solves for the controls' ejection fraction that
-makes the mesh eject the value asked (:func:`solve`) and hands the plugin that value. Everything
-here is a pure function of a snapshot (rest controls, weights, faces, motion, parameters), safe
-on a worker thread while the window plays; the result is cached on disk beside the weights.
-No Qt, no VTK.
+A motion that declares ``EJECTION = (fraction, basis)`` (the heartbeat) asks for an ejection
+fraction; with the basis ``"mesh"`` it asks for what the MESH ejects. The plugin can only move
+the controls, and the mesh between them and the fixed hull follows only part of the way, so
+the session solves for the controls' ejection fraction that makes the mesh eject the value
+asked (:func:`solve`) and hands the plugin that value. Everything here but
+:class:`EjectionMatch` is a pure function of a snapshot (rest controls, weights, faces, motion,
+parameters), safe on a worker thread while the window plays; the result is cached on disk
+beside the weights. No Qt, no VTK.
 """
 
 from __future__ import annotations
@@ -15,21 +16,19 @@ import hashlib
 import json
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from psygnal import Signal
 
 from medideform.metrics import VolumeMeter, ejection_fraction
 
 log = logging.getLogger(__name__)
 
-#: Motion parameter holding the asked ejection fraction, and the one saying what it means.
-EF_PARAM = "ejection_fraction"
-EF_BASIS = "ejection_basis"
 #: Time samples per cycle on which an ejection fraction is measured (EDV = largest, ESV =
 #: smallest sampled volume): the solve and every report use the same samples, so they agree.
 EF_SAMPLES_PER_CYCLE = 60
@@ -39,6 +38,8 @@ EF_SOLVE_TOL = 0.001
 EF_SOLVE_MAX_STEPS = 20
 #: Version of the solve stored in the cache key: bump it when the solve or its samples change.
 CALIBRATION_VERSION = 1
+#: Calibrations kept in memory (a slider dragged through values makes one each).
+CALIBRATIONS_KEPT = 64
 #: Cache files, beside the weights matrices.
 _PREFIX, _SUFFIX = "ef-", ".json"
 
@@ -147,7 +148,7 @@ def solve(
     tol: float = EF_SOLVE_TOL,
     max_steps: int = EF_SOLVE_MAX_STEPS,
 ) -> Calibration | None:
-    """The controls' ejection fraction whose mesh ejects ``params["ejection_fraction"]``.
+    """The controls' ejection fraction whose mesh ejects ``motion.ejection_asked(params)``.
 
     Bracketed false position (Illinois) over the parameter's declared range: the mesh
     ejection fraction grows smoothly and monotonically with the controls' one. A pure function
@@ -157,12 +158,9 @@ def solve(
     -------
     Calibration, or None when the mesh has no measurable volume.
     """
-    goal = float(params[EF_PARAM])
-    spec = motion.parameter(EF_PARAM)
-    lo = float(spec.minimum) if spec.minimum is not None else 0.0
-    hi = float(spec.maximum) if spec.maximum is not None else 0.9
+    goal = motion.ejection_asked(params)
+    lo, hi = motion.ejection_range()
     times = sample_times(motion.period(params))
-    base = {**params, EF_BASIS: "controls"}
     extremes: NDArray[np.int64] | None = None
 
     def produced(x: float, full: bool = False) -> float | None:
@@ -171,7 +169,8 @@ def solve(
         # on every sample at the end.
         nonlocal extremes
         at = times if full or extremes is None else times[extremes]
-        frames = controls_over_cycle(motion, rest_controls, is_hull, {**base, EF_PARAM: x}, at)
+        played = motion.with_controls_ejection(params, x)
+        frames = controls_over_cycle(motion, rest_controls, is_hull, played, at)
         vols = meter.capped_volumes_mm3(deformed_frames(weights, frames))
         if vols is None or not vols.max() > 0:
             return None
@@ -307,14 +306,206 @@ class CalibrationJob:
         return cal
 
     def _holds(self, cal: Calibration) -> bool:
-        if abs(cal.target - float(self.params[EF_PARAM])) > 1e-12:
+        if abs(cal.target - self.motion.ejection_asked(self.params)) > 1e-12:
             return False
         frames = controls_over_cycle(
             self.motion,
             self.rest_controls,
             self.is_hull,
-            {**self.params, EF_PARAM: cal.controls, EF_BASIS: "controls"},
+            self.motion.with_controls_ejection(self.params, cal.controls),
             sample_times(self.motion.period(self.params)),
         )
         got = mesh_ejection_fraction(self.meter, self.weights, frames)
         return got is not None and abs(got - cal.produced) <= 1e-9
+
+
+class EjectionMatch:
+    """The session's calibrations: what a motion with ``EJECTION`` on the mesh basis needs.
+
+    Parameters
+    ----------
+    mesh, motion, history : the session's parts (``SessionMesh``, ``SessionMotion``,
+        ``SessionHistory``)
+    weights : callable() -> (N, n) array or None
+        The weights of the current controls, None while stale.
+    cache_dir : Path, optional
+        Folder of the on-disk calibrations (the weights cache's); None: memory only.
+
+    Signals
+    -------
+    calibrated(key, calibration)
+        A calibration was installed (the motion now plays with its controls' value).
+    """
+
+    calibrated = Signal(str, object)
+
+    def __init__(
+        self,
+        mesh: Any,
+        motion: Any,
+        history: Any,
+        weights: Callable[[], NDArray[np.float64] | None],
+        cache_dir: Path | None = None,
+    ) -> None:
+        self._mesh = mesh
+        self._motion = motion
+        self._history = history
+        self._weights = weights
+        self._cache = None if cache_dir is None else CalibrationCache(cache_dir)
+        self._solved: dict[str, Calibration | None] = {}
+        self._pending: set[str] = set()
+        self._last: Calibration | None = None
+        #: Solve a missing calibration when a frame needs it (headless use). A window sets
+        #: False and runs ``job()`` on a worker instead.
+        self.solve_on_demand = True
+
+    def _motion_of(self, st: Any) -> Any:
+        return None if st.motion_name is None else self._motion.get(st.motion_name)
+
+    def requested(self) -> float | None:
+        """The ejection fraction (0..1) the current motion asks for, else None."""
+        st = self._history.current
+        motion = self._motion_of(st)
+        return None if motion is None else motion.ejection_asked(st.motion_params)
+
+    def key(self, st: Any) -> str | None:
+        """Key of the calibration ``st`` needs, or None when its parameters are used as given.
+
+        A motion asking the mesh to eject a fraction, on a mesh with a measurable volume,
+        needs one once the weights are ready (the mesh's response depends on them).
+        """
+        motion = self._motion_of(st)
+        if (
+            motion is None
+            or not motion.ejection_on_mesh(st.motion_params)
+            or self._mesh.volume_basis is None
+            or self._weights() is None
+        ):
+            return None
+        cp = st.controls
+        return calibration_key(
+            self._mesh.key, cp.points, cp.is_hull, str(st.motion_name), st.motion_params
+        )
+
+    def job(self) -> CalibrationJob | None:
+        """A snapshot to solve on a worker (``job.run()``), then ``install``; None when nothing
+        needs solving (or it is solved, or being solved)."""
+        key = self.key(self._history.current)
+        if key is None or key in self._solved or key in self._pending:
+            return None
+        return self._job(key)
+
+    def _job(self, key: str) -> CalibrationJob:
+        st = self._history.current
+        self._pending.add(key)
+        return CalibrationJob(
+            key=key,
+            meter=self._mesh.volume,
+            weights=self._weights(),
+            motion=self._motion_of(st),
+            rest_controls=np.array(st.controls.points),
+            is_hull=np.array(st.controls.is_hull),
+            params=dict(st.motion_params),
+            cache=self._cache,
+        )
+
+    def install(self, key: str, calibration: Calibration | None) -> None:
+        """Keep a worker's calibration (any key: a later edit may come back to it); emits
+        ``calibrated``. ``None`` (failed or cancelled) only clears the pending mark."""
+        self._pending.discard(key)
+        if calibration is None:
+            return
+        while len(self._solved) >= CALIBRATIONS_KEPT:
+            self._solved.pop(next(iter(self._solved)))
+        self._solved[key] = calibration
+        self._last = calibration
+        self.calibrated.emit(key, calibration)
+
+    def calibrate(self) -> Calibration | None:
+        """Solve now (on this thread) what the current motion needs; None when its parameters
+        are used as given."""
+        key = self.key(self._history.current)
+        if key is None:
+            return None
+        if key not in self._solved:
+            job = self._job(key)
+            try:
+                cal = job.run()
+            except BaseException:
+                self._pending.discard(key)
+                raise
+            self.install(key, cal)
+        return self._solved.get(key)
+
+    @property
+    def current(self) -> Calibration | None:
+        """The current motion's calibration, when solved (else None)."""
+        key = self.key(self._history.current)
+        return None if key is None else self._solved.get(key)
+
+    def play_params(self, st: Any) -> dict:
+        """The parameters handed to the plugin: the solved controls' value on a mesh basis."""
+        key = self.key(st)
+        if key is None:
+            return st.motion_params
+        motion = self._motion_of(st)
+        cal = self._solved.get(key)
+        if (
+            cal is None
+            and self.solve_on_demand
+            and key not in self._pending
+            and st is self._history.current
+        ):
+            cal = self.calibrate()
+        if cal is not None:
+            value = cal.controls
+        else:
+            # Being solved on a worker: play the last solution scaled to the new target.
+            last = self._last
+            asked = motion.ejection_asked(st.motion_params)
+            value = (
+                asked if last is None or last.target <= 0 else asked * last.controls / last.target
+            )
+            lo, hi = motion.ejection_range()
+            value = min(max(value, lo), hi)
+        return motion.with_controls_ejection(st.motion_params, value)
+
+    def _cycle(self, times: Iterable[float]) -> NDArray[np.float64]:
+        st = self._history.current
+        return controls_over_cycle(
+            self._motion_of(st),
+            np.array(st.controls.points),
+            np.array(st.controls.is_hull),
+            self.play_params(st),
+            np.asarray(list(times), dtype=float),
+        )
+
+    def fractions(self, times: Iterable[float] | None = None) -> tuple[float | None, float | None]:
+        """(produced, requested) ejection fraction as fractions (0..1).
+
+        ``produced`` is ``(EDV - ESV) / EDV`` of the mesh's enclosed volume over ``times``
+        (default: ``EF_SAMPLES_PER_CYCLE`` samples of one cycle, so a short video does not miss
+        end-systole); an open mesh whose holes are simple loops (an atrium's vein openings)
+        is measured with each hole capped by a fan. ``None`` when no volume can be measured,
+        without weights, or for a motion asking for no ejection fraction (then ``requested``
+        is ``None`` too).
+        """
+        requested = self.requested()
+        w = self._weights()
+        if requested is None or self._mesh.volume_basis is None or w is None:
+            return None, requested
+        if times is None:
+            times = sample_times(self._motion.period)
+        return mesh_ejection_fraction(self._mesh.volume, w, self._cycle(times)), requested
+
+    def controls_fraction(self, times: Iterable[float] | None = None) -> float | None:
+        """Ejection fraction (0..1) of the control points' own configuration: the convex hull
+        of the free controls over ``times`` (default: one cycle's samples). ``None`` for a
+        motion asking for none or fewer than four free controls."""
+        if self.requested() is None:
+            return None
+        if times is None:
+            times = sample_times(self._motion.period)
+        return controls_ejection_fraction(
+            self._cycle(times), self._history.current.controls.is_hull
+        )

@@ -7,19 +7,29 @@ shows it in a dialog.
 from __future__ import annotations
 
 from medideform.core.errors import (
+    ControlsFileError,
     ConvergenceError,
     MedideformError,
     MotionParameterError,
     OutsideHullError,
 )
 
+__all__ = [
+    "Cancelled",
+    "ControlsFileError",
+    "ConvergenceError",
+    "ExportError",
+    "MedideformError",
+    "MeshLoadError",
+    "MotionError",
+    "MotionParameterError",
+    "OutsideHullError",
+    "SessionFileError",
+]
+
 
 class MeshLoadError(MedideformError, ValueError):
     """A mesh file could not be read or is not a usable surface."""
-
-
-class ControlsFileError(MedideformError, ValueError):
-    """A control-point file (.mrk.json, .csv) could not be read or written."""
 
 
 class SessionFileError(MedideformError, ValueError):

@@ -32,6 +32,11 @@ DESCRIPTION = (
     "Frame 0 is end-diastole."
 )
 
+#: The ejection fraction asked and whether the mesh or the controls must eject it: the program
+#: solves the controls' value for a mesh basis and calls positions() with it (the contract's
+#: EJECTION hook, plugins/README.md).
+EJECTION = ("ejection_fraction", "ejection_basis")
+
 PARAMETERS = [
     Parameter("rate", 72.0, 30.0, 200.0, "bpm", "Heart rate."),
     Parameter(

@@ -115,3 +115,13 @@ def positions(rest_controls: np.ndarray, is_hull: np.ndarray, t: float, params: 
     poses = np.stack([f[1] for f in frames] + [frames[0][1]])
     spline = CubicSpline(times, poses, bc_type="periodic", axis=0)
     return np.asarray(spline(cycle_phase(t, period_s) * period_s))
+
+
+def record(params: dict, t: float, positions: list) -> dict:
+    """``params`` with the pose ``positions`` recorded at ``t`` seconds (the contract's
+    ``record`` hook): a keyframe already at ``t`` is replaced, the list stays sorted by time."""
+    frames = [dict(k) for k in params.get("keyframes") or []]
+    frames = [k for k in frames if abs(float(k["t"]) - t) > TIME_TOL]
+    frames.append({"t": t, "positions": positions})
+    frames.sort(key=lambda k: float(k["t"]))
+    return {**params, "keyframes": frames}

@@ -263,7 +263,9 @@ def run_case(spec: CaseSpec, out_dir: str, cache_dir: str | None | bool = None) 
         ``peak_rss_mb``, ``total_s`` and, when ok, the figures of the summary.
     """
     from medideform.cli import animate as animate_cmd
+    from medideform.session.blas import limit_blas_threads
 
+    limit_blas_threads()  # a worker of an existing cluster may not have THREAD_ENV set
     t0 = time.perf_counter()
     attempt = uuid.uuid4().hex[:12]
     worker = _worker()

@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
     from medideform.cli.signals import interrupts_clean_up
+    from medideform.session.blas import limit_blas_threads
+
+    limit_blas_threads()  # once per process (the window's too): see medideform.session.blas
 
     # The window handles its own signals (an exception raised inside Qt's loop would abort).
     guard = contextlib.nullcontext() if args.command == "gui" else interrupts_clean_up()

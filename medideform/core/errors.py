@@ -79,3 +79,8 @@ class CancelledError(MedideformError):
 
 class MotionParameterError(MedideformError, ValueError):
     """An unknown motion parameter or a value out of its declared range."""
+
+
+class ControlsFileError(MedideformError, ValueError):
+    """A control-point file (.mrk.json, .csv) could not be read or written, or a set of
+    control points is malformed."""

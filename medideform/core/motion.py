@@ -58,7 +58,8 @@ class MotionTimeoutError(MotionContractError):
 
 def time_limit_s(what: str = "positions") -> float:
     """Seconds a plugin function may run: ``MOTION_TIME_LIMIT_S`` (``SUGGEST_TIME_LIMIT_S`` for
-    ``suggest_controls``, which sees the whole mesh); ``MEDIDEFORM_MOTION_TIMEOUT_S`` overrides both.
+    ``suggest_controls``, which sees the whole mesh); ``MEDIDEFORM_MOTION_TIMEOUT_S`` overrides
+    both.
     """
     env = os.environ.get(MOTION_TIME_LIMIT_ENV, "").strip()
     if env:
@@ -109,7 +110,8 @@ class Parameter:
             )
         if self.kind not in PARAMETER_KINDS:
             raise MotionContractError(
-                f"parameter {self.name!r}: kind {self.kind!r} is not one of {', '.join(PARAMETER_KINDS)}"
+                f"parameter {self.name!r}: kind {self.kind!r} is not one of "
+                f"{', '.join(PARAMETER_KINDS)}"
             )
         object.__setattr__(self, "choices", tuple(self.choices))
         if self.kind == "choice" and not self.choices:
@@ -264,6 +266,15 @@ class Motion:
         Control points that belong to the motion itself for these parameters (a learned motion
         carries the controls it was fitted with): ``{"points": (n, 3), "is_hull": (n,),
         "labels": [...]}``, or ``None`` when the parameters bring none.
+    ejection : (str, str), optional
+        ``EJECTION = (fraction_parameter, basis_parameter)``: the motion asks for an ejection
+        fraction (a float parameter in 0..1) and says with a choice parameter (``"mesh"`` or
+        ``"controls"``) whether the MESH must eject it; the program then solves for the
+        controls' value that does (:mod:`medideform.ejection`). ``positions`` always applies
+        the fraction to the controls.
+    record : callable(params, t, positions) -> dict, optional
+        The parameters with the control pose ``positions`` ((n, 3) list) recorded at time
+        ``t`` (the keyframes motion); ``Session.add_keyframe`` calls it.
     source : str
         Where the plugin came from (a path or an entry point), for messages.
     """
@@ -280,6 +291,8 @@ class Motion:
         check_params: Callable[[dict], None] | None = None,
         source: str = "",
         own_controls: Callable[[dict], Any] | None = None,
+        ejection: tuple[str, str] | None = None,
+        record: Callable[[dict, float, list], dict] | None = None,
     ) -> None:
         if not isinstance(name, str) or not NAME_PATTERN.match(name):
             raise MotionContractError(f"NAME {name!r} is not a lower-case identifier")
@@ -294,6 +307,8 @@ class Motion:
             raise MotionContractError("check_params is not a function")
         if own_controls is not None and not callable(own_controls):
             raise MotionContractError("own_controls is not a function")
+        if record is not None and not callable(record):
+            raise MotionContractError("record is not a function")
         if not callable(period):
             try:
                 value = float(period)
@@ -323,6 +338,10 @@ class Motion:
         self._suggest = suggest_controls
         self._check = check_params
         self._own = own_controls
+        self._record = record
+        self.ejection: tuple[str, str] | None = None
+        if ejection is not None:
+            self.ejection = self._check_ejection(ejection)
         #: Why the plugin was stopped (it exceeded its time limit), or None; a stopped motion
         #: fails at once from then on instead of making every frame wait for the limit.
         self.stopped: str | None = None
@@ -354,6 +373,8 @@ class Motion:
             check_params=getattr(module, "check_params", None),
             source=source,
             own_controls=getattr(module, "own_controls", None),
+            ejection=getattr(module, "EJECTION", None),
+            record=getattr(module, "record", None),
         )
 
     def __repr__(self) -> str:
@@ -480,7 +501,8 @@ class Motion:
             ) from None
         if moved.shape != rest.shape:
             raise MotionContractError(
-                f"motion '{self.name}': positions() returned shape {moved.shape}, expected {rest.shape}"
+                f"motion '{self.name}': positions() returned shape {moved.shape}, "
+                f"expected {rest.shape}"
             )
         if not np.isfinite(moved).all():
             raise MotionContractError(
@@ -516,7 +538,8 @@ class Motion:
         out = np.array(raw, dtype=np.float64)
         if out.ndim != 2 or out.shape[1] != 3 or not np.isfinite(out).all():
             raise MotionContractError(
-                f"motion '{self.name}': suggest_controls() returned shape {out.shape}, expected (k, 3) finite"
+                f"motion '{self.name}': suggest_controls() returned shape {out.shape}, "
+                "expected (k, 3) finite"
             )
         return out
 
@@ -548,12 +571,66 @@ class Motion:
             or not np.isfinite(pts).all()
         ):
             raise MotionContractError(
-                f"motion '{self.name}': own_controls() returned points {pts.shape}, is_hull {hull.shape}"
+                f"motion '{self.name}': own_controls() returned points {pts.shape}, "
+                f"is_hull {hull.shape}"
             )
         labels = raw.get("labels") if isinstance(raw, Mapping) else None
         if not isinstance(labels, list) or len(labels) != len(pts):
             labels = [None] * len(pts)
         return pts, hull, [None if s is None else str(s) for s in labels]
+
+    # ------------------------------------------------------------------ ejection fraction
+    def _check_ejection(self, ejection: Any) -> tuple[str, str]:
+        try:
+            fraction, basis = (str(x) for x in ejection)
+            f, b = self.parameter(fraction), self.parameter(basis)
+        except (TypeError, ValueError, MotionParameterError):
+            raise MotionContractError(
+                "EJECTION must name two declared parameters: (fraction, basis)"
+            ) from None
+        if f.kind != "float" or b.kind != "choice" or not {"mesh", "controls"} <= set(b.choices):
+            raise MotionContractError(
+                "EJECTION: the fraction must be a float parameter and the basis a choice "
+                "of 'mesh' and 'controls'"
+            )
+        return fraction, basis
+
+    def ejection_asked(self, params: Mapping[str, Any]) -> float | None:
+        """The ejection fraction (0..1) validated ``params`` ask for, or None when the motion
+        declares none (``EJECTION``)."""
+        if self.ejection is None:
+            return None
+        return float(params[self.ejection[0]])
+
+    def ejection_on_mesh(self, params: Mapping[str, Any]) -> bool:
+        """True when ``params`` ask the MESH to eject ``ejection_asked`` (basis ``"mesh"``)."""
+        return self.ejection is not None and params[self.ejection[1]] == "mesh"
+
+    def ejection_range(self) -> tuple[float, float]:
+        """The declared range of the ejection fraction parameter (default 0..0.9)."""
+        spec = self.parameter(self.ejection[0])
+        lo = float(spec.minimum) if spec.minimum is not None else 0.0
+        hi = float(spec.maximum) if spec.maximum is not None else 0.9
+        return lo, hi
+
+    def with_controls_ejection(self, params: Mapping[str, Any], value: float) -> dict[str, Any]:
+        """``params`` that make the controls eject ``value`` (basis ``"controls"``)."""
+        fraction, basis = self.ejection
+        return {**params, fraction: float(value), basis: "controls"}
+
+    # ------------------------------------------------------------------ recording poses
+    @property
+    def can_record(self) -> bool:
+        """True if the motion records poses (``record``: the keyframes motion)."""
+        return self._record is not None
+
+    def record(self, params: Mapping[str, Any] | None, t: float, positions: ArrayLike) -> dict:
+        """Validated parameters with the pose ``positions`` (n, 3) recorded at time ``t``."""
+        if self._record is None:
+            raise MotionContractError(f"motion '{self.name}' does not record poses")
+        p = self.validate(params)
+        pose = np.asarray(positions, dtype=np.float64).reshape(-1, 3).tolist()
+        return self.validate(self._call("record", self._record, dict(p), float(t), pose))
 
     def _call(self, what: str, func: Callable[..., Any], *args: Any) -> Any:
         if self.stopped is not None:
@@ -674,7 +751,8 @@ def principal_frame(
 
 
 def axis_vector(spec: str) -> NDArray[np.float64]:
-    """Unit vector for ``"+x"``, ``"-y"``, ``"z"`` and so on (LPS: +x left, +y posterior, +z superior)."""
+    """Unit vector for ``"+x"``, ``"-y"``, ``"z"`` and so on (LPS: +x left, +y posterior,
+    +z superior)."""
     text = spec.strip().lower()
     sign = -1.0 if text.startswith("-") else 1.0
     letter = text.lstrip("+-")

@@ -18,6 +18,7 @@ import numpy as np
 from PyQt5 import QtCore, QtGui, QtWidgets
 
 from medideform.gui.autosave import AUTOSAVE_S, AutosaveMixin
+from medideform.gui.bridge import SessionBridge
 from medideform.gui.errors import ErrorReporter, setup_logging, usable_state_dir
 from medideform.gui.files import SESSION_SUFFIX, FileActions
 from medideform.gui.learn_action import LearnActions
@@ -39,19 +40,6 @@ DOCK_MIN_WIDTH = 360
 SCREENSHOT_MAX_WAIT_S = 120.0
 #: Samples per cycle of the volume curve in the plot.
 CURVE_SAMPLES = 60
-
-
-class SessionBridge(QtCore.QObject):
-    """Re-emits session events as a Qt signal: queued onto the GUI thread when sent elsewhere."""
-
-    event = QtCore.pyqtSignal(str, object)
-
-    def __init__(self, session: Any, parent: QtCore.QObject | None = None) -> None:
-        super().__init__(parent)
-        self._unsubscribe = session.subscribe(lambda name, payload: self.event.emit(name, payload))
-
-    def close(self) -> None:
-        self._unsubscribe()
 
 
 class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow):
@@ -106,8 +94,7 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self._closing = False
         self._cursor_last = 0.0
 
-        self.bridge = SessionBridge(self.session, self)
-        self.bridge.event.connect(self._on_event)
+        self.bridge = SessionBridge(self, guard=lambda: not self._closing)
         self.viewport = Viewport(self.session, self)
         self.timeline = Timeline(self)
         central = QtWidgets.QWidget(self)
@@ -400,6 +387,14 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         tb.addAction(self.act_record)
 
     def _connect(self) -> None:
+        p, link = self.session.parts, self.bridge.connect
+        link(p.mesh.loaded, self._mesh_loaded)
+        link(p.controls.changed, self._controls_changed)
+        link(p.weights.state_changed, self._weights_state)
+        link(p.motion.changed, self._motion_changed)
+        link(p.ejection.calibrated, self._replay)
+        link(p.history.changed, self._history_changed)
+        link(p.pose.changed, self._pose_changed)
         self.viewport.selectionChanged.connect(self.points_dock.select)
         self.viewport.message.connect(lambda m: self.statusBar().showMessage(m, 8000))
         self.points_dock.selectionChanged.connect(self.viewport.select)
@@ -416,46 +411,41 @@ class MainWindow(FileActions, LearnActions, AutosaveMixin, QtWidgets.QMainWindow
         self.weights.failed.connect(self._weights_failed)
         self.weights.stopped.connect(self._weights_stopped)
 
-    # ------------------------------------------------------------------ session events
-    def _on_event(self, name: str, payload: dict) -> None:
-        if self._closing:
-            return
-        if name == "mesh":
-            self._mesh_loaded(payload.get("report"))
-        elif name == "controls":
-            self.dirty = True
+    # ------------------------------------------------------------------ session signals
+    def _controls_changed(self, _reason: str, _indices: list) -> None:
+        self.dirty = True
+        if self._loading is None:
+            self.viewport.update_controls()
+
+    def _weights_state(self, state: str, _key: str) -> None:
+        if state == "stale":
+            self._curve_key = ""
+            self.weights_label.setText("Weights: out of date")
             if self._loading is None:
-                self.viewport.update_controls()
-            self.points_dock.refresh()
-        elif name == "weights":
-            if payload.get("state") == "stale":
-                self._curve_key = ""
-                self.weights_label.setText("Weights: out of date")
-                if self._loading is None:
-                    self.weights.schedule()
-        elif name == "motion":
-            self.dirty = True
-            self.motion_dock.refresh()
-            self.timeline.set_period(self.session.period)
-            self._curve_key = ""
-            self._start_curve()
-            if not self.timeline.playing:
-                self.show_time(self.timeline.t)
-        elif name == "ejection":
-            # The heartbeat's controls were solved for the mesh's ejection fraction: replay
-            # and re-measure with them (the curve restarts when its worker finishes).
-            self._curve_key = ""
-            self._start_curve()
-            if not self.timeline.playing:
-                self.show_time(self.timeline.t)
-        elif name == "history":
-            self.act_undo.setEnabled(bool(payload.get("can_undo")))
-            self.act_redo.setEnabled(bool(payload.get("can_redo")))
-        elif name == "pose":
-            if self.viewport.mode == "deform":
-                self.viewport.show_pose()
-                if self.session.weights_ready and self.viewport.full_current:
-                    self._plot_points(np.array(self.viewport.mesh.points), None)
+                self.weights.schedule()
+
+    def _motion_changed(self, _name: str | None, _params: dict) -> None:
+        self.dirty = True
+        self.timeline.set_period(self.session.period)
+        self._replay()
+
+    def _replay(self, *_calibration: Any) -> None:
+        # The motion changed, or the heartbeat's controls were solved for the mesh's ejection
+        # fraction: replay and re-measure (the curve restarts when its worker finishes).
+        self._curve_key = ""
+        self._start_curve()
+        if not self.timeline.playing:
+            self.show_time(self.timeline.t)
+
+    def _history_changed(self, can_undo: bool, can_redo: bool) -> None:
+        self.act_undo.setEnabled(can_undo)
+        self.act_redo.setEnabled(can_redo)
+
+    def _pose_changed(self, _indices: list) -> None:
+        if self.viewport.mode == "deform":
+            self.viewport.show_pose()
+            if self.session.weights_ready and self.viewport.full_current:
+                self._plot_points(np.array(self.viewport.mesh.points), None)
 
     def _mesh_loaded(self, report: Any) -> None:
         s = self.session

@@ -10,49 +10,19 @@ shown read-only: they are edited by their own actions ("Record keyframe").
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from PyQt5 import QtCore, QtWidgets
+
+from medideform.core.motion import Motion, Parameter
+from medideform.gui.bridge import SessionBridge
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 #: Spin boxes step by this fraction of the parameter's range.
 STEP_FRACTION = 0.01
 NO_MOTION = "(none)"
-
-
-def _attr(p: Any, *names: str, default: Any = None) -> Any:
-    """First present attribute (or mapping key) of a parameter declaration."""
-    for n in names:
-        if isinstance(p, dict) and n in p:
-            return p[n]
-        if hasattr(p, n):
-            return getattr(p, n)
-    return default
-
-
-def declared_parameters(motion: Any) -> list[Any]:
-    """The motion's parameter declarations as a list (whatever container the plugin used)."""
-    params = _attr(motion, "parameters", "params", default=()) or ()
-    if callable(params):
-        params = params()
-    if isinstance(params, dict):
-        out = []
-        for k, v in params.items():
-            if isinstance(v, dict):
-                v = {"name": k, **v}
-            elif _attr(v, "name") is None:
-                v = {"name": k, "default": v}
-            out.append(v)
-        return out
-    return list(params)
-
-
-def param_range(p: Any) -> tuple[float | None, float | None]:
-    rng = _attr(p, "range", "bounds")
-    lo = _attr(p, "min", "minimum", "lo", "low")
-    hi = _attr(p, "max", "maximum", "hi", "high")
-    if rng is not None and len(rng) == 2:
-        lo, hi = rng
-    return lo, hi
 
 
 class MotionDock(QtWidgets.QDockWidget):
@@ -67,7 +37,7 @@ class MotionDock(QtWidgets.QDockWidget):
     failed = QtCore.pyqtSignal(object)
     keyframeRequested = QtCore.pyqtSignal()
 
-    def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, session: Session, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Motion", parent)
         self.setObjectName("MotionDock")
         self.session = session
@@ -109,6 +79,12 @@ class MotionDock(QtWidgets.QDockWidget):
         self.keyframe_button.clicked.connect(self.keyframeRequested)
         lay.addWidget(self.keyframe_button)
         self.setWidget(body)
+        self._form_for: str | None | object = object()  # no form built yet
+        self.bridge = SessionBridge(self)
+        self.bridge.connect(session.parts.motion.changed, self._motion_changed)
+
+    def _motion_changed(self, _name: str | None, _params: dict) -> None:
+        self.refresh()
 
     # ------------------------------------------------------------------ session -> form
     def refresh_motions(self) -> None:
@@ -131,20 +107,20 @@ class MotionDock(QtWidgets.QDockWidget):
         """Show the session's motion and parameter values (rebuilding the form if needed)."""
         s = self.session
         motion = s.motion
-        name = None if motion is None else _attr(motion, "name")
+        name = None if motion is None else motion.name
         self._updating = True
         try:
             idx = self.combo.findData(name) if name is not None else 0
             self.combo.setCurrentIndex(max(idx, 0))
-            if getattr(self, "_form_for", object()) != name:
+            if self._form_for != name:
                 self._build_form(motion)
                 self._form_for = name
             values = s.motion_params
             for key, w in self.editors.items():
                 if key in values:
                     self._set_value(w, values[key])
-            title = _attr(motion, "title", default=name) if motion is not None else ""
-            desc = _attr(motion, "description", default="") if motion is not None else ""
+            title = motion.title if motion is not None else ""
+            desc = motion.description if motion is not None else ""
             # The first sentence only: the form needs the room; the whole text is the tooltip.
             short = desc.split(". ")[0].rstrip(".") + "." if desc else ""
             self.description.setText(
@@ -157,50 +133,29 @@ class MotionDock(QtWidgets.QDockWidget):
         finally:
             self._updating = False
 
-    def _build_form(self, motion: Any) -> None:
+    def _build_form(self, motion: Motion | None) -> None:
         while self.form.rowCount():
             self.form.removeRow(0)
         self.editors = {}
         if motion is None:
             return
-        for p in declared_parameters(motion):
-            key = str(_attr(p, "name"))
+        for p in motion.parameters:
             w = self._editor(p)
-            if w is None:
-                continue
-            label = _attr(p, "label", "title", default=key.replace("_", " "))
-            unit = _attr(p, "unit", "units", default="") or ""
-            lo, hi = param_range(p)
-            tip = _attr(p, "help", "doc", "description", default="") or ""
-            if lo is not None and hi is not None:
-                tip = f"{tip}\nRange {lo} to {hi} {unit}".strip()
+            tip = p.help
+            if p.minimum is not None and p.maximum is not None:
+                tip = f"{tip}\nRange {p.minimum} to {p.maximum} {p.unit}".strip()
             w.setToolTip(tip)
-            lab = QtWidgets.QLabel(str(label))
+            lab = QtWidgets.QLabel(p.name.replace("_", " "))
             lab.setToolTip(tip)
             self.form.addRow(lab, w)
-            self.editors[key] = w
+            self.editors[p.name] = w
 
-    def _editor(self, p: Any) -> QtWidgets.QWidget | None:
-        key = str(_attr(p, "name"))
-        default = _attr(p, "default")
-        choices = _attr(p, "choices", "options")
-        unit = _attr(p, "unit", "units", default="") or ""
-        lo, hi = param_range(p)
-        kind = _attr(p, "kind", "type", default=None)
-        if kind is None:  # no declared kind: infer it from the default's type
-            kind = (
-                "bool"
-                if isinstance(default, bool)
-                else "int"
-                if isinstance(default, int)
-                else "float"
-                if isinstance(default, float)
-                else "other"
-            )
-        kind = {bool: "bool", int: "int", float: "float"}.get(kind, kind)
-        if choices:
+    def _editor(self, p: Parameter) -> QtWidgets.QWidget:
+        key, default, unit, kind = p.name, p.default, p.unit, p.kind
+        lo, hi = p.minimum, p.maximum
+        if kind == "choice":
             w = QtWidgets.QComboBox()
-            for c in choices:
+            for c in p.choices:
                 w.addItem(str(c), c)
             w.currentIndexChanged.connect(lambda _i, k=key, w=w: self._commit(k, w.currentData()))
             return w
@@ -233,7 +188,7 @@ class MotionDock(QtWidgets.QDockWidget):
             w.setKeyboardTracking(False)
             w.valueChanged.connect(lambda v, k=key: self._commit(k, float(v)))
             return w
-        # Lists and other structured values: shown, edited by their own actions.
+        # json: lists and other structured values, shown, edited by their own actions.
         w = QtWidgets.QLabel()
         w.setProperty("readonly", True)
         return w

@@ -1,15 +1,21 @@
-"""The control-point table: label, x, y, z, hull or free; edit, delete, add by typing, import/export.
+"""The control-point table: label, x, y, z, hull or free; edit, delete, add, import/export.
 
-Every edit goes through the session (one undo step each); the table redraws itself from the
-session's ``controls`` event, so it never holds state of its own.
+Every edit goes through the session (one undo step each); the table redraws itself when the
+session's controls part says they changed (``controls.changed``), so it never holds state of
+its own.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from PyQt5 import QtCore, QtWidgets
+
+from medideform.gui.bridge import SessionBridge
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 COLUMNS = ("label", "x (mm)", "y (mm)", "z (mm)", "kind")
 #: Coordinates are shown to the micrometre: enough for any organ mesh in millimetres.
@@ -33,7 +39,7 @@ class PointsDock(QtWidgets.QDockWidget):
     exportRequested = QtCore.pyqtSignal()
     failed = QtCore.pyqtSignal(object)
 
-    def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, session: Session, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__("Control points", parent)
         self.setObjectName("PointsDock")
         self.session = session
@@ -91,6 +97,11 @@ class PointsDock(QtWidgets.QDockWidget):
         self._del = QtWidgets.QShortcut(QtCore.Qt.Key_Delete, self.table)
         self._del.setContext(QtCore.Qt.WidgetWithChildrenShortcut)
         self._del.activated.connect(self.delete_selected)
+        self.bridge = SessionBridge(self)
+        self.bridge.connect(session.parts.controls.changed, self._controls_changed)
+
+    def _controls_changed(self, _reason: str, _indices: list) -> None:
+        self.refresh()
 
     # ------------------------------------------------------------------ session -> table
     def refresh(self) -> None:

@@ -1,4 +1,5 @@
-"""Control points <-> 3D Slicer markups JSON (``.mrk.json``, schema v1.0.3), Slicer's legacy
+"""Control-point files <-> :class:`~medideform.core.controls.ControlPoints` (re-exported here
+for old imports): 3D Slicer markups JSON (``.mrk.json``, schema v1.0.3), Slicer's legacy
 fiducial list (``.fcsv``) and a plain CSV (``label,x,y,z,hull``).
 
 We hold positions in LPS millimetres (the convention of files on disk, and of Slicer's own
@@ -19,12 +20,12 @@ import json
 import math
 import os
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from medideform.core.controls import ControlPoints
 from medideform.core.inputs import irregular
 from medideform.errors import ControlsFileError
 from medideform.io.atomic import write_text_atomic
@@ -57,123 +58,6 @@ _TRUE = {"1", "true", "yes", "y", "hull"}
 _FALSE = {"0", "false", "no", "n", "free", ""}
 # x and y flip between LPS and RAS; z is shared.
 _LPS_RAS = np.array([-1.0, -1.0, 1.0])
-
-
-@dataclass
-class ControlPoints:
-    """Control points in LPS millimetres.
-
-    Attributes
-    ----------
-    points : (n, 3) float64
-        Positions.
-    labels : list of str, length n
-        Display labels (kept through files).
-    is_hull : (n,) bool
-        True for the automatically placed enclosing hull points.
-    """
-
-    points: NDArray[np.float64]
-    labels: list[str] = field(default_factory=list)
-    is_hull: NDArray[np.bool_] | None = None
-
-    def __post_init__(self) -> None:
-        pts = np.array(self.points, dtype=np.float64, copy=True)
-        if pts.size == 0:
-            pts = pts.reshape(0, 3)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise ControlsFileError(
-                f"control points must be an (n, 3) array, got shape {pts.shape}"
-            )
-        if not np.isfinite(pts).all():
-            bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-            raise ControlsFileError(f"control point {bad + 1} has a non-finite coordinate")
-        n = len(pts)
-        labels = list(self.labels) if self.labels else [f"C{i + 1}" for i in range(n)]
-        if len(labels) != n:
-            raise ControlsFileError(f"{len(labels)} labels for {n} control points")
-        labels = [str(s) for s in labels]
-        hull = np.zeros(n, dtype=bool) if self.is_hull is None else np.asarray(self.is_hull)
-        if hull.shape != (n,):
-            raise ControlsFileError(f"is_hull has shape {hull.shape}, expected ({n},)")
-        self.points = pts
-        self.labels = labels
-        self.is_hull = hull.astype(bool, copy=True)
-
-    @property
-    def n(self) -> int:
-        """Number of control points."""
-        return len(self.points)
-
-    @property
-    def hull_indices(self) -> NDArray[np.intp]:
-        """(h,) indices of the hull points, in order."""
-        return np.flatnonzero(self.is_hull)
-
-    @property
-    def free_indices(self) -> NDArray[np.intp]:
-        """(k,) indices of the free (user-placed) points, in order."""
-        return np.flatnonzero(~self.is_hull)
-
-    def copy(self) -> ControlPoints:
-        """A deep copy."""
-        return ControlPoints(self.points.copy(), list(self.labels), self.is_hull.copy())
-
-    def with_hull(self, hull_pts: ArrayLike) -> ControlPoints:
-        """A copy whose hull points are replaced by ``hull_pts`` (free points kept as they are).
-
-        Parameters
-        ----------
-        hull_pts : (h, 3) float
-            New hull positions, as many as there are hull points now. When there are none yet
-            (a file of free points only), they are put first and labelled ``H1..Hh``.
-        """
-        h = np.asarray(hull_pts, dtype=np.float64)
-        if h.ndim != 2 or h.shape[1] != 3:
-            raise ControlsFileError(f"hull points must be an (h, 3) array, got shape {h.shape}")
-        idx = self.hull_indices
-        if len(idx) == 0:
-            return ControlPoints.from_hull_and_free(h, self.points, free_labels=self.labels)
-        if len(idx) != len(h):
-            raise ControlsFileError(f"{len(h)} hull points given for {len(idx)} hull slots")
-        out = self.copy()
-        out.points[idx] = h
-        if not np.isfinite(out.points).all():
-            raise ControlsFileError("hull points must be finite")
-        return out
-
-    @classmethod
-    def from_hull_and_free(
-        cls,
-        hull: ArrayLike,
-        free: ArrayLike = (),
-        *,
-        free_labels: list[str] | None = None,
-    ) -> ControlPoints:
-        """Hull points first (labels ``H1..H8``), then free points (``C1..Ck`` unless given).
-
-        Parameters
-        ----------
-        hull : (8, 3) float
-        free : (k, 3) float
-        free_labels : list of str, length k, optional
-        """
-        h = np.asarray(hull, dtype=np.float64).reshape(-1, 3)
-        f = np.asarray(free, dtype=np.float64).reshape(-1, 3)
-        labels = [f"H{i + 1}" for i in range(len(h))]
-        labels += list(free_labels) if free_labels else [f"C{i + 1}" for i in range(len(f))]
-        flags = np.r_[np.ones(len(h), bool), np.zeros(len(f), bool)]
-        return cls(np.vstack([h, f]), labels, flags)
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, ControlPoints):
-            return NotImplemented
-        return (
-            self.points.shape == other.points.shape
-            and bool(np.array_equal(self.points, other.points))
-            and self.labels == other.labels
-            and bool(np.array_equal(self.is_hull, other.is_hull))
-        )
 
 
 # ----------------------------------------------------------------------------------- reading
@@ -217,7 +101,8 @@ def read_controls(
 
 
 def file_kind(path: str | os.PathLike) -> str:
-    """``"json"``, ``"fcsv"`` or ``"csv"`` for a control-point file name; ControlsFileError otherwise."""
+    """``"json"``, ``"fcsv"`` or ``"csv"`` for a control-point file name; ControlsFileError
+    otherwise."""
     return _kind(Path(path))
 
 

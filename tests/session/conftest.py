@@ -34,8 +34,20 @@ def session(tmp_path: Path, ball_path: Path):
 
 @pytest.fixture
 def events(session):
+    """Every signal of the session's parts, in emission order, as ``(kind, payload)``."""
     log: list[tuple[str, dict]] = []
-    session.subscribe(lambda name, payload: log.append((name, payload)))
+    p = session.parts
+
+    def record(kind: str, *names: str):
+        return lambda *args: log.append((kind, dict(zip(names, args, strict=True))))
+
+    p.mesh.loaded.connect(record("mesh", "report"))
+    p.controls.changed.connect(record("controls", "reason", "indices"))
+    p.pose.changed.connect(record("pose", "indices"))
+    p.history.changed.connect(record("history", "can_undo", "can_redo"))
+    p.weights.state_changed.connect(record("weights", "state", "key"))
+    p.motion.changed.connect(record("motion", "name", "params"))
+    p.ejection.calibrated.connect(record("ejection", "key", "calibration"))
     return log
 
 

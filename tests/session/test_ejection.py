@@ -100,13 +100,13 @@ def test_a_second_session_reads_the_calibration_from_the_cache(heart, ball_path,
     again.use_suggested_controls()
     again.compute_weights()
     job = again.calibration_job()
-    from medideform.ejection import EF_BASIS, EF_PARAM, controls_over_cycle, mesh_ejection_fraction
+    from medideform.ejection import controls_over_cycle, mesh_ejection_fraction
 
     frames = controls_over_cycle(
         job.motion,
         job.rest_controls,
         job.is_hull,
-        {**job.params, EF_PARAM: planted, EF_BASIS: "controls"},
+        job.motion.with_controls_ejection(job.params, planted),
         sample_times(job.motion.period(job.params)),
     )
     data.update(controls=planted, produced=mesh_ejection_fraction(job.meter, job.weights, frames))
