@@ -1,4 +1,4 @@
-"""The session's files: the session file (.mdf.json), control-point files, mesh and frame exports.
+"""The session's files: opening a mesh or a session (.mdf.json), control points, exports.
 
 Functions of a :class:`~medideform.session.Session` (its facade methods call them); every file is
 written atomically and never over the input mesh.
@@ -6,7 +6,7 @@ written atomically and never over the input mesh.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,6 +28,59 @@ from medideform.session.motion import validated
 
 if TYPE_CHECKING:
     from medideform.session.session import Progress, Session
+
+
+def open_mesh(
+    s: Session,
+    path: str | Path,
+    *,
+    decimate: int | float | None = None,
+    keep: str = "all",
+    unit: str | None = None,
+    labels: Sequence[str] | None = None,
+    target_vertices: int | None = None,
+    label_table: str | Path | None = None,
+):
+    """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
+
+    ``unit`` (default: ``unit_option``) is the file's length unit or "auto". For a label
+    map, ``labels`` chooses the organs (names or values; several organs share one set of
+    controls and one motion), ``target_vertices`` their vertex budget and ``label_table``
+    a file of label names; all are kept in the session file. Returns the ``MeshReport``.
+    """
+    mesh = s.parts.mesh
+    mesh.read(
+        path,
+        decimate=decimate,
+        keep=keep,
+        unit=unit,
+        labels=labels,
+        target_vertices=target_vertices,
+        label_table=label_table,
+    )
+    s.camera = None  # a view of the previous mesh would point at nothing
+    st = s.parts.history.current.but(
+        controls=ControlPoints.from_hull_and_free(hull_points(mesh.rest))
+    )
+    s.install_mesh(None, None, None, st, motion=False)
+    return mesh.report
+
+
+def install_mesh(
+    s: Session, loaded, path, options, state: Snapshot, *, motion: bool = True
+) -> None:
+    """Install ``loaded`` (unless None: already read) with ``state`` as the only undo step,
+    then announce it all: controls, motion (if ``motion``), mesh, history."""
+    p = s.parts
+    if loaded is not None:
+        p.mesh.install(loaded, path, options)
+    p.weights.forget()
+    p.history.reset(state)
+    p.controls.announce("set", list(range(state.controls.n)))
+    if motion:
+        p.motion.announce()
+    p.mesh.loaded.emit(p.mesh.report)
+    p.history.announce()
 
 
 def save_session(s: Session, path: str | Path) -> Path:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from medideform.core import deform, hull_points
+from medideform.core import deform
 from medideform.core.controls import ControlPoints
 from medideform.ejection import EjectionMatch
 from medideform.errors import MedideformError
@@ -133,34 +133,8 @@ class Session:
     unit_notice = _forward(SessionMesh.unit_notice, "mesh")
     series_parts = _forward(SessionMesh.series_parts, "mesh")
 
-    def open_mesh(self, path: str | Path, **options: Any):
-        """Load a mesh (converted to LPS mm), wrap it in its 8 hull points, clear the history.
-
-        ``options``: ``decimate``, ``keep`` ("all"), ``unit`` (default: ``unit_option``), and
-        for a label map ``labels`` (names or values of the organs, which share one set of
-        controls and one motion), ``target_vertices`` and ``label_table``; all are kept in the
-        session file. Returns the ``MeshReport``.
-        """
-        mesh = self.parts.mesh
-        mesh.read(path, **options)
-        self.camera = None  # a view of the previous mesh would point at nothing
-        st = self._state.but(controls=ControlPoints.from_hull_and_free(hull_points(mesh.rest)))
-        self.install_mesh(None, None, None, st, motion=False)
-        return mesh.report
-
-    def install_mesh(self, loaded, path, options, state: Snapshot, *, motion: bool = True) -> None:
-        """Install ``loaded`` (unless None: already read) with ``state`` as the only undo step,
-        then announce it all: controls, motion (if ``motion``), mesh, history."""
-        p = self.parts
-        if loaded is not None:
-            p.mesh.install(loaded, path, options)
-        p.weights.forget()
-        p.history.reset(state)
-        p.controls.announce("set", list(range(state.controls.n)))
-        if motion:
-            p.motion.announce()
-        p.mesh.loaded.emit(p.mesh.report)
-        p.history.announce()
+    open_mesh = files.open_mesh
+    install_mesh = files.install_mesh
 
     # ------------------------------------------------------------------ controls
     @property
