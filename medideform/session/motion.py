@@ -131,8 +131,10 @@ class SessionMotion:
         params = dict(st.motion_params) if st.motion_name == motion.name else {}
         try:
             full = motion.record(params, float(t), pose)
+        except MotionError:
+            raise
         except MedideformError as exc:
-            raise exc if isinstance(exc, MotionError) else MotionError(str(exc)) from exc
+            raise MotionError(str(exc)) from exc
         self._commit(motion.name, full)
 
     # ------------------------------------------------------------------ time

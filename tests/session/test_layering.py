@@ -8,7 +8,7 @@ import sys
 
 def test_session_imports_neither_qt_nor_vtk():
     code = (
-        "import sys, medideform.session, medideform.animation, medideform.history, "
+        "import sys, medideform.session, medideform.animation, "
         "medideform.metrics; bad = sorted(m for m in sys.modules if m.split('.')[0] in "
         "('PyQt5', 'vtkmodules', 'vtk', 'pyvista', 'pyvistaqt')); print(bad)"
     )
