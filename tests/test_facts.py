@@ -8,13 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from medideform import formats, labels, limits
+from medideform import formats, limits
+from medideform.core import labels
 from medideform.io.controls import ControlPoints, write_controls
 from medideform.metrics import as_fraction, ejection_fraction, ejection_ratio
 
 REPO = Path(__file__).resolve().parents[1]
 #: Where each fact lives; nothing else may define it.
-HOMES = {"medideform/formats.py", "medideform/limits.py", "medideform/labels.py"}
+HOMES = {"medideform/formats.py", "medideform/limits.py", "medideform/core/labels.py"}
 #: A definition (or a literal) of a fact that has a home, by the fact's name.
 COPIES = {
     "frame side": re.compile(r"^\s*[\w, ]*(SIDE|SIZE)[\w, ]*=.*\b(4096|8192)\b"),

@@ -15,8 +15,8 @@ import json
 import sys
 from pathlib import Path
 
+from medideform.core.labels import control_labels
 from medideform.errors import MedideformError
-from medideform.labels import control_labels
 
 
 def register(subparsers) -> None:

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
-from medideform.labels import control_labels
+from medideform.core.labels import control_labels
 
 #: Value of the document's "format" field.
 FORMAT = "medideform.learned-motion"

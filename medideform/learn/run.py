@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from medideform.core.labels import control_labels
 from medideform.errors import MedideformError
-from medideform.labels import control_labels
 from medideform.learn import fit as fitmod
 from medideform.learn.motionfile import DEFAULT_PERIOD_S, document
 from medideform.learn.series import Series, read_series
