@@ -29,11 +29,7 @@ COPIES = {
 }
 #: Copies in files other helpers were rewriting this session; the lead moves them to the homes
 #: after merging, then deletes the entry here (the test fails on a stale entry too).
-PENDING = {
-    ("medideform/session", "max frames"),
-    ("medideform/session", "control label"),
-    ("medideform/session", "percent guess"),
-}
+PENDING: set[tuple[str, str]] = set()
 
 
 def _copies() -> set[tuple[str, str, int]]:

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from medideform.core.errors import ControlsFileError, MedideformError
-from medideform.core.labels import free_label, hull_label, next_free_label
+from medideform.core.labels import free_label, hull_label, hull_labels, next_free_label
 from medideform.core.labels import free_labels as _free_labels
 
 #: Hull points a mesh is wrapped in (the corners of its padded bounding box).
@@ -134,7 +134,7 @@ class ControlPoints:
         """
         h = np.asarray(hull, dtype=np.float64).reshape(-1, 3)
         f = np.asarray(free, dtype=np.float64).reshape(-1, 3)
-        labels = [f"H{i + 1}" for i in range(len(h))]
+        labels = hull_labels(len(h))
         labels += list(free_labels) if free_labels else _free_labels(len(f))
         flags = np.r_[np.ones(len(h), bool), np.zeros(len(f), bool)]
         return cls(np.vstack([h, f]), labels, flags)

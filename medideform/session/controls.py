@@ -15,6 +15,7 @@ from psygnal import Signal
 
 from medideform.core import OutsideHullError, hull_points, outside_hull_mask
 from medideform.core.controls import HULL_COUNT, ControlPoints
+from medideform.core.labels import free_labels
 from medideform.errors import MedideformError, MotionError
 from medideform.session.history import SessionHistory
 from medideform.session.mesh import SessionMesh
@@ -184,7 +185,7 @@ class SessionControls:
         if len(extra):
             # A suggestion outside the hull box would make the weights fail: keep it inside.
             extra = extra[~outside_hull_mask(extra, hull)]
-        labels = [f"P{k + 1}" for k in range(len(extra))]
+        labels = free_labels(len(extra))
         cp = ControlPoints.from_hull_and_free(hull, extra, free_labels=labels)
         self._commit(cp, "set", list(range(cp.n)))
         return len(extra)

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from psygnal import Signal
 
 from medideform.errors import MedideformError
+from medideform.formats import CONTROLS_SUFFIX
 from medideform.metrics import VolumeMeter
 
 
@@ -29,7 +30,7 @@ def label_options(labels, target_vertices, label_table) -> dict:
 def organ_path(path: Path, slug: str) -> Path:
     """``liver.stl`` + ``kidney`` -> ``liver_kidney.stl`` (two-part suffixes kept whole)."""
     name = path.name
-    for suffix in (".mrk.json", ".nii.gz"):
+    for suffix in (CONTROLS_SUFFIX, ".nii.gz"):
         if name.lower().endswith(suffix):
             return path.with_name(f"{name[: -len(suffix)]}_{slug}{name[-len(suffix) :]}")
     return path.with_name(f"{path.stem}_{slug}{path.suffix}")

@@ -16,12 +16,12 @@ from psygnal import Signal
 
 from medideform.core.motion import Motion
 from medideform.errors import MedideformError, MotionError
+from medideform.limits import MAX_FRAMES
 from medideform.session.history import SessionHistory, Snapshot
 
 #: Period used for timelines when no motion is chosen, in seconds.
 DEFAULT_PERIOD_S = 1.0
 #: Most frames one animation or export samples (cycles x period x fps, or --frames).
-MAX_FRAMES = 100_000
 #: The motion ``Session.add_keyframe`` records poses into (it has the ``record`` hook).
 RECORDING_MOTION = "keyframes"
 
