@@ -28,7 +28,8 @@ webdeps: sysdeps-test
 run: sysdeps $(STAMP)
 	bash scripts/with-display.sh $(VENV)/bin/medideform gui $(ARGS)
 
-test: sysdeps sysdeps-test webdeps $(STAMP)
+# The house rules first (formatting, lint with line length on), then the whole suite.
+test: sysdeps sysdeps-test webdeps lint
 	bash scripts/with-display.sh $(PY) -m pytest -q -p no:cacheprovider $(PYTEST_ARGS)
 
 # Every bench (bench/README.md), then issue 15's figures as ratios to baselines of the same run.
@@ -36,4 +37,5 @@ bench: $(STAMP)
 	bash scripts/with-display.sh $(PY) bench/run_all.py $(BENCH_ARGS)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check medideform plugins tests bench
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/ruff check .

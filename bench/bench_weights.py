@@ -107,7 +107,10 @@ def timed(fn, runs: int):
 
 def first_compile_seconds() -> tuple[float, float]:
     """Compile time with an empty numba cache, then the load time from that cache."""
-    code = "import time; t=time.perf_counter(); from medideform.core import warmup; warmup(); print(time.perf_counter()-t)"
+    code = (
+        "import time; t=time.perf_counter(); from medideform.core import warmup; warmup(); "
+        "print(time.perf_counter()-t)"
+    )
     with tempfile.TemporaryDirectory() as d:
         env = dict(os.environ, NUMBA_CACHE_DIR=d)
         first = float(
@@ -337,7 +340,8 @@ def run_case(
     for label, sec, rep, wmin, iters, n_eff in rows:
         if sec is None:
             print(
-                f"| {label:36s} | {'n/a':>8s} | {'':8s} | {'':7s} | {'':6s} | {'':13s} | {'':15s} | {'':9s} |"
+                f"| {label:36s} | {'n/a':>8s} | {'':8s} | {'':7s} | {'':6s} | {'':13s} | {'':15s} "
+                f"| {'':9s} |"
             )
             continue
         print(

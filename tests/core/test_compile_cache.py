@@ -12,8 +12,9 @@ from medideform.core.celestial import kernels_cached
 before = kernels_cached()
 warmup()
 assert kernels_cached()
-hits = sum(sum(k.stats.cache_hits.values()) for k in (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare))
-misses = sum(sum(k.stats.cache_misses.values()) for k in (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare))
+kernels = (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare)
+hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
+misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
 print(hits, misses, int(before))
 """
 

@@ -84,7 +84,8 @@ def test_entry_point_plugins(tmp_path, monkeypatch):
         "Metadata-Version: 2.1\nName: medideform-test-ep\nVersion: 0.1\n"
     )
     (dist / "entry_points.txt").write_text(
-        "[medideform.motions]\nep_wobble = medideform_test_ep_motion\nep_broken = no_such_module_here\n"
+        "[medideform.motions]\nep_wobble = medideform_test_ep_motion\nep_broken = "
+        "no_such_module_here\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     motions, problems = discover_motions()
