@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from psygnal import Signal
 
+from medideform.errors import Cancelled
 from medideform.metrics import VolumeMeter, ejection_ratio
 
 log = logging.getLogger(__name__)
@@ -145,12 +146,16 @@ def solve(
     *,
     tol: float = EF_SOLVE_TOL,
     max_steps: int = EF_SOLVE_MAX_STEPS,
+    keep_going: Callable[[], bool] | None = None,
 ) -> Calibration | None:
     """The controls' ejection fraction whose mesh ejects ``motion.ejection_asked(params)``.
 
     Bracketed false position (Illinois) over the parameter's declared range: the mesh
     ejection fraction grows smoothly and monotonically with the controls' one. A pure function
     of its arguments (it never touches a session).
+
+    ``keep_going()`` is asked before each measurement; False stops the solve with
+    :class:`~medideform.errors.Cancelled` (a window closing, or the controls edited again).
 
     Returns
     -------
@@ -166,6 +171,8 @@ def solve(
         # so once found, the steps measure those two frames only; the answer is re-measured
         # on every sample at the end.
         nonlocal extremes
+        if keep_going is not None and not keep_going():
+            raise Cancelled("ejection fraction solve cancelled")
         at = times if full or extremes is None else times[extremes]
         played = motion.with_controls_ejection(params, x)
         frames = controls_over_cycle(motion, rest_controls, is_hull, played, at)
@@ -290,14 +297,21 @@ class CalibrationJob:
     params: dict
     cache: CalibrationCache | None = None
 
-    def run(self) -> Calibration | None:
-        """The cached calibration when it still holds (checked by one measurement), else solved."""
+    def run(self, keep_going: Callable[[], bool] | None = None) -> Calibration | None:
+        """The cached calibration when it still holds (checked by one measurement), else solved
+        (``keep_going() -> False`` cancels, see :func:`solve`)."""
         if self.cache is not None:
             cached = self.cache.get(self.key)
             if cached is not None and self._holds(cached):
                 return cached
         cal = solve(
-            self.meter, self.weights, self.motion, self.rest_controls, self.is_hull, self.params
+            self.meter,
+            self.weights,
+            self.motion,
+            self.rest_controls,
+            self.is_hull,
+            self.params,
+            keep_going=keep_going,
         )
         if cal is not None and self.cache is not None:
             self.cache.put(self.key, cal)

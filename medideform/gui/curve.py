@@ -82,7 +82,10 @@ class CurveController(QtCore.QObject):
             # Solve the heartbeat for the mesh's ejection fraction off this thread first; its
             # "ejection" event clears the key, so the curve follows when this worker ends.
             self.key = ""
-            worker = TaskWorker(lambda _progress: ("calibration", job.key, job.run()), self)
+            # Cancellable between measurements: closing the window never waits for a whole solve.
+            worker = TaskWorker(
+                lambda progress: ("calibration", job.key, job.run(lambda: progress(0, 1))), self
+            )
             worker.succeeded.connect(self._done)
             worker.failed.connect(self.errors.report)
             worker.finished.connect(self._finished)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from medideform.ejection import CalibrationCache, sample_times
+from medideform.errors import Cancelled
 from medideform.metrics import VolumeMeter
 from medideform.session import Session, metrics_csv_text
 
@@ -84,6 +85,26 @@ def test_the_job_is_a_snapshot_and_the_session_never_swaps_state(heart):
     heart.install_calibration(pending.key, pending.run())
     assert heart.calibration is not None
     assert heart.ejection_fraction()[0] == pytest.approx(0.45, abs=0.01)
+
+
+def test_a_running_solve_stops_when_asked_and_leaves_nothing(heart):
+    # A closing window (or a newer edit) stops the worker between two measurements.
+    heart.set_motion_param("ejection_fraction", 0.5)
+    job = heart.calibration_job()
+    asked = []
+
+    def keep_going() -> bool:
+        asked.append(1)
+        return len(asked) < 3
+
+    with pytest.raises(Cancelled):
+        job.run(keep_going)
+    assert len(asked) == 3  # stopped at the third measurement, not at the end of the solve
+    heart.install_calibration(job.key, None)  # hand the cancelled job back: clears its mark
+    assert heart.calibration is None
+    assert job.cache is None or job.cache.get(job.key) is None  # nothing cached half-solved
+    done = heart.calibration_job()
+    assert done is not None and done.run().produced == pytest.approx(0.5, abs=0.01)
 
 
 def test_a_second_session_reads_the_calibration_from_the_cache(heart, ball_path, tmp_path):
