@@ -152,7 +152,7 @@ def test_the_ejection_hook_is_checked_and_answers():
 
 
 def test_the_heartbeat_declares_its_ejection_and_keyframes_record(session):
-    heart = session.motion_unavailable("heartbeat") or session.parts.motion.get("heartbeat")
+    heart = session.parts.motion.get("heartbeat")
     assert heart.ejection == ("ejection_fraction", "ejection_basis")
     keys = session.parts.motion.get("keyframes")
     assert keys.can_record and not heart.can_record
