@@ -181,7 +181,7 @@ def run_animation(
                     fmt=series.fmt,
                     prefix=series.prefix,
                     protect=tuple(series.protect),
-                    file_frame=getattr(session, "export_frame", None),
+                    file_frame=session.export_frame,
                     rest=session.rest_points,
                     parts=session.series_parts(),
                 )

@@ -143,7 +143,7 @@ class MorphExport:
                 raise ExportError(f"{out} is an input file; choose another name")
         s = self.session
         motion = s.motion.name if s.motion is not None else "none"
-        name = Path(s.mesh_path).stem if getattr(s, "mesh_path", None) else "organ"
+        name = Path(s.mesh_path).stem if s.mesh_path is not None else "organ"
         extras = {
             "source": name,
             "motion": motion,

@@ -181,12 +181,8 @@ def _one_line(text: str) -> str:
 
 
 def _unit(session) -> str:
-    # The mesh's length unit: the session's own once it has one, else the loader's guess.
-    unit = getattr(session, "unit", None)
-    if isinstance(unit, str) and unit:
-        return unit
-    report = getattr(session, "report", None)
-    return getattr(report, "unit_guess", "") or ""
+    # The unit the mesh file was read in (given, tagged or guessed), "" before a mesh.
+    return session.source_frame.unit if session.has_mesh else ""
 
 
 def _figures(outcome, spec: CaseSpec) -> dict:
