@@ -248,6 +248,144 @@ AMPLITUDE = Parameter(
 )
 
 
+@dataclass(frozen=True)
+class EjectionSpec:
+    """A motion's ejection-fraction hook (``EJECTION = (fraction_parameter, basis_parameter)``).
+
+    The motion asks for an ejection fraction (a float parameter) and says with a choice parameter
+    (``"mesh"`` or ``"controls"``) whether the MESH must eject it; the program then solves for
+    the controls' value that does (:mod:`medideform.ejection`).
+
+    Attributes
+    ----------
+    fraction, basis : str
+        Names of the fraction parameter and of the basis parameter.
+    low, high : float
+        Declared range of the fraction parameter (0..0.9 where it declares no bound).
+    """
+
+    fraction: str
+    basis: str
+    low: float = 0.0
+    high: float = 0.9
+
+    @classmethod
+    def declared(cls, ejection: Any, parameters: Sequence[Parameter]) -> EjectionSpec:
+        """The checked hook of a plugin's ``EJECTION`` among its declared ``parameters``.
+
+        Raises
+        ------
+        MotionContractError
+            It does not name a float fraction and a ``mesh``/``controls`` choice parameter.
+        """
+        by_name = {p.name: p for p in parameters}
+        try:
+            fraction, basis = (str(x) for x in ejection)
+            f, b = by_name[fraction], by_name[basis]
+        except (TypeError, ValueError, KeyError):
+            raise MotionContractError(
+                "EJECTION must name two declared parameters: (fraction, basis)"
+            ) from None
+        if f.kind != "float" or b.kind != "choice" or not {"mesh", "controls"} <= set(b.choices):
+            raise MotionContractError(
+                "EJECTION: the fraction must be a float parameter and the basis a choice "
+                "of 'mesh' and 'controls'"
+            )
+        low = float(f.minimum) if f.minimum is not None else 0.0
+        high = float(f.maximum) if f.maximum is not None else 0.9
+        return cls(fraction, basis, low, high)
+
+    def asked(self, params: Mapping[str, Any]) -> float:
+        """The ejection fraction (0..1) validated ``params`` ask for."""
+        return float(params[self.fraction])
+
+    def on_mesh(self, params: Mapping[str, Any]) -> bool:
+        """True when ``params`` ask the MESH to eject the fraction (basis ``"mesh"``)."""
+        return params[self.basis] == "mesh"
+
+    def with_controls(self, params: Mapping[str, Any], value: float) -> dict[str, Any]:
+        """``params`` that make the controls eject ``value`` (basis ``"controls"``)."""
+        return {**params, self.fraction: float(value), self.basis: "controls"}
+
+
+#: The plugin functions a motion may give besides ``positions`` (keyword = module attribute).
+_OPTIONAL_FUNCTIONS = ("suggest_controls", "check_params", "own_controls", "record")
+
+
+def check_declaration(
+    name: Any,
+    title: Any,
+    description: Any,
+    period: Any,
+    parameters: Any,
+    functions: Mapping[str, Any],
+) -> list[Parameter]:
+    """Check a plugin's declarations and return its parameters (``amplitude`` not yet added).
+
+    Parameters
+    ----------
+    name, title, description, period, parameters
+        The plugin's ``NAME``, ``TITLE``, ``DESCRIPTION``, ``PERIOD`` (or ``period``) and
+        ``PARAMETERS``.
+    functions : mapping of str to callable or None
+        ``positions`` and the optional functions, by name; None = not given.
+
+    Raises
+    ------
+    MotionContractError
+        One line naming the first declaration that is wrong.
+    """
+    if not isinstance(name, str) or not NAME_PATTERN.match(name):
+        raise MotionContractError(f"NAME {name!r} is not a lower-case identifier")
+    for label, text in (("TITLE", title), ("DESCRIPTION", description)):
+        if not isinstance(text, str) or not text.strip():
+            raise MotionContractError(f"{label} must be a non-empty string")
+    for what, func in functions.items():
+        if (func is not None or what == "positions") and not callable(func):
+            raise MotionContractError(f"{what} is not a function")
+    if not callable(period):
+        try:
+            value = float(period)
+        except (TypeError, ValueError):
+            raise MotionContractError(
+                "PERIOD must be a number of seconds or period(params)"
+            ) from None
+        if not (math.isfinite(value) and value > 0):
+            raise MotionContractError(f"PERIOD must be positive seconds, got {period!r}")
+    if isinstance(parameters, str | bytes | Mapping) or not isinstance(parameters, Sequence):
+        raise MotionContractError("PARAMETERS must be a list of Parameter or dicts")
+    params = [Parameter.from_spec(p) for p in parameters]
+    names = [p.name for p in params]
+    if len(set(names)) != len(names):
+        raise MotionContractError(f"PARAMETERS repeat a name: {', '.join(names)}")
+    return params
+
+
+def module_declaration(module: Any) -> dict[str, Any]:
+    """The keyword arguments of :class:`Motion` that a plugin module declares.
+
+    Raises
+    ------
+    MotionContractError
+        The module lacks a required attribute.
+    """
+    missing = [a for a in ("NAME", "TITLE", "DESCRIPTION", "positions") if not hasattr(module, a)]
+    if not (hasattr(module, "PERIOD") or hasattr(module, "period")):
+        missing.append("PERIOD or period()")
+    if missing:
+        raise MotionContractError(f"missing {', '.join(missing)}")
+    return {
+        "name": module.NAME,
+        "title": module.TITLE,
+        "description": module.DESCRIPTION,
+        "parameters": getattr(module, "PARAMETERS", ()),
+        "period": module.period if callable(getattr(module, "period", None)) else module.PERIOD,
+        "positions": module.positions,
+        "ejection": getattr(module, "EJECTION", None),
+        **{what: getattr(module, what, None) for what in _OPTIONAL_FUNCTIONS},
+    }
+
+
 class Motion:
     """A cyclic motion of the control points, built from a plugin module.
 
@@ -267,11 +405,9 @@ class Motion:
         carries the controls it was fitted with): ``{"points": (n, 3), "is_hull": (n,),
         "labels": [...]}``, or ``None`` when the parameters bring none.
     ejection : (str, str), optional
-        ``EJECTION = (fraction_parameter, basis_parameter)``: the motion asks for an ejection
-        fraction (a float parameter in 0..1) and says with a choice parameter (``"mesh"`` or
-        ``"controls"``) whether the MESH must eject it; the program then solves for the
-        controls' value that does (:mod:`medideform.ejection`). ``positions`` always applies
-        the fraction to the controls.
+        ``EJECTION = (fraction_parameter, basis_parameter)``, checked into :class:`EjectionSpec`
+        (the ``ejection`` attribute, None when not given). ``positions`` always applies the
+        fraction to the controls.
     record : callable(params, t, positions) -> dict, optional
         The parameters with the control pose ``positions`` ((n, 3) list) recorded at time
         ``t`` (the keyframes motion); ``Session.add_keyframe`` calls it.
@@ -294,44 +430,17 @@ class Motion:
         ejection: tuple[str, str] | None = None,
         record: Callable[[dict, float, list], dict] | None = None,
     ) -> None:
-        if not isinstance(name, str) or not NAME_PATTERN.match(name):
-            raise MotionContractError(f"NAME {name!r} is not a lower-case identifier")
-        for label, text in (("TITLE", title), ("DESCRIPTION", description)):
-            if not isinstance(text, str) or not text.strip():
-                raise MotionContractError(f"{label} must be a non-empty string")
-        if not callable(positions):
-            raise MotionContractError("positions is not a function")
-        if suggest_controls is not None and not callable(suggest_controls):
-            raise MotionContractError("suggest_controls is not a function")
-        if check_params is not None and not callable(check_params):
-            raise MotionContractError("check_params is not a function")
-        if own_controls is not None and not callable(own_controls):
-            raise MotionContractError("own_controls is not a function")
-        if record is not None and not callable(record):
-            raise MotionContractError("record is not a function")
-        if not callable(period):
-            try:
-                value = float(period)
-            except (TypeError, ValueError):
-                raise MotionContractError(
-                    "PERIOD must be a number of seconds or period(params)"
-                ) from None
-            if not (math.isfinite(value) and value > 0):
-                raise MotionContractError(f"PERIOD must be positive seconds, got {period!r}")
-        if isinstance(parameters, str | bytes | Mapping) or not isinstance(parameters, Sequence):
-            raise MotionContractError("PARAMETERS must be a list of Parameter or dicts")
-        params = [Parameter.from_spec(p) for p in parameters]
-        names = [p.name for p in params]
-        if len(set(names)) != len(names):
-            raise MotionContractError(f"PARAMETERS repeat a name: {', '.join(names)}")
+        functions = {"positions": positions, "suggest_controls": suggest_controls}
+        functions.update(check_params=check_params, own_controls=own_controls, record=record)
+        params = check_declaration(name, title, description, period, parameters, functions)
         #: True when the plugin scales by amplitude itself; otherwise the wrapper does.
-        self._plugin_amplitude = "amplitude" in names
-        if not self._plugin_amplitude:
-            params.append(AMPLITUDE)
+        self._plugin_amplitude = any(p.name == "amplitude" for p in params)
         self.name = name
         self.title = title.strip()
         self.description = " ".join(description.split())
-        self.parameters: tuple[Parameter, ...] = tuple(params)
+        self.parameters: tuple[Parameter, ...] = tuple(
+            params if self._plugin_amplitude else [*params, AMPLITUDE]
+        )
         self.source = source
         self._period = period
         self._positions = positions
@@ -339,43 +448,17 @@ class Motion:
         self._check = check_params
         self._own = own_controls
         self._record = record
-        self.ejection: tuple[str, str] | None = None
-        if ejection is not None:
-            self.ejection = self._check_ejection(ejection)
+        self.ejection: EjectionSpec | None = (
+            None if ejection is None else EjectionSpec.declared(ejection, self.parameters)
+        )
         #: Why the plugin was stopped (it exceeded its time limit), or None; a stopped motion
         #: fails at once from then on instead of making every frame wait for the limit.
         self.stopped: str | None = None
 
     @classmethod
     def from_module(cls, module: Any, source: str = "") -> Motion:
-        """Build a motion from a plugin module (or any object with the contract's attributes).
-
-        Raises
-        ------
-        MotionContractError
-            The module lacks a required attribute or declares it wrongly.
-        """
-        missing = [
-            a for a in ("NAME", "TITLE", "DESCRIPTION", "positions") if not hasattr(module, a)
-        ]
-        if not (hasattr(module, "PERIOD") or hasattr(module, "period")):
-            missing.append("PERIOD or period()")
-        if missing:
-            raise MotionContractError(f"missing {', '.join(missing)}")
-        return cls(
-            name=module.NAME,
-            title=module.TITLE,
-            description=module.DESCRIPTION,
-            parameters=getattr(module, "PARAMETERS", ()),
-            period=module.period if callable(getattr(module, "period", None)) else module.PERIOD,
-            positions=module.positions,
-            suggest_controls=getattr(module, "suggest_controls", None),
-            check_params=getattr(module, "check_params", None),
-            source=source,
-            own_controls=getattr(module, "own_controls", None),
-            ejection=getattr(module, "EJECTION", None),
-            record=getattr(module, "record", None),
-        )
+        """Build a motion from a plugin module (see :func:`module_declaration`)."""
+        return cls(source=source, **module_declaration(module))
 
     def __repr__(self) -> str:
         return f"Motion({self.name!r}, source={self.source!r})"
@@ -390,7 +473,7 @@ class Motion:
         for p in self.parameters:
             if p.name == name:
                 return p
-        raise MotionParameterError(self._unknown(name))
+        raise MotionParameterError(_unknown(self, name))
 
     def defaults(self) -> dict[str, Any]:
         """Every parameter at its default."""
@@ -410,7 +493,7 @@ class Motion:
         known = {p.name for p in self.parameters}
         for key in given:
             if key not in known:
-                raise MotionParameterError(self._unknown(key))
+                raise MotionParameterError(_unknown(self, key))
         out = {
             p.name: p.coerce(given[p.name], self.name)
             if p.name in given
@@ -419,7 +502,7 @@ class Motion:
         }
         if self._check is not None:
             try:
-                self._call("check_params", self._check, out)
+                call_plugin(self, "check_params", self._check, out)
             except MotionContractError as exc:
                 # Parameters come from files (sessions, --set): a number of 400 digits
                 # (OverflowError) or a list where a number belongs is the user's error too.
@@ -430,29 +513,12 @@ class Motion:
                 raise
         return out
 
-    def _unknown(self, key: str) -> str:
-        allowed = ", ".join(
-            f"{p.name} ({p.range_text()}{' ' + p.unit if p.unit else ''})" for p in self.parameters
-        )
-        return f"unknown parameter '{key}' for motion '{self.name}'; allowed: {allowed}"
-
     def period(self, params: Mapping[str, Any] | None = None) -> float:
         """Seconds per cycle for ``params`` (defaults filled in)."""
         if not callable(self._period):
             return float(self._period)
-        p = self.validate(params)
-        value = self._call("period", self._period, p)
-        try:
-            seconds = float(value)
-        except (TypeError, ValueError):
-            raise MotionContractError(
-                f"motion '{self.name}': period() returned {value!r}"
-            ) from None
-        if not (math.isfinite(seconds) and seconds > 0):
-            raise MotionContractError(
-                f"motion '{self.name}': period() returned {value!r}, not positive"
-            )
-        return seconds
+        value = call_plugin(self, "period", self._period, self.validate(params))
+        return _checked_period(self.name, value)
 
     def positions(
         self,
@@ -485,29 +551,12 @@ class Motion:
         MotionContractError
             The plugin raised anything else or returned a wrong shape or non-finite values.
         """
-        rest = np.asarray(rest_controls, dtype=np.float64)
-        hull = np.asarray(is_hull, dtype=bool)
-        if rest.ndim != 2 or rest.shape[1] != 3 or hull.shape != (len(rest),):
-            raise ValueError(f"rest_controls {rest.shape} and is_hull {hull.shape} do not match")
-        if not np.isfinite(rest).all():
-            raise ValueError("rest_controls contain non-finite values")
+        rest, hull = _checked_rest(rest_controls, is_hull)
         p = self.validate(params)
-        raw = self._call("positions", self._positions, rest.copy(), hull.copy(), float(t), dict(p))
-        try:
-            moved = np.array(raw, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise MotionContractError(
-                f"motion '{self.name}': positions() returned {type(raw).__name__}, not numbers"
-            ) from None
-        if moved.shape != rest.shape:
-            raise MotionContractError(
-                f"motion '{self.name}': positions() returned shape {moved.shape}, "
-                f"expected {rest.shape}"
-            )
-        if not np.isfinite(moved).all():
-            raise MotionContractError(
-                f"motion '{self.name}': positions() returned non-finite values"
-            )
+        raw = call_plugin(
+            self, "positions", self._positions, rest.copy(), hull.copy(), float(t), dict(p)
+        )
+        moved = _checked_positions(self.name, raw, rest.shape)
         if not self._plugin_amplitude:
             moved = rest + p["amplitude"] * (moved - rest)
         moved[hull] = rest[hull]
@@ -532,16 +581,8 @@ class Motion:
             raise ValueError(
                 f"mesh_points must be a finite non-empty (N, 3) array, got {pts.shape}"
             )
-        raw = self._call("suggest_controls", self._suggest, pts.copy())
-        if raw is None:
-            return None
-        out = np.array(raw, dtype=np.float64)
-        if out.ndim != 2 or out.shape[1] != 3 or not np.isfinite(out).all():
-            raise MotionContractError(
-                f"motion '{self.name}': suggest_controls() returned shape {out.shape}, "
-                "expected (k, 3) finite"
-            )
-        return out
+        raw = call_plugin(self, "suggest_controls", self._suggest, pts.copy())
+        return None if raw is None else _checked_suggestion(self.name, raw)
 
     def own_controls(
         self, params: Mapping[str, Any] | None = None
@@ -553,70 +594,26 @@ class Motion:
         """
         if self._own is None:
             return None
-        p = self.validate(params)
-        raw = self._call("own_controls", self._own, dict(p))
-        if raw is None:
-            return None
-        try:
-            pts = np.array(raw["points"], dtype=np.float64)
-            hull = np.array(raw["is_hull"], dtype=bool)
-        except (KeyError, TypeError, ValueError):
-            raise MotionContractError(
-                f"motion '{self.name}': own_controls() must return points and is_hull"
-            ) from None
-        if (
-            pts.ndim != 2
-            or pts.shape[1] != 3
-            or hull.shape != (len(pts),)
-            or not np.isfinite(pts).all()
-        ):
-            raise MotionContractError(
-                f"motion '{self.name}': own_controls() returned points {pts.shape}, "
-                f"is_hull {hull.shape}"
-            )
-        labels = raw.get("labels") if isinstance(raw, Mapping) else None
-        if not isinstance(labels, list) or len(labels) != len(pts):
-            labels = [None] * len(pts)
-        return pts, hull, [None if s is None else str(s) for s in labels]
+        raw = call_plugin(self, "own_controls", self._own, dict(self.validate(params)))
+        return None if raw is None else _checked_own(self.name, raw)
 
     # ------------------------------------------------------------------ ejection fraction
-    def _check_ejection(self, ejection: Any) -> tuple[str, str]:
-        try:
-            fraction, basis = (str(x) for x in ejection)
-            f, b = self.parameter(fraction), self.parameter(basis)
-        except (TypeError, ValueError, MotionParameterError):
-            raise MotionContractError(
-                "EJECTION must name two declared parameters: (fraction, basis)"
-            ) from None
-        if f.kind != "float" or b.kind != "choice" or not {"mesh", "controls"} <= set(b.choices):
-            raise MotionContractError(
-                "EJECTION: the fraction must be a float parameter and the basis a choice "
-                "of 'mesh' and 'controls'"
-            )
-        return fraction, basis
-
+    # Kept on Motion for medideform.ejection: each answers "no ejection" for a motion without.
     def ejection_asked(self, params: Mapping[str, Any]) -> float | None:
-        """The ejection fraction (0..1) validated ``params`` ask for, or None when the motion
-        declares none (``EJECTION``)."""
-        if self.ejection is None:
-            return None
-        return float(params[self.ejection[0]])
+        """The ejection fraction ``params`` ask for, or None without ``EJECTION``."""
+        return None if self.ejection is None else self.ejection.asked(params)
 
     def ejection_on_mesh(self, params: Mapping[str, Any]) -> bool:
         """True when ``params`` ask the MESH to eject ``ejection_asked`` (basis ``"mesh"``)."""
-        return self.ejection is not None and params[self.ejection[1]] == "mesh"
+        return self.ejection is not None and self.ejection.on_mesh(params)
 
     def ejection_range(self) -> tuple[float, float]:
         """The declared range of the ejection fraction parameter (default 0..0.9)."""
-        spec = self.parameter(self.ejection[0])
-        lo = float(spec.minimum) if spec.minimum is not None else 0.0
-        hi = float(spec.maximum) if spec.maximum is not None else 0.9
-        return lo, hi
+        return self.ejection.low, self.ejection.high
 
     def with_controls_ejection(self, params: Mapping[str, Any], value: float) -> dict[str, Any]:
         """``params`` that make the controls eject ``value`` (basis ``"controls"``)."""
-        fraction, basis = self.ejection
-        return {**params, fraction: float(value), basis: "controls"}
+        return self.ejection.with_controls(params, value)
 
     # ------------------------------------------------------------------ recording poses
     @property
@@ -630,66 +627,165 @@ class Motion:
             raise MotionContractError(f"motion '{self.name}' does not record poses")
         p = self.validate(params)
         pose = np.asarray(positions, dtype=np.float64).reshape(-1, 3).tolist()
-        return self.validate(self._call("record", self._record, dict(p), float(t), pose))
-
-    def _call(self, what: str, func: Callable[..., Any], *args: Any) -> Any:
-        if self.stopped is not None:
-            raise MotionTimeoutError(self.stopped)
-        limit = time_limit_s(what)
-        try:
-            with time_limit(limit):
-                return func(*args)
-        except TimeLimitExceeded:
-            self.stopped = (
-                f"motion '{self.name}': {what}() ran longer than {limit:g} s (the time "
-                f"limit) and was stopped; fix the plugin ({self.source or self.name})"
-            )
-            raise MotionTimeoutError(self.stopped) from None
-        except MedideformError:
-            raise
-        except ValueError as exc:
-            # ValueError is the plugin's way to say "these parameters don't fit these controls".
-            raise MotionParameterError(f"motion '{self.name}': {one_line(exc)}") from exc
-        except BaseException as exc:  # a broken plugin must not take the program down
-            # A KeyboardInterrupt on the main thread may be the user's Ctrl-C: let it cancel.
-            # Anywhere else (SystemExit, or an interrupt on a worker, which never receives
-            # Ctrl-C) it is the plugin's own doing.
-            if (
-                isinstance(exc, KeyboardInterrupt)
-                and threading.current_thread() is threading.main_thread()
-            ):
-                raise
-            if isinstance(exc, GeneratorExit):
-                raise
-            raise MotionContractError(
-                f"motion '{self.name}': {what}() raised {type(exc).__name__}: {one_line(exc)}"
-            ) from exc
+        return self.validate(call_plugin(self, "record", self._record, dict(p), float(t), pose))
 
     def check(self) -> None:
-        """Exercise the plugin once on a small synthetic organ, as discovery does.
+        """Exercise the plugin once on a small synthetic organ (:func:`check_motion`)."""
+        check_motion(self)
 
-        Raises
-        ------
-        MotionContractError
-            It raised, returned a wrong shape, moved out of the loop, or its defaults failed.
-        """
-        probe = _probe_points()
-        p = self.defaults()
-        period = self.period(p)
-        rest, hull = _probe_controls()
-        suggested = self.suggest_controls(probe)
-        if suggested is None or not len(suggested):
-            suggested = 0.6 * probe[::40]  # a generic scatter of free controls inside the organ
-        rest = np.vstack([rest, suggested])
-        hull = np.concatenate([hull, np.zeros(len(suggested), dtype=bool)])
-        for t in (0.0, 0.37 * period):
-            a = self.positions(rest, hull, t, p)
-            b = self.positions(rest, hull, t + period, p)
-            # The loop must close; a loose bound here only catches plugins that ignore the period.
-            if not np.allclose(a, b, rtol=0, atol=1e-6 * (1 + np.abs(rest).max())):
-                raise MotionContractError(
-                    f"motion '{self.name}': positions(t + period) differs from positions(t)"
-                )
+
+def call_plugin(motion: Motion, what: str, func: Callable[..., Any], *args: Any) -> Any:
+    """``func(*args)``, a function of ``motion``'s plugin, under its time limit.
+
+    Raises
+    ------
+    MotionTimeoutError
+        It ran longer than ``time_limit_s(what)`` (``motion.stopped`` says so from then on) or
+        the motion was stopped before.
+    MotionParameterError
+        It raised ``ValueError``: these parameters do not fit these controls.
+    MotionContractError
+        It raised anything else.
+    """
+    if motion.stopped is not None:
+        raise MotionTimeoutError(motion.stopped)
+    limit = time_limit_s(what)
+    try:
+        with time_limit(limit):
+            return func(*args)
+    except TimeLimitExceeded:
+        motion.stopped = (
+            f"motion '{motion.name}': {what}() ran longer than {limit:g} s (the time "
+            f"limit) and was stopped; fix the plugin ({motion.source or motion.name})"
+        )
+        raise MotionTimeoutError(motion.stopped) from None
+    except MedideformError:
+        raise
+    except ValueError as exc:
+        # ValueError is the plugin's way to say "these parameters don't fit these controls".
+        raise MotionParameterError(f"motion '{motion.name}': {one_line(exc)}") from exc
+    except BaseException as exc:  # a broken plugin must not take the program down
+        # A KeyboardInterrupt on the main thread may be the user's Ctrl-C: let it cancel.
+        # Anywhere else (SystemExit, or an interrupt on a worker, which never receives
+        # Ctrl-C) it is the plugin's own doing.
+        if (
+            isinstance(exc, KeyboardInterrupt)
+            and threading.current_thread() is threading.main_thread()
+        ):
+            raise
+        if isinstance(exc, GeneratorExit):
+            raise
+        raise MotionContractError(
+            f"motion '{motion.name}': {what}() raised {type(exc).__name__}: {one_line(exc)}"
+        ) from exc
+
+
+def check_motion(motion: Motion) -> None:
+    """Exercise a motion's plugin once on a small synthetic organ, as discovery does.
+
+    Raises
+    ------
+    MotionContractError
+        It raised, returned a wrong shape, moved out of the loop, or its defaults failed.
+    """
+    probe = _probe_points()
+    p = motion.defaults()
+    period = motion.period(p)
+    rest, hull = _probe_controls()
+    suggested = motion.suggest_controls(probe)
+    if suggested is None or not len(suggested):
+        suggested = 0.6 * probe[::40]  # a generic scatter of free controls inside the organ
+    rest = np.vstack([rest, suggested])
+    hull = np.concatenate([hull, np.zeros(len(suggested), dtype=bool)])
+    for t in (0.0, 0.37 * period):
+        a = motion.positions(rest, hull, t, p)
+        b = motion.positions(rest, hull, t + period, p)
+        # The loop must close; a loose bound here only catches plugins that ignore the period.
+        if not np.allclose(a, b, rtol=0, atol=1e-6 * (1 + np.abs(rest).max())):
+            raise MotionContractError(
+                f"motion '{motion.name}': positions(t + period) differs from positions(t)"
+            )
+
+
+def _unknown(motion: Motion, key: str) -> str:
+    allowed = ", ".join(
+        f"{p.name} ({p.range_text()}{' ' + p.unit if p.unit else ''})" for p in motion.parameters
+    )
+    return f"unknown parameter '{key}' for motion '{motion.name}'; allowed: {allowed}"
+
+
+def _checked_rest(
+    rest_controls: ArrayLike, is_hull: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    # The caller's arrays (not the plugin's): a mismatch is a programming error, ValueError.
+    rest = np.asarray(rest_controls, dtype=np.float64)
+    hull = np.asarray(is_hull, dtype=bool)
+    if rest.ndim != 2 or rest.shape[1] != 3 or hull.shape != (len(rest),):
+        raise ValueError(f"rest_controls {rest.shape} and is_hull {hull.shape} do not match")
+    if not np.isfinite(rest).all():
+        raise ValueError("rest_controls contain non-finite values")
+    return rest, hull
+
+
+def _checked_period(name: str, value: Any) -> float:
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        raise MotionContractError(f"motion '{name}': period() returned {value!r}") from None
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise MotionContractError(f"motion '{name}': period() returned {value!r}, not positive")
+    return seconds
+
+
+def _checked_positions(name: str, raw: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    try:
+        moved = np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise MotionContractError(
+            f"motion '{name}': positions() returned {type(raw).__name__}, not numbers"
+        ) from None
+    if moved.shape != shape:
+        raise MotionContractError(
+            f"motion '{name}': positions() returned shape {moved.shape}, expected {shape}"
+        )
+    if not np.isfinite(moved).all():
+        raise MotionContractError(f"motion '{name}': positions() returned non-finite values")
+    return moved
+
+
+def _checked_suggestion(name: str, raw: Any) -> NDArray[np.float64]:
+    out = np.array(raw, dtype=np.float64)
+    if out.ndim != 2 or out.shape[1] != 3 or not np.isfinite(out).all():
+        raise MotionContractError(
+            f"motion '{name}': suggest_controls() returned shape {out.shape}, "
+            "expected (k, 3) finite"
+        )
+    return out
+
+
+def _checked_own(
+    name: str, raw: Any
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], list[str | None]]:
+    try:
+        pts = np.array(raw["points"], dtype=np.float64)
+        hull = np.array(raw["is_hull"], dtype=bool)
+    except (KeyError, TypeError, ValueError):
+        raise MotionContractError(
+            f"motion '{name}': own_controls() must return points and is_hull"
+        ) from None
+    if (
+        pts.ndim != 2
+        or pts.shape[1] != 3
+        or hull.shape != (len(pts),)
+        or not np.isfinite(pts).all()
+    ):
+        raise MotionContractError(
+            f"motion '{name}': own_controls() returned points {pts.shape}, is_hull {hull.shape}"
+        )
+    labels = raw.get("labels") if isinstance(raw, Mapping) else None
+    if not isinstance(labels, list) or len(labels) != len(pts):
+        labels = [None] * len(pts)
+    return pts, hull, [None if s is None else str(s) for s in labels]
 
 
 def one_line(exc: BaseException) -> str:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from medideform.core.controls import ControlPoints
-from medideform.core.motion import Motion, MotionContractError, Parameter
+from medideform.core.motion import EjectionSpec, Motion, MotionContractError, Parameter
 from medideform.errors import MedideformError, MotionError
 from medideform.session import (
     MAX_CONTROLS,
@@ -153,7 +153,7 @@ def test_the_ejection_hook_is_checked_and_answers():
 
 def test_the_heartbeat_declares_its_ejection_and_keyframes_record(session):
     heart = session.motion_unavailable("heartbeat") or session.parts.motion.get("heartbeat")
-    assert heart.ejection == ("ejection_fraction", "ejection_basis")
+    assert heart.ejection == EjectionSpec("ejection_fraction", "ejection_basis", 0.0, 0.9)
     keys = session.parts.motion.get("keyframes")
     assert keys.can_record and not heart.can_record
     with pytest.raises(MotionContractError, match="does not record"):
