@@ -15,13 +15,16 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 from PyQt5 import QtCore, QtWidgets
 
 from medideform.gui.view_picking import ViewPicker
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 #: A press and release closer than this many pixels is a click, not a rotation.
 CLICK_SLOP_PX = 4
@@ -97,7 +100,7 @@ class ClickPlacement:
         Its mode, surface offset, selection, surface pick (at full detail), messages, render.
     """
 
-    def __init__(self, session: Any, picking: ViewPicker, view: Any) -> None:
+    def __init__(self, session: Session, picking: ViewPicker, view: Any) -> None:
         self.session = session
         self.picking = picking
         self.view = view

@@ -8,13 +8,16 @@ it moves the session's *pose* (no undo step, the weights stay valid; keyframes r
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import vtk
 from numpy.typing import NDArray
 
 from medideform.render import style
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 
 class HandleDrag:
@@ -35,7 +38,7 @@ class HandleDrag:
 
     def __init__(
         self,
-        session: Any,
+        session: Session,
         interactor: vtk.vtkRenderWindowInteractor,
         shown_controls: Callable[[], NDArray[np.float64]],
         mode: Callable[[], str],

@@ -12,7 +12,7 @@ import logging
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,6 +20,9 @@ from PyQt5 import QtCore
 
 from medideform.render.lod import vertex_subset_proxy
 from medideform.render.organ_scene import OrganScene
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 log = logging.getLogger("medideform.gui")
 
@@ -52,7 +55,7 @@ class LevelOfDetail:
 
     def __init__(
         self,
-        session: Any,
+        session: Session,
         scene: OrganScene,
         render_window: Any,
         dragging: Callable[[], bool],

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +46,9 @@ from medideform.gui.view_picking import (
 from medideform.render import style
 from medideform.render.organ_scene import OrganScene
 from medideform.render.style import CAMERA_PRESETS, organ_point_colors
+
+if TYPE_CHECKING:
+    from medideform.session import Session
 
 log = logging.getLogger("medideform.gui")
 
@@ -104,7 +107,7 @@ class Viewport(QtWidgets.QWidget):
     lod_min_vertices = _lod("min_vertices")
     lod_target_vertices = _lod("target_vertices")
 
-    def __init__(self, session: Any, parent: QtWidgets.QWidget | None = None) -> None:
+    def __init__(self, session: Session, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
         self.session = session
         # A native window of its own: Qt then composes the GL view inside it alone, not the whole
