@@ -46,17 +46,3 @@ class MotionError(MotionParameterError):
 
 class Cancelled(MedideformError):
     """The user cancelled a long computation."""
-
-
-__all__ = [
-    "Cancelled",
-    "ControlsFileError",
-    "ConvergenceError",
-    "ExportError",
-    "MedideformError",
-    "MeshLoadError",
-    "MotionError",
-    "MotionParameterError",
-    "OutsideHullError",
-    "SessionFileError",
-]
