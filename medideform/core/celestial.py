@@ -35,6 +35,13 @@ def warmup() -> float:
 
     _kernels.compile_all()
     _mesh_kernels.compile_all()  # normals, volumes, displacements of every frame
+    # One small solve through the public path: the first call of scipy's qhull (the hull
+    # test) and numba's thread pool at full width otherwise cost the first real solve
+    # ~0.13 s, doubling the first 100k-vertex weights after launch.
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.5, 0.5, size=(512, 3))
+    cube = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
+    s_celestial_weights(pts, cube)
     return time.perf_counter() - t0
 
 
