@@ -180,7 +180,8 @@ class MotionDock(QtWidgets.QDockWidget):
             w.setRange(lo_f, hi_f)
             span = hi_f - lo_f if lo is not None and hi is not None else abs(float(default or 1.0))
             step = span * STEP_FRACTION
-            decimals = max(1, min(6, 2 - int(math.floor(math.log10(step))) if step > 0 else 3))
+            # The step's first significant digit (at least 2): a fraction of 0..0.9 shows 0.600.
+            decimals = max(2, min(6, -int(math.floor(math.log10(step))) if step > 0 else 3))
             w.setDecimals(decimals)
             w.setSingleStep(step)
             if unit:
