@@ -12,6 +12,9 @@ Then issue 15's figures, each a ratio to a baseline measured in the same run (me
 frames + .pvd and as one transient VTKHDF file, against numpy writing the same bytes to the
 same folder (target <= 2x), also without the normals' arithmetic; and the per-frame metrics
 (volume, displacement) against the 5 ms target and against the numpy version they replaced.
+The writer computes each frame's normals on a helper thread while the main thread writes the
+frame's other arrays and makes the next one: the wall-clock figure gains from that only when a
+second core is free, so the CPU time of all threads (the series' whole cost) is printed too.
 
     python bench/bench_animate.py [--vertices 100000] [--cycles 1] [--mesh PATH] [--reps 10]
 """
@@ -269,8 +272,8 @@ def print_issue15(series: dict, metrics: dict) -> None:
         print(
             f"  {labels[fmt]}: export {ours:.1f} ms/frame vs numpy writing the same bytes "
             f"{base:.1f} ms/frame: {ours / base:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
-            f"without computing the normals ({series['normals']:.1f} ms/frame) "
-            f"{io_only:.1f} ms/frame: {io_only / base:.2f}x"
+            f"minus the normals' time alone ({series['normals']:.1f} ms/frame, computed "
+            f"meanwhile on a helper thread) {io_only:.1f} ms/frame: {io_only / base:.2f}x"
         )
         c_ours, c_base = series[f"cpu_{fmt}"], series[f"cpu_numpy_{fmt}"]
         print(

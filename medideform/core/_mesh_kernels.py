@@ -1,10 +1,13 @@
-"""numba kernels of the per-frame mesh measures: vertex normals and enclosed volume.
+"""numba kernels of the per-frame mesh measures: vertex normals and enclosed volume, and the
+series writer's one pass over a frame (finiteness, displacement, a copy).
 
-Both are one pass over the faces of a fixed-topology mesh. The numpy versions gather nine
-(M,) arrays and build a dozen temporaries per call (12 ms for the normals, 10 ms for the
+The measures are one pass over the faces of a fixed-topology mesh. The numpy versions gather
+nine (M,) arrays and build a dozen temporaries per call (12 ms for the normals, 10 ms for the
 volume of a 100k-vertex mesh here); these loops read each vertex where it lies and keep the
-running sums in registers (about 1 ms each), which is what lets a 100k-vertex frame be
-written and measured in a few milliseconds.
+running sums in registers (the volume about 1 ms, the normals 2-3 ms: they scatter into three
+vertices per face, which a mesh whose vertex order has little locality, like a decimated one,
+makes a cache miss each), which is what lets a 100k-vertex frame be written and measured in a
+few milliseconds.
 """
 
 from __future__ import annotations
@@ -14,26 +17,42 @@ import functools
 import numpy as np
 from numba import njit
 
+#: Vertex indices of the faces the normals kernel takes (half the bytes of int64; meshes have
+#: far fewer than 2**32 vertices, and NormalsMaker checks).
+FACE_INDEX = np.uint32
+
 
 @njit(cache=True, nogil=True)
 def vertex_normals_kernel(points, faces, acc, out):  # pragma: no cover - compiled
     """Area-weighted unit vertex normals of ``points`` (N, 3) float64 into ``out`` (N, 3)
-    float32 (a zero normal where no face with area touches the vertex). ``acc`` is an (N, 3)
-    float64 scratch array, overwritten: reused across calls, it costs no fresh pages."""
+    float32 (a zero normal where no face with area touches the vertex). ``faces`` (M, 3) holds
+    valid vertex indices (checked by the caller: none is negative or >= N). ``acc`` is an
+    (N, 3) float32 scratch array, overwritten: reused across calls, it costs no fresh pages.
+
+    The scatter over a mesh's vertices is the whole cost (each face adds to three vertices
+    scattered in memory), so the running sums are float32: half the bytes the scatter touches,
+    which keeps more of them in cache (10-15% faster at 100k vertices) and changes the unit
+    normals by about 1e-7, float32's own rounding. The edge vectors and their cross product
+    are float64, so a mesh far from the origin loses nothing in the differences. Indices are
+    taken as unsigned, which spares the negative-index wrap-around of every access.
+    """
     n = points.shape[0]
     acc[:] = 0.0
     for f in range(faces.shape[0]):
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        ux = points[b, 0] - points[a, 0]
-        uy = points[b, 1] - points[a, 1]
-        uz = points[b, 2] - points[a, 2]
-        vx = points[c, 0] - points[a, 0]
-        vy = points[c, 1] - points[a, 1]
-        vz = points[c, 2] - points[a, 2]
+        a = np.uint64(faces[f, 0])
+        b = np.uint64(faces[f, 1])
+        c = np.uint64(faces[f, 2])
+        ax, ay, az = points[a, 0], points[a, 1], points[a, 2]
+        ux = points[b, 0] - ax
+        uy = points[b, 1] - ay
+        uz = points[b, 2] - az
+        vx = points[c, 0] - ax
+        vy = points[c, 1] - ay
+        vz = points[c, 2] - az
         # Twice the face's area along its normal: the area weighting comes for free.
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx = np.float32(uy * vz - uz * vy)
+        ny = np.float32(uz * vx - ux * vz)
+        nz = np.float32(ux * vy - uy * vx)
         acc[a, 0] += nx
         acc[a, 1] += ny
         acc[a, 2] += nz
@@ -44,12 +63,79 @@ def vertex_normals_kernel(points, faces, acc, out):  # pragma: no cover - compil
         acc[c, 1] += ny
         acc[c, 2] += nz
     for v in range(n):
-        length = np.sqrt(acc[v, 0] ** 2 + acc[v, 1] ** 2 + acc[v, 2] ** 2)
+        x = np.float64(acc[v, 0])
+        y = np.float64(acc[v, 1])
+        z = np.float64(acc[v, 2])
+        length = np.sqrt(x * x + y * y + z * z)
         if length == 0.0:
             length = 1.0
-        out[v, 0] = acc[v, 0] / length
-        out[v, 1] = acc[v, 1] / length
-        out[v, 2] = acc[v, 2] / length
+        out[v, 0] = x / length
+        out[v, 1] = y / length
+        out[v, 2] = z / length
+
+
+@njit(cache=True, nogil=True)
+def faces_by_lowest_vertex_kernel(faces, n_points):  # pragma: no cover - compiled
+    """The rows of ``faces`` (M, 3) int64, each kept as it is (its orientation too), reordered
+    by their lowest vertex index (a counting sort, stable), as :data:`FACE_INDEX`.
+
+    For :func:`vertex_normals_kernel`: one of each face's three scattered accesses then walks
+    the arrays in order, which makes the pass about 15% faster on a mesh whose vertex order
+    has little locality (a decimated one); the sort costs about one pass.
+    """
+    m = faces.shape[0]
+    start = np.zeros(n_points + 1, dtype=np.int64)
+    key = np.empty(m, dtype=np.int64)
+    for f in range(m):
+        k = min(faces[f, 0], faces[f, 1], faces[f, 2])
+        key[f] = k
+        start[k + 1] += 1
+    for v in range(n_points):
+        start[v + 1] += start[v]
+    out = np.empty((m, 3), dtype=FACE_INDEX)
+    for f in range(m):
+        j = start[key[f]]
+        start[key[f]] += 1
+        out[j, 0] = faces[f, 0]
+        out[j, 1] = faces[f, 1]
+        out[j, 2] = faces[f, 2]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def frame_arrays_kernel(points, rest, disp, copy):  # pragma: no cover - compiled
+    """One pass over a frame's (N, 3) float64 ``points`` for the series writer: returns True
+    when every coordinate is finite, and fills ``disp`` (N, 3) with ``points - rest`` and
+    ``copy`` (N, 3) with ``points``; an output with no rows is skipped (then ``rest`` may be
+    empty too). The three numpy passes it replaces (``isfinite``, ``subtract``, ``copyto``)
+    read the frame three times: 0.9 ms a 100k-vertex frame against about 0.4 ms.
+    """
+    n = points.shape[0]
+    finite = True
+    if disp.shape[0] == n and copy.shape[0] == n:
+        for v in range(n):
+            for k in range(3):
+                x = points[v, k]
+                finite &= np.isfinite(x)
+                copy[v, k] = x
+                disp[v, k] = x - rest[v, k]
+    elif disp.shape[0] == n:
+        for v in range(n):
+            for k in range(3):
+                x = points[v, k]
+                finite &= np.isfinite(x)
+                disp[v, k] = x - rest[v, k]
+    elif copy.shape[0] == n:
+        for v in range(n):
+            for k in range(3):
+                x = points[v, k]
+                finite &= np.isfinite(x)
+                copy[v, k] = x
+    else:
+        for v in range(n):
+            for k in range(3):
+                finite &= np.isfinite(points[v, k])
+    return finite
 
 
 @njit(cache=True, nogil=True)
@@ -137,9 +223,16 @@ def compile_all() -> None:
     (~5 s), and for the mesh's loading (about 1 s from the cache), so the first frame does not."""
     points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
-    vertex_normals_kernel(points, faces, np.zeros((4, 3)), np.empty((4, 3), dtype=np.float32))
+    vertex_normals_kernel(
+        points,
+        faces_by_lowest_vertex_kernel(faces, 4),
+        np.zeros((4, 3), dtype=np.float32),
+        np.empty((4, 3), dtype=np.float32),
+    )
     signed_volumes_kernel(points, faces, np.zeros(4, dtype=np.int64), 1)
     signed_volumes_frames_kernel(
         np.ascontiguousarray(points[:, None, :]), faces, np.zeros(4, dtype=np.int64), 1
     )
     displacement_stats_kernel(points, points)
+    # One signature whichever outputs are skipped (they are empty arrays, not None).
+    frame_arrays_kernel(points, points, np.empty((4, 3)), np.empty((4, 3)))

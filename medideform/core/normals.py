@@ -14,19 +14,38 @@ class NormalsMaker:
     """Area-weighted unit vertex normals of a fixed-topology mesh, fast for many frames.
 
     Each call is one compiled pass over the faces (:mod:`medideform.core._mesh_kernels`):
-    about 1 ms on a 100k-vertex mesh, against 12 ms for the sparse-product numpy version
+    about 2-3 ms on a 100k-vertex mesh, against 12 ms for the sparse-product numpy version
     it replaced (frame export and playback shade every frame with these).
 
     Parameters
     ----------
     faces : (M, 3) int
+        Vertex indices, each in ``[0, n_points)``.
     n_points : int
+
+    Raises
+    ------
+    ValueError
+        A face index is negative or not below ``n_points`` (the kernel does not check).
     """
 
     def __init__(self, faces: ArrayLike, n_points: int) -> None:
-        self._faces = np.ascontiguousarray(faces, dtype=np.int64)
+        from medideform.core._mesh_kernels import FACE_INDEX, faces_by_lowest_vertex_kernel
+
+        f = np.asarray(faces)
         self._n_points = int(n_points)
-        self._scratch = np.zeros((self._n_points, 3))
+        if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+            raise ValueError(f"faces must be an (M, 3) integer array, got {f.shape} {f.dtype}")
+        # The kernel indexes without bounds checks: a bad index would read or write outside
+        # the arrays, so it is refused here, once per topology.
+        if f.size and (int(f.min()) < 0 or int(f.max()) >= self._n_points):
+            raise ValueError(f"face indices must lie in [0, {self._n_points})")
+        if self._n_points > np.iinfo(FACE_INDEX).max:
+            raise ValueError(f"{self._n_points} vertices are more than the kernel indexes")
+        self._faces = faces_by_lowest_vertex_kernel(
+            np.ascontiguousarray(f, dtype=np.int64), self._n_points
+        )
+        self._scratch = np.zeros((self._n_points, 3), dtype=np.float32)
 
     def __call__(
         self, points: ArrayLike, out: NDArray[np.float32] | None = None, dtype: type = np.float32

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import json
 import math
 import os
@@ -318,36 +319,71 @@ class _VtpTemplate:
             return None
         return cls(data, slots)
 
-    def write(self, path: Path, values: Sequence[NDArray | Future]) -> None:
+    def write(self, path: Path, values: Sequence[NDArray | None]) -> int | None:
         """Write a frame whose changing arrays hold ``values`` (in the order given to
-        :meth:`from_file`, same dtypes and sizes). A value still being computed (a
-        ``Future``) is written last, at its offset, once it is ready."""
+        :meth:`from_file`, same dtypes and sizes).
+
+        A value given as None is left for :meth:`put` (perhaps from another thread: each
+        array has its own bytes): the file's descriptor is then returned, open, for the
+        caller to close once every value is in. Otherwise the file is closed (None returned).
+        """
+        fd = self.create(path)
+        try:
+            for k, v in enumerate(values):
+                if v is not None:
+                    self.put(fd, path, k, v)
+        except BaseException:
+            os.close(fd)
+            raise
+        if any(v is None for v in values):
+            return fd
+        os.close(fd)
+        return None
+
+    def create(self, path: Path) -> int:
+        """Create ``path`` holding the bytes that never change, and return it open (a file
+        descriptor) for :meth:`put` to fill in the changing arrays; the caller closes it."""
         fd = os.open(
             path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_BINARY", 0), 0o666
         )
         try:
             at = 0
-            for k in self._in_file_order:  # the bytes that never change
+            for k in self._in_file_order:
                 start, stop, _ = self.slots[k]
                 pwrite_all(fd, self.data[at:start], at)
                 at = stop
             pwrite_all(fd, self.data[at:], at)
-            later = [k for k in range(len(values)) if isinstance(values[k], Future)]
-            for k in [k for k in range(len(values)) if k not in later] + later:
-                start, stop, dtype = self.slots[k]
-                v = np.ascontiguousarray(resolved(values[k]), dtype=dtype)
-                if v.nbytes != stop - start:
-                    raise ExportError(
-                        f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}"
-                    )
-                pwrite_all(fd, memoryview(v.reshape(-1)).cast("B"), start)
-        finally:
+        except BaseException:
             os.close(fd)
+            raise
+        return fd
+
+    def put(self, fd: int, path: Path, k: int, values: NDArray) -> None:
+        """Write changing array ``k`` of the frame open as ``fd`` (``path``, for errors)."""
+        start, stop, dtype = self.slots[k]
+        v = np.ascontiguousarray(values, dtype=dtype)
+        if v.nbytes != stop - start:
+            raise ExportError(f"{path.name}: array {k} has {v.nbytes} bytes, not {stop - start}")
+        pwrite_all(fd, memoryview(v.reshape(-1)).cast("B"), start)
 
 
-def resolved(value: NDArray | Future) -> NDArray:
-    """The array, or the result of the ``Future`` computing it."""
-    return value.result() if isinstance(value, Future) else value
+def _normals_job(maker, points: NDArray, out: NDArray[np.float32], put: Callable) -> None:
+    """The helper thread's part of a frame: its normals into ``out``, then ``put(out)``."""
+    maker(points, out=out)
+    put(out)
+
+
+def _finish_normals(w: _PartWriter) -> None:
+    """Wait for the normals job of ``w``'s latest frame (raising its error, if any) and
+    close that frame's file when the job wrote into it."""
+    job, w.job = w.job, None
+    try:
+        if job is not None:
+            job.result()
+    finally:
+        if w.job_fd is not None:
+            fd, w.job_fd = w.job_fd, None
+            os.close(fd)
 
 
 def write_frame_series(
@@ -449,7 +485,8 @@ def write_frame_series(
         sweep_stale(directory)
     rest_pts = None
     if rest is not None:
-        rest_pts = np.asarray(rest, dtype=np.float64)
+        # C-ordered, as the compiled per-frame pass takes it.
+        rest_pts = np.ascontiguousarray(rest, dtype=np.float64)
         if rest_pts.ndim != 2 or rest_pts.shape[1] != 3:
             raise ExportError(f"the rest pose must be an (N, 3) array, got shape {rest_pts.shape}")
     try:
@@ -460,7 +497,13 @@ def write_frame_series(
 
     written: list[Path] = []
     writers = _part_writers(prefix, parts, tri, total, fmt)
-    pool = ThreadPoolExecutor(1, thread_name_prefix="normals") if fmt != "stl" else None
+    # The helper thread writes each frame's normals into files the main thread writes too,
+    # at their own offsets: only with pwrite (a seek then a write, where there is no pwrite,
+    # as on Windows, would race with the other thread's).
+    threaded = fmt != "stl" and hasattr(os, "pwrite")
+    pool = ThreadPoolExecutor(1, thread_name_prefix="normals") if threaded else None
+    from medideform.core._mesh_kernels import frame_arrays_kernel
+
     try:
         it = iter(frames)
         for i in range(total):
@@ -490,7 +533,10 @@ def write_frame_series(
                     f"frame {i} has shape {p.shape} but frame 0 has "
                     f"{n_points} points; the topology must not change"
                 )
-            if not np.isfinite(p).all():
+            # One writer of internal-frame points: the finiteness check, the displacement and
+            # the normals' copy of the points in one pass (frame_arrays_kernel), per writer.
+            fused = fmt != "stl" and len(writers) == 1 and out_frame.is_internal
+            if not fused and not np.isfinite(p).all():
                 raise ExportError(f"frame {i} has non-finite vertex positions")
             for w in writers:
                 pw = np.ascontiguousarray(p[w.v0 : w.v1])
@@ -503,31 +549,64 @@ def write_frame_series(
                         # before the next is computed, and fresh pages cost as much as the maths.
                         w.normals_out = np.empty((len(pw), 3), dtype=np.float32)
                         w.disp_out = np.empty((len(pw), 3))
-                    if pool is not None and (w.template is not None or w.hdf is not None):
-                        # Computed in a helper thread while this frame's other arrays are
-                        # written (the compiled kernel releases the GIL, and so does pwrite);
-                        # the writers write it last, so the two overlap.
-                        nrm = pool.submit(w.normals, pw, out=w.normals_out)
+                    # Frames after the first (whose file layout is then known): the normals
+                    # are computed, and written at their offset, by a helper thread while this
+                    # frame's other arrays are written and the next frame is made (the kernel
+                    # and pwrite release the GIL). One such job per series is in flight.
+                    later = pool is not None and (w.template is not None or w.hdf is not None)
+                    src = pw
+                    if later:
+                        _finish_normals(w)  # the previous frame's: its buffers are free again
+                        if np.may_share_memory(pw, frame):
+                            # The caller may reuse its frame's array once the next frame is
+                            # asked for, while these normals may still be computing: a copy.
+                            if w.job_points is None:
+                                w.job_points = np.empty_like(pw)
+                            src = w.job_points
+                    disp = None if rest_pts is None else w.disp_out
+                    if fused:
+                        none = np.empty((0, 3))
+                        if not frame_arrays_kernel(
+                            pw,
+                            none if disp is None else rest_pts,
+                            none if disp is None else disp,
+                            none if src is pw else src,
+                        ):
+                            raise ExportError(f"frame {i} has non-finite vertex positions")
                     else:
-                        nrm = w.normals(pw, out=w.normals_out)
+                        if src is not pw:
+                            np.copyto(src, pw)
+                        if disp is not None:
+                            # Displacement in millimetres along the file's axes (rotated,
+                            # never scaled), from the LPS millimetre frame.
+                            np.subtract(frame[w.v0 : w.v1], rest_pts[w.v0 : w.v1], out=disp)
+                            if not out_frame.is_internal:
+                                disp[:] = out_frame.directions_from_lps(disp)
+                    nrm = None if later else w.normals(pw, out=w.normals_out)
                     arrays = [("Points", pw), (NORMALS_ARRAY, nrm)]
-                    disp = None
-                    if rest_pts is not None:
-                        # Displacement in millimetres along the file's axes (rotated, never
-                        # scaled), from the LPS millimetre frame.
-                        disp = np.subtract(
-                            frame[w.v0 : w.v1], rest_pts[w.v0 : w.v1], out=w.disp_out
-                        )
-                        if not out_frame.is_internal:
-                            disp[:] = out_frame.directions_from_lps(disp)
+                    if disp is not None:
                         arrays.append((DISPLACEMENT_ARRAY, disp))
+                    if later:
+                        if w.hdf is not None:
+                            put = functools.partial(w.hdf.write_array, i, 0)
+                        else:
+                            path = stage / w.names[i]
+                            w.job_fd = w.template.create(path)
+                            put = functools.partial(w.template.put, w.job_fd, path, 1)
+                        w.job = pool.submit(_normals_job, w.normals, src, w.normals_out, put)
                     if fmt == "vtkhdf":
                         if w.hdf is None:
                             w.hdf = _open_vtkhdf(stage, w, arrays, t, out_frame)
                         w.hdf.write(i, pw, [a for _, a in arrays[1:]])
                         continue
                     if w.template is not None:
-                        w.template.write(stage / w.names[i], [a for _, a in arrays])
+                        path = stage / w.names[i]
+                        if w.job_fd is None:  # no helper thread: the whole frame now
+                            w.template.write(path, [a for _, a in arrays])
+                        else:
+                            for k, (_, a) in enumerate(arrays):
+                                if a is not None:
+                                    w.template.put(w.job_fd, path, k, a)
                         written.append(directory / w.names[i])
                         continue
                 if w.poly is None:
@@ -554,6 +633,7 @@ def write_frame_series(
             if progress is not None and progress(i + 1, total) is False:
                 raise Cancelled("frame export cancelled; the old series (if any) is untouched")
         for w in writers:
+            _finish_normals(w)
             if fmt == "vtkhdf":
                 w.hdf.close()
                 written.append(vtkhdf_path(directory, w.prefix))
@@ -567,6 +647,9 @@ def write_frame_series(
         commit_series(stage, directory, prefix)
     except BaseException as exc:
         for w in writers:
+            # A frame's normals may still be computing into its file: done before it closes.
+            with contextlib.suppress(Exception):
+                _finish_normals(w)
             if w.hdf is not None:
                 w.hdf.abort()
         with contextlib.suppress(OSError):
@@ -577,7 +660,6 @@ def write_frame_series(
         raise
     finally:
         if pool is not None:
-            # After an error a frame's normals may still be computing into its buffer.
             pool.shutdown(wait=True, cancel_futures=True)
     return written
 
@@ -623,6 +705,11 @@ class _PartWriter:
     normals_out: NDArray[np.float32] | None = None
     disp_out: NDArray[np.float64] | None = None
     hdf: VtkHdfSeries | None = None
+    #: The helper thread's normals job of the latest frame, the file it writes into (VTP),
+    #: and the copy of the frame's points it reads when the caller's array cannot be kept.
+    job: Future | None = None
+    job_fd: int | None = None
+    job_points: NDArray[np.float64] | None = None
 
 
 def _open_vtkhdf(stage: Path, w: _PartWriter, arrays, times, out_frame: FileFrame) -> VtkHdfSeries:

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from concurrent.futures import Future
 from pathlib import Path
 
 import numpy as np
@@ -165,7 +164,8 @@ class VtkHdfSeries:
         except OSError as exc:
             raise ExportError(f"{self.path}: cannot be written ({exc})") from None
         self._fd = os.open(self.path, os.O_WRONLY | getattr(os, "O_BINARY", 0))
-        self._done = np.zeros(self.n_steps, dtype=bool)
+        #: (step, slot) pairs written: close() checks that every step has all its arrays.
+        self._written: set[tuple[int, int]] = set()
 
     def _bulk(self, group, name: str, dtype, comps: int, dcpl):
         import h5py
@@ -181,22 +181,30 @@ class VtkHdfSeries:
         self._slots.append((int(offset), self.n_points * comps * dt.itemsize, dt, comps))
         return ds
 
-    def write(self, step: int, points: NDArray, arrays: Sequence[NDArray | Future] = ()) -> None:
+    def write(self, step: int, points: NDArray, arrays: Sequence[NDArray | None] = ()) -> None:
         """Write step ``step``: its points (N, 3), then the point arrays in the constructor's
-        order; an array still being computed (a ``Future``) is written last, when ready."""
+        order; an array given as None is written later by :meth:`write_array` (perhaps from
+        another thread: each array has its own bytes in the file)."""
         values = [points, *arrays]
         if len(values) != len(self._slots):
             raise ExportError(f"{self.path.name}: {len(values)} arrays for {len(self._slots)}")
-        later = [k for k, v in enumerate(values) if isinstance(v, Future)]
-        for k in [k for k in range(len(values)) if k not in later] + later:
-            offset, size, dt, comps = self._slots[k]
-            v = values[k].result() if k in later else values[k]
-            # Little-endian and C-ordered as the file says; no copy when it already is.
-            a = np.ascontiguousarray(v, dtype=dt)
-            if a.size != self.n_points * comps:
-                raise ExportError(f"{self.path.name}: step {step} array has {a.shape}")
-            pwrite_all(self._fd, memoryview(a.reshape(-1)).cast("B"), offset + step * size)
-        self._done[step] = True
+        for k, v in enumerate(values):
+            if v is not None:
+                self._put(step, k, v)
+
+    def write_array(self, step: int, k: int, values: NDArray) -> None:
+        """Write point array ``k`` (in the constructor's order) of step ``step``."""
+        self._put(step, k + 1, values)
+
+    def _put(self, step: int, slot: int, v: NDArray) -> None:
+        offset, size, dt, comps = self._slots[slot]
+        # Little-endian and C-ordered as the file says; no copy when it already is.
+        a = np.ascontiguousarray(v, dtype=dt)
+        if a.size != self.n_points * comps:
+            raise ExportError(f"{self.path.name}: step {step} array has {a.shape}")
+        pwrite_all(self._fd, memoryview(a.reshape(-1)).cast("B"), offset + step * size)
+        # A set's add is one step under the GIL, so two writing threads lose no entry.
+        self._written.add((step, slot))
 
     def close(self) -> None:
         """Close the file; every step must have been written."""
@@ -204,9 +212,14 @@ class VtkHdfSeries:
             return
         fd, self._fd = self._fd, -1
         os.close(fd)
-        if not self._done.all():
-            k = int(np.flatnonzero(~self._done)[0])
-            raise ExportError(f"{self.path.name}: step {k} was never written")
+        missing = [
+            k
+            for k in range(self.n_steps)
+            for s in range(len(self._slots))
+            if (k, s) not in self._written
+        ]
+        if missing:
+            raise ExportError(f"{self.path.name}: step {missing[0]} was never written")
 
     def abort(self) -> None:
         """Close without the completeness check (the caller discards the file)."""

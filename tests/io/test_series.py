@@ -570,3 +570,37 @@ def test_series_written_where_there_is_no_pwrite(tmp_path, mesh, monkeypatch):
     for k, exp in enumerate(_frames(points, n)):
         np.testing.assert_array_equal(_hdf_step(reader, float(k))[1], exp)
     assert hdf[0].stat().st_size == ref_hdf[0].stat().st_size
+
+
+@pytest.mark.parametrize("fmt", ["vtp", "vtkhdf"])
+def test_normals_stay_each_frames_own_when_the_caller_reuses_its_array(tmp_path, mesh, fmt):
+    """A frame's normals are computed on a helper thread while the next frame is made: a
+    caller that yields one array refilled in place (and scribbles on it as soon as it is asked
+    for the next) must still get every frame's own normals, read back by VTK's readers."""
+    from medideform.core.normals import vertex_normals
+
+    points, faces = mesh
+    n = 5
+    expected = list(_frames(points, n))
+
+    def reused():
+        buf = np.empty_like(points)
+        for exp in expected:
+            buf[:] = exp
+            yield buf
+            buf[:] = 1e3  # the writer must hold nothing of this frame that reads it later
+
+    files = write_frame_series(
+        tmp_path, reused(), faces, range(n), fmt=fmt, rest=points, progress=lambda d, t: True
+    )
+    reader = _hdf_reader(files[0]) if fmt == "vtkhdf" else None
+    for k, exp in enumerate(expected):
+        if reader is None:
+            poly = _vtk_read(files[k])
+            pd = poly.GetPointData()
+            pts = vtk_to_numpy(poly.GetPoints().GetData())
+        else:
+            _, pts, _, pd = _hdf_step(reader, float(k))
+        np.testing.assert_array_equal(pts, exp)
+        np.testing.assert_array_equal(vtk_to_numpy(pd.GetNormals()), vertex_normals(exp, faces))
+        np.testing.assert_array_equal(vtk_to_numpy(pd.GetArray("displacement")), exp - points)
