@@ -117,8 +117,12 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
     frame file of the same size, for VTKHDF the same bytes as the one file, a frame's worth
     per ``tofile`` into one open file. Every run of every kind alternates with the others
     (the order rotating), and each figure is the median; the vertex normals of the frames are
-    timed alone in the same rounds (arithmetic the export does, not bytes it writes). Also
-    VTK's own XML writer with zlib level 1 (what the export did before) on a few frames."""
+    timed alone in the same rounds (arithmetic the export does, not bytes it writes). A second
+    baseline writes the series' own arrays (each frame's points, normals and displacement,
+    computed beforehand) after the fixed bytes, as files of the same sizes: the same bytes
+    read from as many different buffers as the writer reads, where the first baseline reads
+    one buffer that stays in cache. Also VTK's own XML writer with zlib level 1 (what the
+    export did before) on a few frames."""
     import numpy as np
 
     from medideform.core.normals import NormalsMaker
@@ -181,7 +185,43 @@ def series_figures(mesh: Path, work: Path, reps: int) -> dict:
             for p in frames:
                 normals(p, out=out)
 
-    kinds = [ours("vtp"), numpy_files, ours("vtkhdf"), numpy_one_file, normals_run]
+    # A second baseline: numpy writing this series' own arrays (each frame's points, normals
+    # and displacement, computed beforehand, so read from memory as the writer reads them)
+    # after the bytes that never change (the file's layout and topology, from one buffer).
+    nrm = [normals(p).copy() for p in frames]
+    disp = [p - rest for p in frames]
+    per_frame = frames[0].nbytes + nrm[0].nbytes + disp[0].nbytes
+
+    def numpy_arrays_files() -> None:
+        plain = work / "numpy_arrays_vtp"
+        shutil.rmtree(plain, ignore_errors=True)
+        plain.mkdir()
+        with timed("arrays_vtp"):
+            for k, n in enumerate(sizes["vtp"]):
+                with open(plain / f"frame_{k:04d}.bin", "wb") as fh:
+                    blob[: n - per_frame].tofile(fh)
+                    for a in (frames[k], nrm[k], disp[k]):
+                        a.tofile(fh)
+
+    def numpy_arrays_one_file() -> None:
+        plain = work / "numpy_arrays_vtkhdf"
+        shutil.rmtree(plain, ignore_errors=True)
+        plain.mkdir()
+        with timed("arrays_vtkhdf"), open(plain / "frame.bin", "wb") as fh:
+            blob[: sizes["vtkhdf"][0] - SERIES_FRAMES * per_frame].tofile(fh)
+            for k in range(SERIES_FRAMES):
+                for a in (frames[k], nrm[k], disp[k]):
+                    a.tofile(fh)
+
+    kinds = [
+        ours("vtp"),
+        numpy_files,
+        ours("vtkhdf"),
+        numpy_one_file,
+        normals_run,
+        numpy_arrays_files,
+        numpy_arrays_one_file,
+    ]
     for rep in range(reps):
         # Rotating the order: the page cache's write-back of one run's dirty pages slows
         # whichever writes next, and the machine may be shared.
@@ -274,6 +314,11 @@ def print_issue15(series: dict, metrics: dict) -> None:
             f"{base:.1f} ms/frame: {ours / base:.2f}x (target <= {EXPORT_RATIO_TARGET:g}x); "
             f"minus the normals' time alone ({series['normals']:.1f} ms/frame, computed "
             f"meanwhile on a helper thread) {io_only:.1f} ms/frame: {io_only / base:.2f}x"
+        )
+        arrays = series[f"arrays_{fmt}"]
+        print(
+            f"    vs numpy writing this series' own arrays after the fixed bytes "
+            f"{arrays:.1f} ms/frame: {ours / arrays:.2f}x"
         )
         c_ours, c_base = series[f"cpu_{fmt}"], series[f"cpu_numpy_{fmt}"]
         print(

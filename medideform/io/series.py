@@ -13,6 +13,12 @@ the changing arrays replaced, :class:`_VtpTemplate`). The ``vtkhdf`` format writ
 series as ``<prefix>.vtkhdf`` (:mod:`medideform.io.vtkhdf`): the same arrays, every frame a
 time step, the topology stored once (60 bytes a vertex per frame; ParaView 5.12 or later).
 
+The normals are the arithmetic of a frame (a scatter over its faces, more than the rest of the
+frame's work): from the second frame on, a helper thread computes each frame's and writes them
+at their offset while the main thread writes the frame's other arrays and the caller makes the
+next frame (rendering it, in ``animate``), reading a copy of the points when the caller's array
+might be refilled meanwhile. With a free second core that hides them; the bytes are the same.
+
 A series is written into a staging folder beside the target (a temporary name of
 :mod:`medideform.io.atomic`) and replaces the old series in one step at the end
 (:func:`commit_series`), so an interrupted or failed export leaves the old series intact, and
@@ -319,30 +325,20 @@ class _VtpTemplate:
             return None
         return cls(data, slots)
 
-    def write(self, path: Path, values: Sequence[NDArray | None]) -> int | None:
+    def write(self, path: Path, values: Sequence[NDArray]) -> None:
         """Write a frame whose changing arrays hold ``values`` (in the order given to
-        :meth:`from_file`, same dtypes and sizes).
-
-        A value given as None is left for :meth:`put` (perhaps from another thread: each
-        array has its own bytes): the file's descriptor is then returned, open, for the
-        caller to close once every value is in. Otherwise the file is closed (None returned).
-        """
+        :meth:`from_file`, same dtypes and sizes)."""
         fd = self.create(path)
         try:
             for k, v in enumerate(values):
-                if v is not None:
-                    self.put(fd, path, k, v)
-        except BaseException:
+                self.put(fd, path, k, v)
+        finally:
             os.close(fd)
-            raise
-        if any(v is None for v in values):
-            return fd
-        os.close(fd)
-        return None
 
     def create(self, path: Path) -> int:
         """Create ``path`` holding the bytes that never change, and return it open (a file
-        descriptor) for :meth:`put` to fill in the changing arrays; the caller closes it."""
+        descriptor) for :meth:`put` to fill in the changing arrays (from any thread: each
+        array has its own bytes); the caller closes it."""
         fd = os.open(
             path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_BINARY", 0), 0o666
         )
@@ -501,9 +497,9 @@ def write_frame_series(
     # at their own offsets: only with pwrite (a seek then a write, where there is no pwrite,
     # as on Windows, would race with the other thread's).
     threaded = fmt != "stl" and hasattr(os, "pwrite")
-    pool = ThreadPoolExecutor(1, thread_name_prefix="normals") if threaded else None
     from medideform.core._mesh_kernels import frame_arrays_kernel
 
+    pool = ThreadPoolExecutor(1, thread_name_prefix="normals") if threaded else None
     try:
         it = iter(frames)
         for i in range(total):
