@@ -4,6 +4,12 @@ a recording runs (the video is drawn at full detail).
 
 The proxy's vertices are rows of the mesh, so it is deformed by the same weights' rows
 (``W[rows] @ controls``) and moves exactly like the mesh there.
+
+Under software GL a proxy frame is bound by pixels, not vertices (every fragment is shaded on
+the CPU), so while the motion plays, and no mouse button or key is held in the view, the scene
+is also rendered at :data:`LOD_RENDER_SCALE` of the view's side and the widget's blit scales it
+up (as ParaView's image reduction does); text keeps its size (the render's DPI follows). Mouse
+events are in the view's full pixels: a press restores the full resolution before VTK sees it.
 """
 
 from __future__ import annotations
@@ -34,6 +40,10 @@ LOD_TARGET_VERTICES = 6_000
 #: The render window asks for more than this many frames per second while the user drags the
 #: camera or a handle (VTK's interactor "desired update rate"; at rest it asks for ~0.0001).
 INTERACTIVE_RATE = 1.0
+#: While the motion plays under software GL, the scene renders at this fraction of the view's
+#: width and height (a quarter of the pixels at 0.5; 1.0: off). Measured at 946x739 under
+#: llvmpipe: the rasterizer's CPU per proxy frame drops from ~50 ms to ~31 ms.
+LOD_RENDER_SCALE = 0.5
 
 
 class LevelOfDetail:
@@ -60,6 +70,8 @@ class LevelOfDetail:
         render_window: Any,
         dragging: Callable[[], bool],
         render: Callable[[], None],
+        interactor: Any = None,
+        software_gl: Callable[[], bool] = lambda: True,
     ) -> None:
         self.session = session
         self.scene = scene
@@ -72,6 +84,11 @@ class LevelOfDetail:
         self.live = False  # set by the window while the motion plays
         self.stale: NDArray[np.float64] | None = None  # controls the full mesh lags behind
         self._pending = False
+        self._interactor = interactor
+        self._software_gl = software_gl
+        self.render_scale = LOD_RENDER_SCALE
+        self.held = False  # a mouse button is down in the view: full resolution
+        self._full_dpi = 0
         #: CPU seconds spent per stage (deform, normals, render) and renders: the benchmark
         #: reads them to split a frame's time.
         self.cpu: defaultdict[str, float] = defaultdict(float)
@@ -153,8 +170,42 @@ class LevelOfDetail:
             self._pending = True
             QtCore.QTimer.singleShot(0, self.full_detail)
 
+    @property
+    def reduced(self) -> bool:
+        """The render window is smaller than the view (reduced resolution while playing)."""
+        if self._interactor is None:
+            return False
+        return tuple(self._ren_win.GetSize()) != tuple(self._interactor.GetSize())
+
+    def set_resolution(self, reduced: bool) -> None:
+        """Render at :attr:`render_scale` of the view's side (``reduced``) or at its full size;
+        text keeps its size on screen (the DPI scales with the pixels)."""
+        if self._interactor is None:
+            return
+        rw = self._ren_win
+        full = tuple(int(v) for v in self._interactor.GetSize())
+        if min(full) <= 1:  # not realized yet
+            return
+        size = tuple(rw.GetSize())
+        if size == full:  # the widget sets the DPI with the size (resizes included)
+            self._full_dpi = int(rw.GetDPI())
+        f = self.render_scale
+        want = tuple(max(1, round(v * f)) for v in full) if reduced else full
+        if size != want and self._full_dpi:
+            rw.SetSize(*want)
+            rw.SetDPI(max(1, round(self._full_dpi * f)) if reduced else self._full_dpi)
+
     def choose(self, *_args: Any) -> None:
-        """Before each render: the proxy while live, dragging, or while the full mesh lags."""
+        """Before each render: the proxy while live, dragging, or while the full mesh lags; the
+        reduced resolution while live and nothing is held in the view."""
+        self.set_resolution(
+            self.live
+            and self.enabled
+            and not self.held
+            and self.render_scale < 1.0
+            and self.scene.proxy_rows is not None
+            and self._software_gl()
+        )
         if self.scene.proxy_rows is None:
             return
         if not self.enabled:
@@ -164,3 +215,34 @@ class LevelOfDetail:
         self.scene.use_proxy(self.live or interacting or self.stale is not None)
         if not (self.live or interacting or self._dragging()):
             self.catch_up()  # a drag just ended: after this render, not inside it
+
+
+class HoldWatch(QtCore.QObject):
+    """Tells ``lod`` while a mouse button is down in ``widget``: VTK reads a press in the view's
+    full pixels, so the full resolution is restored before the widget handles it.
+
+    Parameters
+    ----------
+    widget : QWidget
+        The 3D view's interactor widget.
+    lod : LevelOfDetail
+    """
+
+    def __init__(self, widget: QtCore.QObject, lod: LevelOfDetail) -> None:
+        super().__init__(widget)
+        self.widget = widget
+        self.lod = lod
+        widget.installEventFilter(self)
+
+    def eventFilter(self, obj: QtCore.QObject, ev: QtCore.QEvent) -> bool:  # noqa: N802 - Qt API
+        kind = ev.type()
+        if obj is self.widget:
+            if kind in (QtCore.QEvent.MouseButtonPress, QtCore.QEvent.MouseButtonDblClick):
+                self.lod.held = True
+                self.lod.set_resolution(False)
+            elif kind == QtCore.QEvent.MouseButtonRelease and not ev.buttons():
+                self.lod.held = False
+        return False
+
+    def close(self) -> None:
+        self.widget.removeEventFilter(self)

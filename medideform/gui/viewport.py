@@ -36,7 +36,12 @@ from pyvistaqt import QtInteractor
 
 from medideform.gui.view_clicks import ClickFilter, ClickPlacement
 from medideform.gui.view_handle import HandleDrag
-from medideform.gui.view_lod import LOD_MIN_VERTICES, LOD_TARGET_VERTICES, LevelOfDetail
+from medideform.gui.view_lod import (
+    LOD_MIN_VERTICES,
+    LOD_TARGET_VERTICES,
+    HoldWatch,
+    LevelOfDetail,
+)
 from medideform.gui.view_picking import (
     LINE_PICK_PX,
     SELECT_RADIUS_PX,
@@ -106,6 +111,7 @@ class Viewport(QtWidgets.QWidget):
     lod_enabled = _lod("enabled")
     lod_min_vertices = _lod("min_vertices")
     lod_target_vertices = _lod("target_vertices")
+    lod_render_scale = _lod("render_scale")
 
     def __init__(self, session: Session, parent: QtWidgets.QWidget | None = None) -> None:
         super().__init__(parent)
@@ -141,8 +147,15 @@ class Viewport(QtWidgets.QWidget):
         self.ghost = False
         self.picking = ViewPicker(sc)
         self.lod = LevelOfDetail(
-            session, sc, self.plotter.ren_win, lambda: self.handle.dragging, self.render
+            session,
+            sc,
+            self.plotter.ren_win,
+            lambda: self.handle.dragging,
+            self.render,
+            self.plotter.iren.interactor,
+            lambda: self.software_gl,
         )
+        self._hold_watch = HoldWatch(self.plotter, self.lod)
         self.cpu = self.lod.cpu
         self.handle = HandleDrag(
             session,
@@ -398,6 +411,7 @@ class Viewport(QtWidgets.QWidget):
     def close(self) -> bool:  # noqa: D102 - pyvistaqt interactors must be closed explicitly
         self.handle.close()
         self._click_filter.close()
+        self._hold_watch.close()
         self.picking.picker.RemoveAllLocators()
         self.plotter.close()
         return super().close()

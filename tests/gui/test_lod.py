@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from gui_helpers import open_and_wait
-from PyQt5 import QtCore
+from PyQt5 import QtCore, QtGui
 
 PROXY_THRESHOLD = 2_000
 PROXY_TARGET = 1_200
@@ -16,6 +16,14 @@ PROXY_TARGET = 1_200
 
 def _drawn_points(vp) -> int:
     return vp.organ_actor.GetMapper().GetInput().GetNumberOfPoints()
+
+
+def _shown(vp) -> np.ndarray:
+    """(H, W, 3) what the view's widget shows (its framebuffer: a reduced render scaled up)."""
+    img = vp.plotter.grabFramebuffer().convertToFormat(QtGui.QImage.Format_RGB888)
+    h, w = img.height(), img.width()
+    raw = np.frombuffer(img.constBits().asstring(img.sizeInBytes()), np.uint8)
+    return raw.reshape(h, img.bytesPerLine())[:, : 3 * w].reshape(h, w, 3).copy()
 
 
 def _open_with_proxy(qtbot, window, liver):
@@ -79,13 +87,13 @@ def test_screenshots_show_full_detail(qtbot, window, liver) -> None:
     assert set(drawn) == {n}
 
     _play_still(qtbot, window)
-    proxy_view = vp.plotter.screenshot(return_img=True)  # what the user sees while playing
+    proxy_view = _shown(vp)  # what the user sees while playing
     drawn.clear()
     playing = window.views.grab().toImage()  # a screenshot is full detail even then
     assert drawn and set(drawn) == {n}
     window.play(False)
     vp.render()
-    full_view = vp.plotter.screenshot(return_img=True)
+    full_view = _shown(vp)
     # The proxy looks like the organ (same place, same size) but is not the full mesh.
     a = full_view[..., :3].astype(int)
     b = proxy_view[..., :3].astype(int)
@@ -132,3 +140,57 @@ def test_dragging_draws_the_proxy_then_full_detail(qtbot, window, liver) -> None
         np.asarray(vp.mesh.points), s.deformed_points(s.pose), rtol=1e-10, atol=0
     )
     assert np.abs(np.asarray(vp.mesh.points) - s.rest_points).max() > 1.0
+
+
+def test_playing_renders_at_reduced_resolution_and_pausing_restores_it(
+    qtbot, window, liver, tmp_path
+) -> None:
+    vp, s = _open_with_proxy(qtbot, window, liver)
+    rw, iren = vp.plotter.ren_win, vp.plotter.iren.interactor
+    full, dpi = tuple(rw.GetSize()), rw.GetDPI()
+    assert vp.software_gl and full == tuple(iren.GetSize()) and min(full) > 100
+    window.timeline.seek(0.4 * s.period)
+    vp.render()
+    paused = _shown(vp)
+    sizes: list[tuple[int, int]] = []
+    rw.AddObserver("EndEvent", lambda *_: sizes.append(tuple(rw.GetSize())))
+
+    _play_still(qtbot, window)  # speed 0: the frame stays the same while it plays
+    half = tuple(round(v * vp.lod_render_scale) for v in full)
+    assert vp.lod_render_scale < 1 and sizes[-1] == half and vp.lod.reduced
+    assert rw.GetDPI() == round(dpi * vp.lod_render_scale)  # text keeps its size on screen
+    playing = _shown(vp)
+    assert playing.shape == paused.shape  # scaled up to the whole view
+    # The same organ in the same place, softer: the masks of its red agree.
+    red_a = (paused[..., 0] > 1.6 * paused[..., 1]) & (paused[..., 0] > 70)
+    red_b = (playing[..., 0] > 1.6 * playing[..., 1]) & (playing[..., 0] > 70)
+    assert red_a.mean() > 0.02 and (red_a != red_b).mean() < 0.1 * red_a.mean()
+
+    # A press in the view is read in its full pixels: full resolution before VTK sees it.
+    centre = QtCore.QPoint(vp.plotter.width() // 2, vp.plotter.height() // 2)
+    qtbot.mousePress(vp.plotter, QtCore.Qt.RightButton, pos=centre)
+    assert tuple(rw.GetSize()) == full and not vp.lod.reduced
+    qtbot.mouseRelease(vp.plotter, QtCore.Qt.RightButton, pos=centre)
+    f0 = window.timeline.frames_shown
+    qtbot.waitUntil(lambda: window.timeline.frames_shown >= f0 + 2, timeout=10_000)
+    assert vp.lod.reduced
+
+    # While a video records, the window draws at full detail and resolution (it matches the
+    # video): a real recording in the recorder's process, cancelled once it runs.
+    dlg = window.exports.show_record_dialog()
+    dlg.path_edit.setText(str(tmp_path / "long.mp4"))
+    dlg.width_box.setValue(160)
+    dlg.height_box.setValue(120)
+    dlg.cycles.setValue(50.0)
+    job = dlg.start()
+    assert job is not None and window.exports.recording
+    f0 = window.timeline.frames_shown
+    qtbot.waitUntil(lambda: window.timeline.frames_shown >= f0 + 3, timeout=30_000)
+    assert sizes[-1] == full and vp.detail == "full" and rw.GetDPI() == dpi
+    with qtbot.waitSignal(job.finished, timeout=60_000):
+        dlg.cancel()
+    qtbot.waitUntil(lambda: vp.lod.reduced, timeout=10_000)
+
+    window.play(False)
+    assert tuple(rw.GetSize()) == full and sizes[-1] == full and rw.GetDPI() == dpi
+    assert np.abs(_shown(vp).astype(int) - paused.astype(int)).max() == 0  # the paused look
