@@ -1,14 +1,18 @@
 """Window benchmark: event-loop stalls while 100k x 30 weights compute, playback frames per
 second at 100k vertices, time from "open" to the first animated frame, and memory.
 
-Playback is measured three ways in the same run: the window with its level-of-detail proxy
-(what a user sees while playing), the window at full detail, and a bare tuned pyvistaqt loop
-(no MSAA, no auto-update, points assigned and rendered, nothing else) at the full mesh's and
-at the proxy's size, the same view size. The window's CPU time per frame is split into its
-stages (motion, deform, normals, metrics, glyphs, render, and Qt: the rest of the frame), and
-the CPU time the window's process and its GUI thread spend per frame outside the render call
-(software GL rasterizes in helper threads of the process: the process CPU inside the render is
-printed too). ``--profile`` adds the top functions of a cProfile of one proxy playback.
+Playback is measured in the same run: the window with its level-of-detail proxy (what a user
+sees while playing: under software GL rendered at the view's reduced resolution, see
+``LOD_RENDER_SCALE``), the window at full detail, and a bare tuned pyvistaqt loop (no MSAA, no
+auto-update, points assigned and rendered, nothing else) at the full mesh's and at the proxy's
+size, the same view size, and the proxy at the window's playing resolution (the window's
+floor). The window's CPU time per frame is split into its stages (motion, deform, normals,
+metrics, glyphs, render, and Qt: the rest of the frame), and the CPU time the window's process
+and its GUI thread spend per frame outside the render call (software GL rasterizes in helper
+threads of the process: the process CPU inside the render is printed too), and the CPU per
+frame of the process's threads by kind (the GUI thread, llvmpipe's rasterizer threads, the
+others) for every playback. ``--profile`` adds the top functions of a cProfile of one proxy
+playback.
 
 Runs a real MainWindow (needs a display: `make bench` uses Xvfb when there is none) and prints
 a table; it asserts nothing about time.
@@ -16,13 +20,14 @@ a table; it asserts nothing about time.
     .venv/bin/python bench/bench_gui.py [--vertices 100000] [--free 22] [--play-seconds 4]
                                         [--rounds 3] [--profile]
 
-The four playbacks alternate, ``--rounds`` times (``--play-seconds`` each), and the median of
+The five playbacks alternate, ``--rounds`` times (``--play-seconds`` each), and the median of
 each is printed: on a shared machine the load drifts between minutes.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -50,12 +55,52 @@ STAGES = ("motion", "deform", "normals", "metrics", "glyphs", "render")
 #: CPU clocks summed over a playback: the process's (all threads) and the GUI thread's, whole
 #: frames and inside the render call alone.
 CLOCKS = ("process cpu", "gui thread cpu", "render process cpu", "render gui thread cpu")
+#: Kinds of the process's threads whose CPU per frame is printed (by thread name).
+THREAD_KINDS = ("gui thread", "llvmpipe", "other threads")
+
+
+def threads_cpu() -> dict[str, float]:
+    """CPU seconds so far of this process's threads by kind (Linux /proc; empty elsewhere)."""
+    out = dict.fromkeys(THREAD_KINDS, 0.0)
+    task = Path("/proc/self/task")
+    if not task.is_dir():
+        return {}
+    hz = os.sysconf("SC_CLK_TCK")
+    for tid in os.listdir(task):
+        try:
+            name = (task / tid / "comm").read_text().strip()
+            fields = (task / tid / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        kind = (
+            "gui thread"
+            if int(tid) == os.getpid()
+            else "llvmpipe"
+            if name.startswith("llvmpipe")
+            else "other threads"
+        )
+        out[kind] += (int(fields[11]) + int(fields[12])) / hz  # utime + stime
+    return out
+
+
+def add_cpu(acc: dict[str, float], c0: dict[str, float], c1: dict[str, float]) -> None:
+    for kind in c1:
+        acc[kind] = acc.get(kind, 0.0) + c1[kind] - c0.get(kind, 0.0)
 
 
 def bare_loop(
-    points_per_frame: list, faces: np.ndarray, size: tuple[int, int], seconds: float
+    points_per_frame: list,
+    faces: np.ndarray,
+    size: tuple[int, int],
+    seconds: float,
+    scale: float = 1.0,
+    cpu: dict[str, float] | None = None,
 ) -> float:
-    """Frames per second of a bare pyvistaqt loop: assign the points, render, repeat."""
+    """Frames per second of a bare pyvistaqt loop: assign the points, render, repeat.
+
+    ``scale`` < 1 renders at that fraction of the view's side, scaled up by the widget (as the
+    window does while playing); ``cpu`` accumulates the threads' CPU seconds by kind and
+    ``"frames"``."""
     import pyvista as pv
     from PyQt5 import QtCore
     from pyvistaqt import QtInteractor
@@ -74,15 +119,23 @@ def bare_loop(
     plotter.set_background((0.05, 0.06, 0.08), top=(0.16, 0.18, 0.22))
     plotter.reset_camera()
     QtCore.QCoreApplication.processEvents()
-    plotter.ren_win.Render()
-    frames, t0 = 0, time.perf_counter()
+    rw = plotter.ren_win
+    rw.Render()
+    if scale < 1.0:
+        w, h = rw.GetSize()
+        rw.SetDPI(round(rw.GetDPI() * scale))
+        rw.SetSize(round(w * scale), round(h * scale))
+    frames, t0, c0 = 0, time.perf_counter(), threads_cpu()
     while time.perf_counter() - t0 < seconds:
         mesh.points[:] = points_per_frame[frames % len(points_per_frame)]
         mesh.GetPoints().Modified()
-        plotter.ren_win.Render()
+        rw.Render()
         QtCore.QCoreApplication.processEvents()
         frames += 1
     fps = frames / (time.perf_counter() - t0)
+    if cpu is not None:
+        add_cpu(cpu, c0, threads_cpu())
+        cpu["frames"] = cpu.get("frames", 0) + frames
     plotter.close()
     return fps
 
@@ -187,10 +240,13 @@ def main() -> None:
             for label in ("full", "proxy")
         }
 
+        threads: dict[str, dict[str, float]] = {}
+
         def play(label: str, lod: bool) -> float:
             vp.lod_enabled = lod
             f0 = win.timeline.frames_shown
             c0 = dict(vp.cpu)
+            t0 = threads_cpu()
             p0, g0 = time.process_time(), time.thread_time()
             win.play(True)
             t2 = time.perf_counter()
@@ -199,6 +255,9 @@ def main() -> None:
             wall = time.perf_counter() - t2
             p1, g1 = time.process_time(), time.thread_time()
             win.play(False)
+            th = threads.setdefault(f"window, {label}", {})
+            add_cpu(th, t0, threads_cpu())
+            th["frames"] = th.get("frames", 0) + frames
             acc = split[label]
             acc["frames"] += frames
             acc["wall"] += wall
@@ -217,17 +276,48 @@ def main() -> None:
         frames = [s.deformed_points(t=float(t)) for t in times]
         size = (vp.plotter.width(), vp.plotter.height())
         proxy_faces = vp.proxy.faces.reshape(-1, 4)[:, 1:] if k else None
-        fps: dict[str, list[float]] = {"full": [], "proxy": [], "bare": [], "bare proxy": []}
+        scale = vp.lod_render_scale if vp.software_gl else 1.0
+        fps: dict[str, list[float]] = {
+            "full": [],
+            "proxy": [],
+            "bare": [],
+            "bare proxy": [],
+            "bare proxy reduced": [],
+        }
         for _ in range(args.rounds):
             fps["full"].append(play("full", False))
             fps["proxy"].append(play("proxy", True))
-            fps["bare"].append(bare_loop(frames, np.asarray(s.faces), size, args.play_seconds))
+            fps["bare"].append(
+                bare_loop(
+                    frames,
+                    np.asarray(s.faces),
+                    size,
+                    args.play_seconds,
+                    cpu=threads.setdefault("bare loop, full mesh", {}),
+                )
+            )
             if k:
+                proxy_frames = [f[vp.proxy_rows] for f in frames]
                 fps["bare proxy"].append(
                     bare_loop(
-                        [f[vp.proxy_rows] for f in frames], proxy_faces, size, args.play_seconds
+                        proxy_frames,
+                        proxy_faces,
+                        size,
+                        args.play_seconds,
+                        cpu=threads.setdefault("bare loop, proxy", {}),
                     )
                 )
+                if scale < 1.0:
+                    fps["bare proxy reduced"].append(
+                        bare_loop(
+                            proxy_frames,
+                            proxy_faces,
+                            size,
+                            args.play_seconds,
+                            scale,
+                            cpu=threads.setdefault("bare loop, proxy reduced", {}),
+                        )
+                    )
         med = {key: float(np.median(v)) if v else float("nan") for key, v in fps.items()}
         fps_full, fps_proxy, bare_full, bare_proxy = (
             med["full"],
@@ -239,8 +329,14 @@ def main() -> None:
         results[f"window playback at full detail, {n:,} vertices (frames/s)"] = fps_full
         results[f"bare pyvistaqt loop, {n:,} vertices (frames/s)"] = bare_full
         results[f"bare pyvistaqt loop, proxy's {k:,} vertices (frames/s)"] = bare_proxy
+        results["window's render scale while playing (of the view's side)"] = scale
+        bare_reduced = med["bare proxy reduced"]
+        results["bare pyvistaqt loop, proxy at the playing resolution (frames/s)"] = bare_reduced
         results["window proxy / bare loop at full size"] = fps_proxy / bare_full
         results["window proxy / bare loop at proxy size"] = fps_proxy / bare_proxy
+        results["window proxy / bare loop, proxy at the playing resolution"] = (
+            fps_proxy / bare_reduced
+        )
         results["window full / bare loop at full size"] = fps_full / bare_full
         for label, acc in split.items():
             n_frames = max(acc["frames"], 1.0)
@@ -252,12 +348,21 @@ def main() -> None:
             results[f"{label}: process CPU per frame outside the render (ms)"] = (
                 per_clock["process cpu"] - per_clock["render process cpu"]
             )
-            results[f"{label}: GUI thread CPU per frame outside the render (ms)"] = (
-                per_clock["gui thread cpu"] - per_clock["render gui thread cpu"]
+            outside = per_clock["gui thread cpu"] - per_clock["render gui thread cpu"]
+            results[f"{label}: GUI thread CPU per frame outside the render (ms)"] = outside
+            # What the GUI thread spends beyond the render and the timed stages: Qt (events,
+            # the panels' repaints, composing the view's frame into the window).
+            results[f"{label}: Qt, GUI thread CPU per frame beyond render and stages (ms)"] = (
+                outside - sum(per[st] for st in STAGES if st != "render")
             )
             results[f"{label}: process CPU per frame inside the render (ms)"] = per_clock[
                 "render process cpu"
             ]
+        for label, th in threads.items():
+            n_frames = max(th.get("frames", 0.0), 1.0)
+            for kind in THREAD_KINDS:
+                if kind in th:
+                    results[f"{label}: {kind} CPU per frame (ms)"] = 1000 * th[kind] / n_frames
         if args.profile:
             import cProfile
             import pstats

@@ -219,7 +219,8 @@ class LevelOfDetail:
 
 class HoldWatch(QtCore.QObject):
     """Tells ``lod`` while a mouse button is down in ``widget``: VTK reads a press in the view's
-    full pixels, so the full resolution is restored before the widget handles it.
+    full pixels, so the full resolution is restored before the widget handles it (and for a
+    wheel step or a key, which VTK also reads at the pointer, until the next frame).
 
     Parameters
     ----------
@@ -239,6 +240,8 @@ class HoldWatch(QtCore.QObject):
         if obj is self.widget:
             if kind in (QtCore.QEvent.MouseButtonPress, QtCore.QEvent.MouseButtonDblClick):
                 self.lod.held = True
+                self.lod.set_resolution(False)
+            elif kind in (QtCore.QEvent.Wheel, QtCore.QEvent.KeyPress):
                 self.lod.set_resolution(False)
             elif kind == QtCore.QEvent.MouseButtonRelease and not ev.buttons():
                 self.lod.held = False
