@@ -154,7 +154,9 @@ def main() -> None:
     from medideform.core import warmup
     from medideform.gui.app import MainWindow, create_app
     from medideform.io.controls import ControlPoints
-    from medideform.session import Session
+    from medideform.session import Session, limit_blas_threads
+
+    limit_blas_threads()  # as the medideform command does in every process (the window's too)
 
     tmp = Path(tempfile.mkdtemp())
     mesh = tmp / "ellipsoid.vtp"
