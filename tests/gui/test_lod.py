@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from gui_helpers import open_and_wait
-from PyQt5 import QtCore, QtGui
+from PyQt5 import QtCore, QtGui, QtWidgets
 
 PROXY_THRESHOLD = 2_000
 PROXY_TARGET = 1_200
@@ -166,11 +166,36 @@ def test_playing_renders_at_reduced_resolution_and_pausing_restores_it(
     red_b = (playing[..., 0] > 1.6 * playing[..., 1]) & (playing[..., 0] > 70)
     assert red_a.mean() > 0.02 and (red_a != red_b).mean() < 0.1 * red_a.mean()
 
-    # A press in the view is read in its full pixels: full resolution before VTK sees it.
+    # VTK reads a press or a wheel step at the pointer, in the view's full pixels: the render
+    # window has its full size when VTK handles them.
+    seen: dict[str, tuple[int, int]] = {}
+    for event in ("RightButtonPressEvent", "MouseWheelForwardEvent"):
+        iren.AddObserver(event, lambda _o, e: seen.__setitem__(e, tuple(rw.GetSize())), 10.0)
     centre = QtCore.QPoint(vp.plotter.width() // 2, vp.plotter.height() // 2)
     qtbot.mousePress(vp.plotter, QtCore.Qt.RightButton, pos=centre)
-    assert tuple(rw.GetSize()) == full and not vp.lod.reduced
+    assert seen["RightButtonPressEvent"] == full and not vp.lod.reduced
+    f0 = window.timeline.frames_shown
+    qtbot.waitUntil(lambda: window.timeline.frames_shown >= f0 + 2, timeout=10_000)
+    assert sizes[-1] == full  # held: frames at full resolution
     qtbot.mouseRelease(vp.plotter, QtCore.Qt.RightButton, pos=centre)
+    f0 = window.timeline.frames_shown
+    qtbot.waitUntil(lambda: window.timeline.frames_shown >= f0 + 2, timeout=10_000)
+    assert vp.lod.reduced
+    wheel = QtGui.QWheelEvent(
+        QtCore.QPointF(centre),
+        QtCore.QPointF(vp.plotter.mapToGlobal(centre)),
+        QtCore.QPoint(0, 0),
+        QtCore.QPoint(0, 120),
+        QtCore.Qt.NoButton,
+        QtCore.Qt.NoModifier,
+        QtCore.Qt.NoScrollPhase,
+        False,
+    )
+    camera = vp.camera_state()
+    QtWidgets.QApplication.sendEvent(vp.plotter, wheel)
+    assert seen["MouseWheelForwardEvent"] == full
+    assert vp.camera_state() != camera  # the step zoomed
+    vp.set_camera_state(camera)
     f0 = window.timeline.frames_shown
     qtbot.waitUntil(lambda: window.timeline.frames_shown >= f0 + 2, timeout=10_000)
     assert vp.lod.reduced
