@@ -5,11 +5,12 @@ a recording runs (the video is drawn at full detail).
 The proxy's vertices are rows of the mesh, so it is deformed by the same weights' rows
 (``W[rows] @ controls``) and moves exactly like the mesh there.
 
-Under software GL a proxy frame is bound by pixels, not vertices (every fragment is shaded on
-the CPU), so while the motion plays, and no mouse button or key is held in the view, the scene
-is also rendered at :data:`LOD_RENDER_SCALE` of the view's side and the widget's blit scales it
-up (as ParaView's image reduction does); text keeps its size (the render's DPI follows). Mouse
-events are in the view's full pixels: a press restores the full resolution before VTK sees it.
+Under software GL a frame of the proxy, or of any mesh of up to some 20k vertices, is bound by
+pixels, not vertices (every fragment is shaded on the CPU), so while the motion plays, and no
+mouse button is held in the view, the scene is rendered at :data:`LOD_RENDER_SCALE` of the
+view's side and the widget's blit scales it up (as ParaView's image reduction does); text keeps
+its size (the render's DPI follows). VTK reads mouse events in the view's full pixels: a press,
+a wheel step or a key restores the full resolution before VTK sees it.
 """
 
 from __future__ import annotations
@@ -42,7 +43,8 @@ LOD_TARGET_VERTICES = 6_000
 INTERACTIVE_RATE = 1.0
 #: While the motion plays under software GL, the scene renders at this fraction of the view's
 #: width and height (a quarter of the pixels at 0.5; 1.0: off). Measured at 946x739 under
-#: llvmpipe: the rasterizer's CPU per proxy frame drops from ~50 ms to ~31 ms.
+#: llvmpipe: the rasterizer's CPU per frame drops from ~50 ms to ~31 ms for the 100k mesh's
+#: proxy, from ~45 to ~35 for the 11.6k heart (the blit and Qt's composition stay full size).
 LOD_RENDER_SCALE = 0.5
 
 
@@ -78,7 +80,7 @@ class LevelOfDetail:
         self._ren_win = render_window
         self._dragging = dragging
         self._render = render
-        self.enabled = True  # False: always full detail (the benchmark compares both)
+        self.enabled = True  # False: always full detail and resolution (the bench compares)
         self.min_vertices = LOD_MIN_VERTICES
         self.target_vertices = LOD_TARGET_VERTICES
         self.live = False  # set by the window while the motion plays
@@ -203,7 +205,6 @@ class LevelOfDetail:
             and self.enabled
             and not self.held
             and self.render_scale < 1.0
-            and self.scene.proxy_rows is not None
             and self._software_gl()
         )
         if self.scene.proxy_rows is None:

@@ -219,3 +219,15 @@ def test_playing_renders_at_reduced_resolution_and_pausing_restores_it(
     window.play(False)
     assert tuple(rw.GetSize()) == full and sizes[-1] == full and rw.GetDPI() == dpi
     assert np.abs(_shown(vp).astype(int) - paused.astype(int)).max() == 0  # the paused look
+
+
+def test_a_mesh_without_proxy_plays_at_reduced_resolution_too(qtbot, window, liver) -> None:
+    vp = window.viewport
+    open_and_wait(qtbot, window, liver, motion="breathing", suggested=True)
+    rw = vp.plotter.ren_win
+    full = tuple(rw.GetSize())
+    assert vp.proxy_rows is None  # 5k vertices: below the proxy's threshold
+    _play_still(qtbot, window)
+    assert vp.lod.reduced and tuple(rw.GetSize()) != full and vp.detail == "full"
+    window.play(False)
+    assert not vp.lod.reduced and tuple(rw.GetSize()) == full
