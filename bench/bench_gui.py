@@ -20,8 +20,9 @@ a table; it asserts nothing about time.
     .venv/bin/python bench/bench_gui.py [--vertices 100000] [--free 22] [--play-seconds 4]
                                         [--rounds 3] [--profile]
 
-The five playbacks alternate, ``--rounds`` times (``--play-seconds`` each), and the median of
-each is printed: on a shared machine the load drifts between minutes.
+The five playbacks alternate, ``--rounds`` times (``--play-seconds`` each; each round starts
+with the next one), and the median of each is printed: on a shared machine the load drifts
+between minutes.
 """
 
 from __future__ import annotations
@@ -286,40 +287,40 @@ def main() -> None:
             "bare proxy": [],
             "bare proxy reduced": [],
         }
-        for _ in range(args.rounds):
-            fps["full"].append(play("full", False))
-            fps["proxy"].append(play("proxy", True))
-            fps["bare"].append(
-                bare_loop(
-                    frames,
-                    np.asarray(s.faces),
+        proxy_frames = [f[vp.proxy_rows] for f in frames] if k else []
+        runs = {
+            "full": lambda: play("full", False),
+            "proxy": lambda: play("proxy", True),
+            "bare": lambda: bare_loop(
+                frames,
+                np.asarray(s.faces),
+                size,
+                args.play_seconds,
+                cpu=threads.setdefault("bare loop, full mesh", {}),
+            ),
+        }
+        if k:
+            runs["bare proxy"] = lambda: bare_loop(
+                proxy_frames,
+                proxy_faces,
+                size,
+                args.play_seconds,
+                cpu=threads.setdefault("bare loop, proxy", {}),
+            )
+            if scale < 1.0:
+                runs["bare proxy reduced"] = lambda: bare_loop(
+                    proxy_frames,
+                    proxy_faces,
                     size,
                     args.play_seconds,
-                    cpu=threads.setdefault("bare loop, full mesh", {}),
+                    scale,
+                    cpu=threads.setdefault("bare loop, proxy reduced", {}),
                 )
-            )
-            if k:
-                proxy_frames = [f[vp.proxy_rows] for f in frames]
-                fps["bare proxy"].append(
-                    bare_loop(
-                        proxy_frames,
-                        proxy_faces,
-                        size,
-                        args.play_seconds,
-                        cpu=threads.setdefault("bare loop, proxy", {}),
-                    )
-                )
-                if scale < 1.0:
-                    fps["bare proxy reduced"].append(
-                        bare_loop(
-                            proxy_frames,
-                            proxy_faces,
-                            size,
-                            args.play_seconds,
-                            scale,
-                            cpu=threads.setdefault("bare loop, proxy reduced", {}),
-                        )
-                    )
+        order = list(runs)
+        for r in range(args.rounds):
+            # Each round starts one later: a load drifting within a round biases none of them.
+            for key in order[r % len(order) :] + order[: r % len(order)]:
+                fps[key].append(runs[key]())
         med = {key: float(np.median(v)) if v else float("nan") for key, v in fps.items()}
         fps_full, fps_proxy, bare_full, bare_proxy = (
             med["full"],
