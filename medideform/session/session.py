@@ -317,13 +317,12 @@ class Session:
         ``rows`` (K,) indices: only those vertices, ``W[rows] @ controls`` (K, 3) - a level-of-
         detail proxy on a vertex subset moves exactly like the mesh at its vertices.
         """
-        w = self.weights
+        key = self.weights_key()
+        w = self.parts.weights.get(key) if rows is None else self.parts.weights.rows(key, rows)
         if w is None:
             raise MedideformError("the weights are not computed yet; compute them first")
         if controls is None:
             controls = self.controls_at(t) if t is not None else self.pose
-        if rows is not None:
-            w = w[np.asarray(rows, dtype=np.intp)]
         return deform(w, controls)
 
     # ------------------------------------------------------------------ ejection fraction

@@ -137,6 +137,7 @@ class WeightsStore:
         self._weights: NDArray[np.float64] | None = None
         self._for = ""
         self._solver_state: dict = {}
+        self._rows: tuple[NDArray, NDArray, NDArray] | None = None
 
     @property
     def cache_dir(self) -> Path | None:
@@ -148,6 +149,7 @@ class WeightsStore:
         self._weights = None
         self._for = ""
         self._solver_state = {}
+        self._rows = None
 
     def ready(self, key: str) -> bool:
         return self._weights is not None and self._for == key
@@ -155,6 +157,21 @@ class WeightsStore:
     def get(self, key: str) -> NDArray[np.float64] | None:
         """The weights if they were computed for ``key``, else None."""
         return self._weights if self.ready(key) else None
+
+    def rows(self, key: str, rows: ArrayLike) -> NDArray[np.float64] | None:
+        """``W[rows]`` of the weights for ``key`` (None while stale), gathered once and kept
+        while the weights and the rows stay the same: a level-of-detail proxy deforms its
+        rows every frame, and gathering them each time copied 1.4 MB a frame at 100k."""
+        w = self.get(key)
+        if w is None:
+            return None
+        r = np.asarray(rows, dtype=np.intp)
+        kept = self._rows
+        if kept is not None and kept[0] is w and np.array_equal(kept[1], r):
+            return kept[2]
+        sub = w[r]
+        self._rows = (w, r.copy(), sub)
+        return sub
 
     def mark_stale(self, key: str) -> None:
         self.state_changed.emit("stale", key)

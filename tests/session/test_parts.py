@@ -116,6 +116,33 @@ def test_weights_store_keeps_only_the_right_shape_and_says_so(tmp_path):
     assert seen == [("ready", "k"), ("stale", "k2")]
 
 
+def test_a_proxy_s_rows_are_gathered_once_per_weights(tmp_path):
+    store = WeightsStore(False)
+    rng = np.random.default_rng(1)
+    w1 = rng.random((50, 9))
+    store.install("k", w1, (50, 9))
+    rows = np.array([3, 7, 11, 40])
+    first = store.rows("k", rows)
+    np.testing.assert_array_equal(first, w1[rows])
+    assert store.rows("k", rows.copy()) is first  # the same rows: no new gather
+    assert store.rows("other", rows) is None  # stale: nothing
+    np.testing.assert_array_equal(store.rows("k", rows[:2]), w1[rows[:2]])  # other rows
+    w2 = rng.random((50, 9))
+    store.install("k", w2, (50, 9))  # new weights under the same key: gathered anew
+    np.testing.assert_array_equal(store.rows("k", rows), w2[rows])
+
+
+def test_deformed_rows_match_the_full_mesh_after_an_edit(session, inside_point):
+    session.compute_weights()
+    rows = np.arange(0, len(session.rest_points), 5)
+    full = session.deformed_points(t=0.3)
+    np.testing.assert_allclose(session.deformed_points(t=0.3, rows=rows), full[rows])
+    session.add_control(inside_point(session, (0.2, -0.1, 0.3)))
+    session.compute_weights()
+    full = session.deformed_points(t=0.3)
+    np.testing.assert_allclose(session.deformed_points(t=0.3, rows=rows), full[rows])
+
+
 def test_too_many_controls_are_refused_before_any_change(session):
     before = session.controls
     many = ControlPoints(np.zeros((MAX_CONTROLS + 1, 3)), is_hull=np.ones(MAX_CONTROLS + 1, bool))
