@@ -67,6 +67,14 @@ FIGURES = [
         lambda m: ("", "frames/s over frames/s", m[1], "> 1x"),
     ),
     (
+        "playback: window (proxy) vs bare loop drawing the proxy at the playing resolution{0}",
+        "bench_gui",
+        re.compile(
+            rf"^\|\s*window proxy / bare loop, proxy at the playing resolution\s*\|\s*{_NUM}\s*\|"
+        ),
+        lambda m: ("", "frames/s over frames/s (the window's floor)", m[1], "~1x"),
+    ),
+    (
         "playback at 100k: window frames/s (proxy while playing) vs the 30 fps aim{0}",
         "bench_gui",
         re.compile(rf"^\|\s*window playback, proxy while playing \(frames/s\)\s*\|\s*{_NUM}\s*\|"),
