@@ -1237,6 +1237,8 @@ def t_celestial_rows(
 
 def compile_all() -> None:
     """Compile (or load from the on-disk cache) every kernel with the types the API uses."""
+    from medideform.core import _lanes  # imports this module: here, not at the top
+
     pts = np.array([[0.1, 0.2, 0.15], [0.2, 0.1, 0.1]])
     ctl = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
     order = np.arange(2, dtype=np.intp)
@@ -1273,4 +1275,25 @@ def compile_all() -> None:
         )
         t_celestial_rows(
             pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40, out, status, iters, err
+        )
+        _lanes.s_celestial_lanes(
+            pts,
+            order,
+            0,
+            2,
+            ctl,
+            1e-13,
+            1e-12,
+            64,
+            ys,
+            js,
+            8,
+            4,
+            12,
+            200,
+            40,
+            out,
+            status,
+            iters,
+            err,
         )

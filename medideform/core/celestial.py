@@ -48,14 +48,17 @@ def warmup() -> float:
 def kernels_cached() -> bool:
     """Whether numba's on-disk cache holds the weights kernel for this source and numba version
     (so :func:`warmup` loads rather than compiles). Reads only the cache's index."""
-    from medideform.core import _kernels
+    from medideform.core import _kernels, _lanes
 
     try:
-        index = _kernels.s_celestial_rows._cache._cache_file._load_index()
+        indices = [
+            k._cache._cache_file._load_index()
+            for k in (_kernels.s_celestial_rows, _lanes.s_celestial_lanes)
+        ]
     except Exception:  # numba's cache layout is private: on any surprise, assume it is there
         return True
-    # One entry per output dtype that compile_all() builds.
-    return len(index) >= 2
+    # One entry per output dtype that compile_all() builds, for each weights kernel.
+    return all(len(index) >= 2 for index in indices)
 
 
 def _check_inputs(points: ArrayLike, controls: ArrayLike) -> tuple[NDArray, NDArray]:
@@ -166,7 +169,7 @@ def _solve(
     start_state: SolverState | None = None,
     want_state: bool = False,
 ) -> NDArray | tuple[NDArray, SolverState]:
-    from medideform.core import _kernels
+    from medideform.core import _kernels, _lanes
 
     p, v = _check_inputs(points, controls)
     init = _usable_start(start_state, p, v)
@@ -214,7 +217,29 @@ def _solve(
         p_seq = p_rel[order]  # in processing order: the kernel reads them in sequence
     for start in range(0, n_pts, chunk):
         stop = min(n_pts, start + chunk)
-        if scheme == "s":
+        if scheme == "s" and init is None and warm_start:
+            _lanes.s_celestial_lanes(
+                p_seq,
+                order,
+                start,
+                stop,
+                v_rel,
+                tol,
+                coincident,
+                C.LANE_RUN,
+                y_out,
+                j_out,
+                C.LANE_MAX_STEPS,
+                C.LANE_MIN_ACTIVE,
+                C.WARM_MAX_ITER,
+                C.MAX_ITER,
+                C.MAX_BACKTRACK,
+                out,
+                status,
+                iters,
+                err,
+            )
+        elif scheme == "s":
             _kernels.s_celestial_rows(
                 p_seq,
                 order,

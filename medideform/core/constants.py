@@ -15,6 +15,13 @@ MAX_ITER = 200
 WARM_MAX_ITER = 12
 #: Consecutive (space-ordered) points per warm-started run; each run starts cold.
 WARM_BLOCK = 256
+#: Points per lane's warm-started run in the lanes kernel (LANES runs side by side per block).
+LANE_RUN = 64
+#: Newton steps a lane takes in lock-step before the scalar path finishes it.
+LANE_MAX_STEPS = 8
+#: When this few lanes of a group still iterate, the scalar path finishes them (a pass over
+#: the controls costs the same for one lane as for all).
+LANE_MIN_ACTIVE = 4
 #: Backtracking halvings per Newton step.
 MAX_BACKTRACK = 40
 #: Points per chunk: bounds memory and sets the progress/cancel granularity.

@@ -7,12 +7,14 @@ import subprocess
 import sys
 
 PROBE = """
-from medideform.core import warmup, _kernels
+from medideform.core import warmup, _kernels, _lanes
 from medideform.core.celestial import kernels_cached
 before = kernels_cached()
 warmup()
 assert kernels_cached()
-kernels = (_kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare)
+kernels = (
+    _kernels.s_celestial_rows, _kernels.t_celestial_rows, _kernels.prepare, _lanes.s_celestial_lanes
+)
 hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
 misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
 print(hits, misses, int(before))
@@ -38,4 +40,4 @@ def test_the_install_step_fills_the_cache_and_the_next_launch_loads_it(tmp_path)
     )
     hits, misses, cached = map(int, second.stdout.split())
     assert cached == 1
-    assert misses == 0 and hits >= 3, "the second launch must load every kernel from disk"
+    assert misses == 0 and hits >= 4, "the second launch must load every kernel from disk"
