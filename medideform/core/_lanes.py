@@ -4,8 +4,9 @@ Each pass over the controls runs ``for control: for lane:`` with the lane loop i
 every per-lane quantity laid out contiguously by lane (``q[(i * 4 + a) * LANES + ln]``), so
 LLVM's loop vectorizer computes LANES points' square roots, divisions and sums side by side:
 no horizontal reduction at the end of a pass, and each of the ~20 sums of a Newton pass is a
-vector of per-point accumulators. The per-point Newton logic (3x3 solve, descent and
-convergence tests) runs scalar per lane between passes.
+vector of per-point accumulators. The per-lane algebra between passes (Jacobian, 3x3 solve,
+prediction, row normalization and verification) is written the same way, branch-free, and
+only the decisions (converged, descending, hand over to the scalar path) are scalar.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from numba import njit, prange
 
 from medideform.core._kernels import (
     _FM,
-    _LIN_STEP,
     _PAD,
     _ball_map,
     _cold_start,
@@ -41,6 +41,11 @@ _NACC = 22
 _MAX_PRED = 1.0
 # Trust radius of a lane's Newton step (as _s_fast's max_step).
 _MAX_STEP = 3.0
+# Series passes (_lane_update) follow a Newton step of at most this (in y); each control's
+# delta is checked as well.
+_UPD_STEP = 2e-3
+# |delta| up to which _lane_update's series for sqrt(1 + delta) is exact to rounding.
+_DELTA_MAX = 1e-2
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
@@ -71,14 +76,15 @@ def _lane_directions(g, pp, vt, mask, coincident, q, near):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _lane_full(g, m, zr, q, tc, acc):
-    """_s_full for every lane: t, c = t/R and 1/R into tc, and the 22 sums into acc (rows of
-    LANES): G, sum t^2/d, A, b (the Jacobian) and dG/dp's sums. zr: z (3 rows) and rho."""
+def _lane_full(g, m, zr, am, q, tc, acc):
+    """_s_full for every lane: t, R and 1/R into tc's rows 0-2 (and t into row 3 where am is
+    1: the lanes still iterating), the 22 sums into acc (rows of LANES): G, sum t^2/d, A, b
+    (the Jacobian) and dG/dp's sums. zr: z (3 rows) and rho."""
     for k in range(_NACC * LANES):
         acc[k] = 0.0
     for i in range(m):
         o = i * 4 * LANES
-        ot = i * 3 * LANES
+        ot = i * 4 * LANES
         for ln in range(g):
             x = q[o + ln]
             yq = q[o + LANES + ln]
@@ -94,7 +100,9 @@ def _lane_full(g, m, zr, q, tc, acc):
             rinv = u * h
             ci = ti * rinv
             tc[ot + ln] = ti
-            tc[ot + LANES + ln] = ci
+            tc[ot + LANES + ln] = r
+            # The final t (row 3) only for lanes still going: a converged lane keeps its own.
+            tc[ot + 3 * LANES + ln] = ti if am[ln] > 0.0 else tc[ot + 3 * LANES + ln]
             tc[ot + 2 * LANES + ln] = rinv
             bt = ti * ti
             acc[ln] += bt * x
@@ -125,13 +133,13 @@ def _lane_full(g, m, zr, q, tc, acc):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _lane_eval(g, m, zr, q, tc, acc):
+def _lane_eval(g, m, zr, am, q, tc, acc):
     """_lane_full without dG/dp (its 9 sums), for the passes after a point's first."""
     for k in range(13 * LANES):
         acc[k] = 0.0
     for i in range(m):
         o = i * 4 * LANES
-        ot = i * 3 * LANES
+        ot = i * 4 * LANES
         for ln in range(g):
             x = q[o + ln]
             yq = q[o + LANES + ln]
@@ -147,7 +155,9 @@ def _lane_eval(g, m, zr, q, tc, acc):
             rinv = u * h
             ci = ti * rinv
             tc[ot + ln] = ti
-            tc[ot + LANES + ln] = ci
+            tc[ot + LANES + ln] = r
+            # The final t (row 3) only for lanes still going: a converged lane keeps its own.
+            tc[ot + 3 * LANES + ln] = ti if am[ln] > 0.0 else tc[ot + 3 * LANES + ln]
             tc[ot + 2 * LANES + ln] = rinv
             bt = ti * ti
             acc[ln] += bt * x
@@ -167,30 +177,89 @@ def _lane_eval(g, m, zr, q, tc, acc):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _lane_lin(g, m, dz, q, tc, acc):
-    """_s_lin for every lane: t moved to first order by dz (3 rows) and z . dz (row 3), in
-    place (a lane with dz = 0 keeps its t exactly); G and sum t^2/d into acc's first rows."""
-    for k in range(4 * LANES):
+def _lane_update(g, m, zr, dz, am, q, tc, acc):
+    """t at z + dz for every lane without a square root or a division, from the t, R and 1/R
+    of the last full pass at z (zr): with s' = s + ds and rho' = rho + drho (exact, from the
+    ball map at the new y, dz rows 0-2 and drho row 3), R'^2 = R^2 (1 + delta) with
+    delta = (ds (2 s + ds) + drho) / R^2, so t' = t + ds + R (sqrt(1 + delta) - 1), the root
+    by its series to delta^6 (truncation 0.016 delta^7 < 2e-16 for |delta| <= _DELTA_MAX).
+    t' goes to tc's row 3 (where am is 1), G and sum t'^2/d to acc's rows 0-3, and the number
+    of controls with |delta| > _DELTA_MAX (or NaN) to row 4: such a lane needs an exact pass."""
+    for k in range(5 * LANES):
         acc[k] = 0.0
     for i in range(m):
         o = i * 4 * LANES
-        ot = i * 3 * LANES
         for ln in range(g):
             x = q[o + ln]
             yq = q[o + LANES + ln]
             zq = q[o + 2 * LANES + ln]
             di = q[o + 3 * LANES + ln]
-            ti = (
-                tc[ot + ln]
-                + tc[ot + LANES + ln] * (x * dz[ln] + yq * dz[LANES + ln] + zq * dz[2 * LANES + ln])
-                - dz[3 * LANES + ln] * tc[ot + 2 * LANES + ln]
+            s = x * zr[ln] + yq * zr[LANES + ln] + zq * zr[2 * LANES + ln]
+            ds = x * dz[ln] + yq * dz[LANES + ln] + zq * dz[2 * LANES + ln]
+            ri = tc[o + 2 * LANES + ln]
+            dl = (ds * (2.0 * s + ds) + dz[3 * LANES + ln]) * ri * ri
+            p = dl * (
+                0.5
+                + dl
+                * (
+                    -0.125
+                    + dl * (0.0625 + dl * (-0.0390625 + dl * (0.02734375 - dl * 0.0205078125)))
+                )
             )
-            tc[ot + ln] = ti
+            ti = tc[o + ln] + ds + tc[o + LANES + ln] * p
+            tc[o + 3 * LANES + ln] = ti if am[ln] > 0.0 else tc[o + 3 * LANES + ln]
             bt = ti * ti
             acc[ln] += bt * x
             acc[LANES + ln] += bt * yq
             acc[2 * LANES + ln] += bt * zq
             acc[3 * LANES + ln] += bt * di
+            # Padding (di = 0) never counts; NaN does.
+            acc[4 * LANES + ln] += 0.0 if abs(dl) * di <= _DELTA_MAX * di else 1.0
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _lane_solve(g, kl, acc, dv):
+    """For every lane the step d = -K^-1 G with its K (kl) and the G in acc's rows 0-2, as
+    _lane_newton leaves it in dv (rows 0-2 d, 3 |d| or infinity, 4 |G|, 5 sum t^2/d)."""
+    for ln in range(g):
+        k00 = kl[ln]
+        k01 = kl[LANES + ln]
+        k02 = kl[2 * LANES + ln]
+        k10 = kl[3 * LANES + ln]
+        k11 = kl[4 * LANES + ln]
+        k12 = kl[5 * LANES + ln]
+        k20 = kl[6 * LANES + ln]
+        k21 = kl[7 * LANES + ln]
+        k22 = kl[8 * LANES + ln]
+        g0 = acc[ln]
+        g1 = acc[LANES + ln]
+        g2 = acc[2 * LANES + ln]
+        c00 = k11 * k22 - k12 * k21
+        c01 = k12 * k20 - k10 * k22
+        c02 = k10 * k21 - k11 * k20
+        det = k00 * c00 + k01 * c01 + k02 * c02
+        scale = (
+            abs(k00)
+            + abs(k01)
+            + abs(k02)
+            + abs(k10)
+            + abs(k11)
+            + abs(k12)
+            + abs(k20)
+            + abs(k21)
+            + abs(k22)
+        )
+        inv = -1.0 / det
+        d0 = (g0 * c00 + g1 * (k02 * k21 - k01 * k22) + g2 * (k01 * k12 - k02 * k11)) * inv
+        d1 = (g0 * c01 + g1 * (k00 * k22 - k02 * k20) + g2 * (k02 * k10 - k00 * k12)) * inv
+        d2 = (g0 * c02 + g1 * (k01 * k20 - k00 * k21) + g2 * (k00 * k11 - k01 * k10)) * inv
+        ok = abs(det) > 1e-300 and abs(det) > 1e-15 * scale * scale * scale
+        dv[ln] = d0
+        dv[LANES + ln] = d1
+        dv[2 * LANES + ln] = d2
+        dv[3 * LANES + ln] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) if ok else np.inf
+        dv[4 * LANES + ln] = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        dv[5 * LANES + ln] = acc[3 * LANES + ln]
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
@@ -363,28 +432,43 @@ def _lane_unpack(ln, m, q, qx, qy, qz, inv_d):
         inv_d[i] = q[o + 3 * LANES + ln]
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
-def _lane_store(k, ln, n, q, tc, vt, px, py, pz, out, err):
-    """_store_s_row for lane ln: the normalized row from the lane's t, verified from itself."""
-    sw = 0.0
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _lane_rows(g, n, q, tc, vt, pp, abuf, ev):
+    """_store_s_row for every lane at once: the normalized row from the lane's final t (tc's
+    row 3) into abuf (by control, then lane) and |sum a_i v_i - p| recomputed from the row
+    itself into ev's first row (NaN when a weight is negative or not a number)."""
+    for ln in range(g):
+        ev[ln] = 0.0
+        ev[LANES + ln] = 0.0
+        ev[2 * LANES + ln] = 0.0
+        ev[3 * LANES + ln] = 0.0
+        ev[4 * LANES + ln] = 0.0
     for i in range(n):
-        ti = tc[i * 3 * LANES + ln]
-        sw += ti * ti * q[(i * 4 + 3) * LANES + ln]
-    inv = 1.0 / sw
-    e0 = e1 = e2 = 0.0
-    bad = 0.0
+        o = i * 4 * LANES
+        for ln in range(g):
+            ti = tc[o + 3 * LANES + ln]
+            ev[4 * LANES + ln] += ti * ti * q[o + 3 * LANES + ln]
+    for ln in range(g):
+        ev[5 * LANES + ln] = 1.0 / ev[4 * LANES + ln]
     for i in range(n):
-        ti = tc[i * 3 * LANES + ln]
-        a = ti * ti * q[(i * 4 + 3) * LANES + ln] * inv
-        bad += 0.0 if a >= 0.0 else 1.0
-        e0 += a * vt[0, i]
-        e1 += a * vt[1, i]
-        e2 += a * vt[2, i]
-        out[k, i] = a
-    e0 -= px
-    e1 -= py
-    e2 -= pz
-    err[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) if bad == 0.0 else np.nan
+        o = i * 4 * LANES
+        vx = vt[0, i]
+        vy = vt[1, i]
+        vz = vt[2, i]
+        for ln in range(g):
+            ti = tc[o + 3 * LANES + ln]
+            a = ti * ti * q[o + 3 * LANES + ln] * ev[5 * LANES + ln]
+            ev[3 * LANES + ln] += 0.0 if a >= 0.0 else 1.0
+            ev[ln] += a * vx
+            ev[LANES + ln] += a * vy
+            ev[2 * LANES + ln] += a * vz
+            abuf[i * LANES + ln] = a
+    for ln in range(g):
+        e0 = ev[ln] - pp[ln]
+        e1 = ev[LANES + ln] - pp[LANES + ln]
+        e2 = ev[2 * LANES + ln] - pp[2 * LANES + ln]
+        e = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        ev[ln] = e if ev[3 * LANES + ln] == 0.0 else np.nan
 
 
 @njit(cache=True, error_model="numpy", nogil=True, parallel=True)
@@ -415,11 +499,14 @@ def s_celestial_lanes(
     Positions are cut into blocks of LANES * ``run``; within a block lane ln walks its own
     consecutive stretch of the space-filling curve, so each point starts from the first-order
     prediction of its predecessor's solution (dy = -K^-1 (dG/dp) dp), as in the scalar kernel.
-    The lanes run Newton in lock-step, a full pass per step (the last step to first order when
-    every lane still going is within _LIN_STEP, as _s_fast). A lane whose step does not
-    descend, leaves the trust radius, or takes more than ``lane_max_steps`` steps is solved by
-    the scalar path (robust Newton from its start, the linearized cold start, continuation),
-    and every row is verified from its stored values as always.
+    The lanes run Newton in lock-step: an exact pass at the start (with dG/dp), a second exact
+    one (without), then series passes (_lane_update: t without a square root or a division)
+    with chord steps while every lane still going is close to its last exact pass. When only
+    ``min_active`` lanes or fewer still iterate, or a lane's Newton step does not descend,
+    leaves the trust radius or exceeds ``lane_max_steps``, the scalar path finishes that lane
+    (_s_fast from where it is, robust Newton from its start, the linearized cold start,
+    continuation). Every row is normalized and verified from its stored values as always
+    (_lane_rows is _store_s_row for all lanes at once).
     """
     n = controls.shape[0]
     total = stop - start
@@ -441,7 +528,7 @@ def s_celestial_lanes(
         pp = np.empty(3 * LANES)
         near = np.empty(LANES)
         q = np.empty(4 * mp * LANES)
-        tc = np.empty(3 * mp * LANES)
+        tc = np.empty(4 * mp * LANES)
         acc = np.empty(_NACC * LANES)
         zr = np.empty(4 * LANES)
         dz = np.zeros(4 * LANES)
@@ -450,7 +537,6 @@ def s_celestial_lanes(
         # Per-lane state (scalar phase).
         yl = np.zeros(3 * LANES)
         ys = np.zeros(3 * LANES)
-        step = np.zeros(3 * LANES)
         fl = np.ones(LANES)
         ccl = np.zeros(LANES)
         kl = np.zeros(9 * LANES)
@@ -461,7 +547,11 @@ def s_celestial_lanes(
         active = np.zeros(LANES, dtype=np.bool_)
         failed = np.zeros(LANES, dtype=np.bool_)
         handoff = np.zeros(LANES, dtype=np.bool_)
-        lin = np.zeros(LANES, dtype=np.bool_)
+        conv = np.zeros(LANES, dtype=np.bool_)
+        am = np.zeros(LANES)
+        abuf = np.empty(mp * LANES)
+        ev = np.empty(6 * LANES)
+        upd = np.zeros(LANES, dtype=np.bool_)
         warm = np.zeros(LANES, dtype=np.bool_)
         prev = np.zeros(3 * LANES)  # the point each lane's warm state belongs to
         # Scalar scratch for the fallback path.
@@ -486,6 +576,7 @@ def s_celestial_lanes(
                 active[ln] = False
                 failed[ln] = False
                 handoff[ln] = False
+                conv[ln] = False
                 if pos[ln] < b1:
                     for a in range(3):
                         pp[a * LANES + ln] = points[pos[ln], a]
@@ -529,14 +620,14 @@ def s_celestial_lanes(
                 active[ln] = True
                 steps[ln] = 0
             # --- Newton in lock-step ---
-            use_lin = False
+            full = True
             first = True
+            second = False
             while True:
                 nact = 0
                 for ln in range(LANES):
                     nact += 1 if active[ln] else 0
-                any_active = nact > 0
-                if not any_active:
+                if nact == 0:
                     break
                 if nact <= min_active:
                     # A pass costs as much for one lane as for all: the last few finish in
@@ -545,19 +636,13 @@ def s_celestial_lanes(
                         if active[ln]:
                             active[ln] = False
                             handoff[ln] = True
-                            if lin[ln]:
-                                for a in range(3):
-                                    yl[a * LANES + ln] += step[3 * ln + a]
-                                lin[ln] = False
                     break
-                if use_lin:
+                for ln in range(LANES):
+                    am[ln] = 1.0 if active[ln] else 0.0
+                if full:
                     for ln in range(LANES):
-                        if not (active[ln] and lin[ln]):
-                            for a in range(4):
-                                dz[a * LANES + ln] = 0.0
-                    _lane_lin(LANES, mp, dz, q, tc, acc)
-                else:
-                    for ln in range(LANES):
+                        if not active[ln]:
+                            continue
                         y0, y1, y2 = yl[ln], yl[LANES + ln], yl[2 * LANES + ln]
                         rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
                         fl[ln] = f
@@ -569,49 +654,50 @@ def s_celestial_lanes(
                     # dG/dp (for the next point's prediction) only in a point's first pass:
                     # it changes little over the point's last steps, and costs 9 of 22 sums.
                     if first:
-                        _lane_full(LANES, mp, zr, q, tc, acc)
+                        _lane_full(LANES, mp, zr, am, q, tc, acc)
                     else:
-                        _lane_eval(LANES, mp, zr, q, tc, acc)
+                        _lane_eval(LANES, mp, zr, am, q, tc, acc)
                     _lane_newton(LANES, acc, zr, yl, fl, ccl, kl, sl, dv, first)
                     first = False
+                else:
+                    # Every lane still going is near the y of its last full pass: t there
+                    # from the series, and a chord step with that pass's Jacobian.
+                    for ln in range(LANES):
+                        if not active[ln]:
+                            continue
+                        y0, y1, y2 = yl[ln], yl[LANES + ln], yl[2 * LANES + ln]
+                        rho, f, cc = _ball_map(y0 * y0 + y1 * y1 + y2 * y2)
+                        dz[ln] = y0 * f - zr[ln]
+                        dz[LANES + ln] = y1 * f - zr[LANES + ln]
+                        dz[2 * LANES + ln] = y2 * f - zr[2 * LANES + ln]
+                        dz[3 * LANES + ln] = rho - zr[3 * LANES + ln]
+                    _lane_update(LANES, mp, zr, dz, am, q, tc, acc)
+                    _lane_solve(LANES, kl, acc, dv)
                 for ln in range(LANES):
                     if not active[ln]:
                         continue
-                    if use_lin:
-                        gn = np.sqrt(
-                            acc[ln] * acc[ln]
-                            + acc[LANES + ln] * acc[LANES + ln]
-                            + acc[2 * LANES + ln] * acc[2 * LANES + ln]
-                        )
-                        sw = acc[3 * LANES + ln]
-                    else:
-                        gn = dv[4 * LANES + ln]
-                        sw = dv[5 * LANES + ln]
+                    if not full and acc[4 * LANES + ln] > 0.0:
+                        upd[ln] = False  # too far for the series: an exact pass at y
+                        continue
+                    gn = dv[4 * LANES + ln]
+                    sw = dv[5 * LANES + ln]
                     if gn <= tol * sw:
-                        # Converged; after a full pass K and dG/dp are at the solution (the
-                        # next point's prediction), after a first-order one at y, a step of
-                        # at most _LIN_STEP away, and t is at y + step to O(step^2) ~ 1e-12.
+                        # Converged: t stays in tc's row 3 (later passes leave it), K and
+                        # dG/dp for the next prediction.
                         active[ln] = False
-                        if use_lin:
-                            for a in range(3):
-                                yl[a * LANES + ln] += step[3 * ln + a]
+                        conv[ln] = True
                         continue
-                    if use_lin:
-                        # The first-order step missed the tolerance: an exact pass at y + step.
-                        for a in range(3):
-                            yl[a * LANES + ln] += step[3 * ln + a]
-                        lin[ln] = False
-                        continue
-                    y0, y1, y2 = yl[ln], yl[LANES + ln], yl[2 * LANES + ln]
                     if steps[ln] > 0 and not gn < gprev[ln]:
                         active[ln] = False
-                        failed[ln] = True
+                        # After a full pass Newton did not descend (restart from the start);
+                        # after a chord step the scalar path goes on from y.
+                        failed[ln] = full
+                        handoff[ln] = not full
                         continue
                     if steps[ln] >= lane_max_steps:
                         active[ln] = False
                         handoff[ln] = True
                         continue
-                    d0, d1, d2 = dv[ln], dv[LANES + ln], dv[2 * LANES + ln]
                     dn = dv[3 * LANES + ln]
                     if not dn <= _MAX_STEP:
                         active[ln] = False
@@ -619,54 +705,41 @@ def s_celestial_lanes(
                         continue
                     gprev[ln] = gn
                     steps[ln] += 1
-                    if dn <= _LIN_STEP:
-                        lin[ln] = True
-                        step[3 * ln], step[3 * ln + 1], step[3 * ln + 2] = d0, d1, d2
-                        f = fl[ln]
-                        yd = ccl[ln] * (y0 * d0 + y1 * d1 + y2 * d2)
-                        e0 = f * d0 + yd * y0
-                        e1 = f * d1 + yd * y1
-                        e2 = f * d2 + yd * y2
-                        dz[ln] = e0
-                        dz[LANES + ln] = e1
-                        dz[2 * LANES + ln] = e2
-                        dz[3 * LANES + ln] = f * (y0 * e0 + y1 * e1 + y2 * e2)
-                    else:
-                        lin[ln] = False
-                        yl[ln], yl[LANES + ln], yl[2 * LANES + ln] = y0 + d0, y1 + d1, y2 + d2
-                if use_lin:
-                    use_lin = False
-                    continue
-                nlin = 0
+                    yl[ln] += dv[ln]
+                    yl[LANES + ln] += dv[LANES + ln]
+                    yl[2 * LANES + ln] += dv[2 * LANES + ln]
+                    if full:
+                        upd[ln] = dn <= _UPD_STEP
+                nupd = 0
                 nfull = 0
                 for ln in range(LANES):
                     if active[ln]:
-                        if lin[ln]:
-                            nlin += 1
+                        if upd[ln]:
+                            nupd += 1
                         else:
                             nfull += 1
-                # The cheap first-order pass for the lanes within _LIN_STEP when few others
-                # still need an exact one: those few go on in the scalar path.
-                use_lin = nlin > 0 and nfull <= min_active
-                for ln in range(LANES):
-                    if not active[ln]:
-                        continue
-                    if use_lin and not lin[ln]:
-                        active[ln] = False
-                        handoff[ln] = True
-                    elif not use_lin and lin[ln]:
-                        # Ready for a first-order step but it would not save the pass: exact.
-                        for a in range(3):
-                            yl[a * LANES + ln] += step[3 * ln + a]
-                        lin[ln] = False
+                # Series passes (no square root, no division) while few lanes need an
+                # exact one: those few go on in the scalar path.
+                # The second pass is exact too: a chord step from the predicted start converges
+                # too slowly (measured: 2.75 series passes per point instead of 1.1).
+                full = not (nupd > 0 and nfull <= min_active) or not second
+                second = True
+                if not full:
+                    for ln in range(LANES):
+                        if active[ln] and not upd[ln]:
+                            active[ln] = False
+                            handoff[ln] = True
             # --- rows, and the scalar path for the lanes that did not converge ---
+            _lane_rows(LANES, n, q, tc, vt, pp, abuf, ev)
             for ln in range(LANES):
                 if pos[ln] >= b1 or near[ln] > 0.0:
                     continue
                 k = order[pos[ln]]
                 px, py, pz = pp[ln], pp[LANES + ln], pp[2 * LANES + ln]
-                if not (failed[ln] or handoff[ln]):
-                    _lane_store(k, ln, n, q, tc, vt, px, py, pz, out, err)
+                if conv[ln]:
+                    for i in range(n):
+                        out[k, i] = abuf[i * LANES + ln]
+                    err[k] = ev[ln]
                     status[k] = 1
                     iters[k] = steps[ln]
                     ok = True
