@@ -23,7 +23,7 @@ start is capped and falls back to the linearized cold start, and every row is ve
 Every kernel writes, for each point, its normalized row, a status (1 converged, 0 not) and the
 iteration count. The caller verifies every row again before returning anything.
 
-The warm-started solve without an initial state (the common call) runs in ``_lanes.py``: 16
+The warm-started solve and the incremental one (``start=state``) run in ``_lanes.py``: 16
 points at a time, SIMD across points rather than across controls. With ~30 controls a pass
 vectorized over controls is 8 AVX2 iterations followed by horizontal reductions of up to 22
 sums (about 26 cycles per point and control); across points every sum stays a vector of 16
@@ -33,8 +33,7 @@ predecessor's prediction; the lanes iterate in lock-step (an exact pass with dG/
 start, an exact one without, then passes that take t from its series around the last exact
 pass, without square root or division), and the last few lanes of a group, and any lane that
 leaves the common case, are finished by this module's scalar path. The kernels here remain
-the reference and the path for cold solves (``warm_start=False``) and incremental ones
-(``start=state``).
+the reference and the path of cold solves (``warm_start=False``).
 """
 
 from __future__ import annotations
@@ -1298,6 +1297,9 @@ def compile_all() -> None:
             1e-13,
             1e-12,
             64,
+            ys,
+            js,
+            False,
             ys,
             js,
             8,

@@ -19,6 +19,7 @@ from medideform.core._kernels import (
     _PAD,
     _ball_map,
     _cold_start,
+    _predict_change,
     _prefetch_write,
     _s_continuation,
     _s_fast,
@@ -263,29 +264,31 @@ def _lane_solve(g, kl, acc, dv):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
-def _lane_sens(ln, acc, z0, z1, z2, sw, sl):
-    """dG/dp at fixed y of lane ln (sl, 9 rows, row-major) from _lane_full's last 9 sums."""
+def _lane_sens(ln, acc, z0, z1, z2, sw, keep, sl):
+    """dG/dp at fixed y of lane ln (sl, 9 rows, row-major) from _lane_full's last 9 sums
+    (left as they are where ``keep``)."""
     p0 = acc[13 * LANES + ln]
     p1 = acc[14 * LANES + ln]
     p2 = acc[15 * LANES + ln]
     e01 = acc[17 * LANES + ln]
     e02 = acc[18 * LANES + ln]
     e12 = acc[20 * LANES + ln]
-    sl[ln] = acc[16 * LANES + ln] - 2.0 * p0 * z0 - sw
-    sl[LANES + ln] = e01 - 2.0 * p0 * z1
-    sl[2 * LANES + ln] = e02 - 2.0 * p0 * z2
-    sl[3 * LANES + ln] = e01 - 2.0 * p1 * z0
-    sl[4 * LANES + ln] = acc[19 * LANES + ln] - 2.0 * p1 * z1 - sw
-    sl[5 * LANES + ln] = e12 - 2.0 * p1 * z2
-    sl[6 * LANES + ln] = e02 - 2.0 * p2 * z0
-    sl[7 * LANES + ln] = e12 - 2.0 * p2 * z1
-    sl[8 * LANES + ln] = acc[21 * LANES + ln] - 2.0 * p2 * z2 - sw
+    sl[ln] = sl[ln] if keep else acc[16 * LANES + ln] - 2.0 * p0 * z0 - sw
+    sl[LANES + ln] = sl[LANES + ln] if keep else e01 - 2.0 * p0 * z1
+    sl[2 * LANES + ln] = sl[2 * LANES + ln] if keep else e02 - 2.0 * p0 * z2
+    sl[3 * LANES + ln] = sl[3 * LANES + ln] if keep else e01 - 2.0 * p1 * z0
+    sl[4 * LANES + ln] = sl[4 * LANES + ln] if keep else acc[19 * LANES + ln] - 2.0 * p1 * z1 - sw
+    sl[5 * LANES + ln] = sl[5 * LANES + ln] if keep else e12 - 2.0 * p1 * z2
+    sl[6 * LANES + ln] = sl[6 * LANES + ln] if keep else e02 - 2.0 * p2 * z0
+    sl[7 * LANES + ln] = sl[7 * LANES + ln] if keep else e12 - 2.0 * p2 * z1
+    sl[8 * LANES + ln] = sl[8 * LANES + ln] if keep else acc[21 * LANES + ln] - 2.0 * p2 * z2 - sw
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
-def _lane_newton(g, acc, zr, yl, fl, ccl, kl, sl, dv, with_sens):
+def _lane_newton(g, acc, zr, am, yl, fl, ccl, kl, sl, dv, with_sens):
     """From a full pass's sums, for every lane: dG/dy (kl, 9 rows, row-major) and dG/dp (sl)
-    as _s_full leaves them, the Newton step d = -K^-1 G by Cramer's rule (dv rows 0-2), its
+    as _s_full leaves them (K only where am is 1: a converged lane keeps the K of its solution),
+    the Newton step d = -K^-1 G by Cramer's rule (dv rows 0-2), its
     length (row 3; infinity when K is singular, as _solve3 refuses) and |G| and sum t^2/d
     (rows 4, 5). Branch-free, so it vectorizes across lanes like the passes."""
     for ln in range(g):
@@ -327,18 +330,18 @@ def _lane_newton(g, acc, zr, yl, fl, ccl, kl, sl, dv, with_sens):
         k20 = f * j20 + jy2 * y0
         k21 = f * j21 + jy2 * y1
         k22 = f * j22 + jy2 * y2
-        kl[ln] = k00
-        kl[LANES + ln] = k01
-        kl[2 * LANES + ln] = k02
-        kl[3 * LANES + ln] = k10
-        kl[4 * LANES + ln] = k11
-        kl[5 * LANES + ln] = k12
-        kl[6 * LANES + ln] = k20
-        kl[7 * LANES + ln] = k21
-        kl[8 * LANES + ln] = k22
+        kl[ln] = k00 if am[ln] > 0.0 else kl[ln]
+        kl[LANES + ln] = k01 if am[ln] > 0.0 else kl[LANES + ln]
+        kl[2 * LANES + ln] = k02 if am[ln] > 0.0 else kl[2 * LANES + ln]
+        kl[3 * LANES + ln] = k10 if am[ln] > 0.0 else kl[3 * LANES + ln]
+        kl[4 * LANES + ln] = k11 if am[ln] > 0.0 else kl[4 * LANES + ln]
+        kl[5 * LANES + ln] = k12 if am[ln] > 0.0 else kl[5 * LANES + ln]
+        kl[6 * LANES + ln] = k20 if am[ln] > 0.0 else kl[6 * LANES + ln]
+        kl[7 * LANES + ln] = k21 if am[ln] > 0.0 else kl[7 * LANES + ln]
+        kl[8 * LANES + ln] = k22 if am[ln] > 0.0 else kl[8 * LANES + ln]
         sw = acc[3 * LANES + ln]
         if with_sens:
-            _lane_sens(ln, acc, z0, z1, z2, sw, sl)
+            _lane_sens(ln, acc, z0, z1, z2, sw, am[ln] == 0.0, sl)
         g0 = acc[ln]
         g1 = acc[LANES + ln]
         g2 = acc[2 * LANES + ln]
@@ -369,6 +372,55 @@ def _lane_newton(g, acc, zr, yl, fl, ccl, kl, sl, dv, with_sens):
         dv[3 * LANES + ln] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) if ok else np.inf
         dv[4 * LANES + ln] = np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
         dv[5 * LANES + ln] = sw
+
+
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
+def _lane_jac(g, kl, sl, jl):
+    """_sensitivity for every lane: dy/dp = -K^-1 (dG/dp) (jl, 9 rows, row-major), NaN where
+    K is singular (as _solve3 refuses). Branch-free, so it vectorizes."""
+    for ln in range(g):
+        k00 = kl[ln]
+        k01 = kl[LANES + ln]
+        k02 = kl[2 * LANES + ln]
+        k10 = kl[3 * LANES + ln]
+        k11 = kl[4 * LANES + ln]
+        k12 = kl[5 * LANES + ln]
+        k20 = kl[6 * LANES + ln]
+        k21 = kl[7 * LANES + ln]
+        k22 = kl[8 * LANES + ln]
+        c00 = k11 * k22 - k12 * k21
+        c01 = k12 * k20 - k10 * k22
+        c02 = k10 * k21 - k11 * k20
+        det = k00 * c00 + k01 * c01 + k02 * c02
+        scale = (
+            abs(k00)
+            + abs(k01)
+            + abs(k02)
+            + abs(k10)
+            + abs(k11)
+            + abs(k12)
+            + abs(k20)
+            + abs(k21)
+            + abs(k22)
+        )
+        ok = abs(det) > 1e-300 and abs(det) > 1e-15 * scale * scale * scale
+        inv = -1.0 / det if ok else np.nan
+        i00 = c00 * inv
+        i01 = (k02 * k21 - k01 * k22) * inv
+        i02 = (k01 * k12 - k02 * k11) * inv
+        i10 = c01 * inv
+        i11 = (k00 * k22 - k02 * k20) * inv
+        i12 = (k02 * k10 - k00 * k12) * inv
+        i20 = c02 * inv
+        i21 = (k01 * k20 - k00 * k21) * inv
+        i22 = (k00 * k11 - k01 * k10) * inv
+        for c in range(3):
+            s0 = sl[c * LANES + ln]
+            s1 = sl[(3 + c) * LANES + ln]
+            s2 = sl[(6 + c) * LANES + ln]
+            jl[c * LANES + ln] = i00 * s0 + i01 * s1 + i02 * s2
+            jl[(3 + c) * LANES + ln] = i10 * s0 + i11 * s1 + i12 * s2
+            jl[(6 + c) * LANES + ln] = i20 * s0 + i21 * s1 + i22 * s2
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=_FM)
@@ -481,6 +533,9 @@ def s_celestial_lanes(
     tol,
     coincident,
     run,
+    y_init,
+    j_init,
+    use_init,
     y_out,
     j_out,
     lane_max_steps,
@@ -494,11 +549,13 @@ def s_celestial_lanes(
     err,
 ):
     """S-Celestial rows of the points at positions start:stop of ``order`` (as
-    _kernels.s_celestial_rows, warm-started, without an initial state), LANES at a time.
+    _kernels.s_celestial_rows with ``warm``), LANES at a time.
 
     Positions are cut into blocks of LANES * ``run``; within a block lane ln walks its own
     consecutive stretch of the space-filling curve, so each point starts from the first-order
-    prediction of its predecessor's solution (dy = -K^-1 (dG/dp) dp), as in the scalar kernel.
+    prediction of its predecessor's solution (dy = -K^-1 (dG/dp) dp), as in the scalar kernel;
+    with ``use_init`` from its own ``y_init`` corrected by the change its predecessor saw
+    (_predict_change), and then straight to series passes (its start is ~100x closer).
     The lanes run Newton in lock-step: an exact pass at the start (with dG/dp), a second exact
     one (without), then series passes (_lane_update: t without a square root or a division)
     with chord steps while every lane still going is close to its last exact pass. When only
@@ -534,6 +591,8 @@ def s_celestial_lanes(
         dz = np.zeros(4 * LANES)
         dv = np.zeros(6 * LANES)
         yp = np.zeros(3 * LANES)
+        jl = np.full(9 * LANES, np.nan)  # dy/dp of each lane's last solution
+        kp = np.zeros(LANES, dtype=np.int64)  # and its position
         # Per-lane state (scalar phase).
         yl = np.zeros(3 * LANES)
         ys = np.zeros(3 * LANES)
@@ -548,6 +607,7 @@ def s_celestial_lanes(
         failed = np.zeros(LANES, dtype=np.bool_)
         handoff = np.zeros(LANES, dtype=np.bool_)
         conv = np.zeros(LANES, dtype=np.bool_)
+        hasstart = np.zeros(LANES, dtype=np.bool_)  # started from a solution, not cold
         am = np.zeros(LANES)
         abuf = np.empty(mp * LANES)
         ev = np.empty(6 * LANES)
@@ -608,10 +668,33 @@ def s_celestial_lanes(
                         for a in range(9):
                             j_out[pos[ln], a] = np.nan
                     continue
-                if warm[ln]:
+                pj = pos[ln]
+                if use_init and not (
+                    np.isfinite(y_init[pj, 0])
+                    and np.isfinite(y_init[pj, 1])
+                    and np.isfinite(y_init[pj, 2])
+                ):
+                    cold = True
+                elif use_init:
+                    # Its own old solution plus the change its predecessor in the lane saw.
+                    cold = False
+                    y[0], y[1], y[2] = y_init[pj, 0], y_init[pj, 1], y_init[pj, 2]
+                    if warm[ln]:
+                        for a in range(9):
+                            jn[a] = jl[a * LANES + ln]
+                        dp0 = pp[ln] - prev[ln]
+                        dp1 = pp[LANES + ln] - prev[LANES + ln]
+                        dp2 = pp[2 * LANES + ln] - prev[2 * LANES + ln]
+                        _predict_change(y, dp0, dp1, dp2, jn, y_init, j_init, y_out, kp[ln])
+                    yl[ln], yl[LANES + ln], yl[2 * LANES + ln] = y[0], y[1], y[2]
+                elif warm[ln]:
+                    cold = False
                     for a in range(3):
                         yl[a * LANES + ln] = yp[a * LANES + ln]
                 else:
+                    cold = True
+                hasstart[ln] = not cold
+                if cold:
                     _lane_unpack(ln, mp, q, qx, qy, qz, inv_d)
                     _cold_start(qx, qy, qz, y)
                     yl[ln], yl[LANES + ln], yl[2 * LANES + ln] = y[0], y[1], y[2]
@@ -657,7 +740,7 @@ def s_celestial_lanes(
                         _lane_full(LANES, mp, zr, am, q, tc, acc)
                     else:
                         _lane_eval(LANES, mp, zr, am, q, tc, acc)
-                    _lane_newton(LANES, acc, zr, yl, fl, ccl, kl, sl, dv, first)
+                    _lane_newton(LANES, acc, zr, am, yl, fl, ccl, kl, sl, dv, first)
                     first = False
                 else:
                     # Every lane still going is near the y of its last full pass: t there
@@ -722,7 +805,7 @@ def s_celestial_lanes(
                 # exact one: those few go on in the scalar path.
                 # The second pass is exact too: a chord step from the predicted start converges
                 # too slowly (measured: 2.75 series passes per point instead of 1.1).
-                full = not (nupd > 0 and nfull <= min_active) or not second
+                full = not (nupd > 0 and nfull <= min_active) or not (second or use_init)
                 second = True
                 if not full:
                     for ln in range(LANES):
@@ -731,6 +814,8 @@ def s_celestial_lanes(
                             handoff[ln] = True
             # --- rows, and the scalar path for the lanes that did not converge ---
             _lane_rows(LANES, n, q, tc, vt, pp, abuf, ev)
+            if want_jac or use_init:
+                _lane_jac(LANES, kl, sl, jl)
             for ln in range(LANES):
                 if pos[ln] >= b1 or near[ln] > 0.0:
                     continue
@@ -743,11 +828,8 @@ def s_celestial_lanes(
                     status[k] = 1
                     iters[k] = steps[ln]
                     ok = True
-                    if want_jac:
-                        for a in range(9):
-                            kbuf[0, a] = kl[a * LANES + ln]
-                            sens[a] = sl[a * LANES + ln]
-                        _sensitivity(True, kbuf[0], sens, jn)
+                    for a in range(9):
+                        jn[a] = jl[a * LANES + ln]
                 else:
                     _lane_unpack(ln, mp, q, qx, qy, qz, inv_d)
                     used = steps[ln]
@@ -758,7 +840,7 @@ def s_celestial_lanes(
                             y, qx, qy, qz, inv_d, t, c, ri, kbuf, sens, tol, warm_max_iter, False
                         )
                         used += more
-                    if not ok and warm[ln]:
+                    if not ok and hasstart[ln]:
                         y[0], y[1], y[2] = ys[3 * ln], ys[3 * ln + 1], ys[3 * ln + 2]
                         ok, more = _s_newton(
                             y,
@@ -836,8 +918,12 @@ def s_celestial_lanes(
                         for a in range(9):
                             sl[a * LANES + ln] = 0.0
                             kl[a * LANES + ln] = 1.0 if a % 4 == 0 else 0.0
-                    if want_jac:
+                    if want_jac or use_init:
                         _sensitivity(good, kbuf[0], sens, jn)
+                if use_init:
+                    for a in range(9):
+                        jl[a * LANES + ln] = jn[a] if ok else np.nan
+                    kp[ln] = pos[ln]
                 warm[ln] = ok
                 prev[ln], prev[LANES + ln], prev[2 * LANES + ln] = px, py, pz
                 for a in range(3):

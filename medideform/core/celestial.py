@@ -217,7 +217,7 @@ def _solve(
         p_seq = p_rel[order]  # in processing order: the kernel reads them in sequence
     for start in range(0, n_pts, chunk):
         stop = min(n_pts, start + chunk)
-        if scheme == "s" and init is None and warm_start:
+        if scheme == "s" and (init is not None or warm_start):
             _lanes.s_celestial_lanes(
                 p_seq,
                 order,
@@ -227,6 +227,9 @@ def _solve(
                 tol,
                 coincident,
                 C.LANE_RUN,
+                y_out if init is None else init.y_seq,
+                j_out if init is None else init.jac_seq,
+                init is not None,
                 y_out,
                 j_out,
                 C.LANE_MAX_STEPS,
