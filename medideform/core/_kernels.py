@@ -817,6 +817,20 @@ def prepare(points, facets, hull_tol):
     return outside, order
 
 
+@njit(cache=True, error_model="numpy", nogil=True, parallel=True)
+def gather_rows(points, order):
+    """points[order] for an (M, 3) array, in parallel (numpy's fancy indexing is one thread:
+    1.6 ms of a 0.05 s solve at 100k points)."""
+    m = order.shape[0]
+    out = np.empty((m, 3))
+    for j in prange(m):
+        k = order[j]
+        out[j, 0] = points[k, 0]
+        out[j, 1] = points[k, 1]
+        out[j, 2] = points[k, 2]
+    return out
+
+
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
 def _unit_row(k, hit, out, status, iters, err):
     """A point on control ``hit`` interpolates it: the unit row, exactly."""
@@ -1258,6 +1272,7 @@ def compile_all() -> None:
     iters = np.empty(2, dtype=np.int32)
     err = np.empty(2)
     prepare(pts, np.array([[1.0, 0.0, 0.0, -1.0]]), 1e-12)
+    gather_rows(pts, order)
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
         ys = np.zeros((2, 3))

@@ -214,7 +214,8 @@ def _solve(
     # The kernels stop on the reproduction error |sum beta_i q_i| / sum w_i, a length.
     tol = C.RESIDUAL_TOL * extent
     if scheme == "s":
-        p_seq = p_rel[order]  # in processing order: the kernel reads them in sequence
+        # In processing order: the kernel reads them in sequence.
+        p_seq = _kernels.gather_rows(p_rel, order)
     for start in range(0, n_pts, chunk):
         stop = min(n_pts, start + chunk)
         if scheme == "s" and (init is not None or warm_start):
