@@ -22,6 +22,18 @@ start is capped and falls back to the linearized cold start, and every row is ve
 
 Every kernel writes, for each point, its normalized row, a status (1 converged, 0 not) and the
 iteration count. The caller verifies every row again before returning anything.
+
+The warm-started solve and the incremental one (``start=state``) run in ``_lanes.py``: 16
+points at a time, SIMD across points rather than across controls. With ~30 controls a pass
+vectorized over controls is 8 AVX2 iterations followed by horizontal reductions of up to 22
+sums (about 26 cycles per point and control); across points every sum stays a vector of 16
+per-point sums, and one pass costs about half as much. The points of a block are split into
+16 consecutive runs of the curve, one per lane, so each point still starts from its
+predecessor's prediction; the lanes iterate in lock-step (an exact pass with dG/dp at the
+start, an exact one without, then passes that take t from its series around the last exact
+pass, without square root or division), and the last few lanes of a group, and any lane that
+leaves the common case, are finished by this module's scalar path. The kernels here remain
+the reference and the path of cold solves (``warm_start=False``).
 """
 
 from __future__ import annotations
@@ -805,6 +817,20 @@ def prepare(points, facets, hull_tol):
     return outside, order
 
 
+@njit(cache=True, error_model="numpy", nogil=True, parallel=True)
+def gather_rows(points, order):
+    """points[order] for an (M, 3) array, in parallel (numpy's fancy indexing is one thread:
+    1.6 ms of a 0.05 s solve at 100k points)."""
+    m = order.shape[0]
+    out = np.empty((m, 3))
+    for j in prange(m):
+        k = order[j]
+        out[j, 0] = points[k, 0]
+        out[j, 1] = points[k, 1]
+        out[j, 2] = points[k, 2]
+    return out
+
+
 @njit(cache=True, error_model="numpy", nogil=True, inline="always")
 def _unit_row(k, hit, out, status, iters, err):
     """A point on control ``hit`` interpolates it: the unit row, exactly."""
@@ -1237,6 +1263,8 @@ def t_celestial_rows(
 
 def compile_all() -> None:
     """Compile (or load from the on-disk cache) every kernel with the types the API uses."""
+    from medideform.core import _lanes  # imports this module: here, not at the top
+
     pts = np.array([[0.1, 0.2, 0.15], [0.2, 0.1, 0.1]])
     ctl = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
     order = np.arange(2, dtype=np.intp)
@@ -1244,6 +1272,7 @@ def compile_all() -> None:
     iters = np.empty(2, dtype=np.int32)
     err = np.empty(2)
     prepare(pts, np.array([[1.0, 0.0, 0.0, -1.0]]), 1e-12)
+    gather_rows(pts, order)
     for dtype in (np.float64, np.float32):
         out = np.empty((2, 4), dtype=dtype)
         ys = np.zeros((2, 3))
@@ -1273,4 +1302,28 @@ def compile_all() -> None:
         )
         t_celestial_rows(
             pts, order, 0, 2, ctl, np.zeros(4), 1e-13, 1e-12, 64, 200, 40, out, status, iters, err
+        )
+        _lanes.s_celestial_lanes(
+            pts,
+            order,
+            0,
+            2,
+            ctl,
+            1e-13,
+            1e-12,
+            64,
+            ys,
+            js,
+            False,
+            ys,
+            js,
+            8,
+            4,
+            12,
+            200,
+            40,
+            out,
+            status,
+            iters,
+            err,
         )
