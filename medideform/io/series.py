@@ -551,14 +551,14 @@ def write_frame_series(
                     # and pwrite release the GIL). One such job per series is in flight.
                     later = pool is not None and (w.template is not None or w.hdf is not None)
                     src = pw
-                    if later:
-                        _finish_normals(w)  # the previous frame's: its buffers are free again
-                        if np.may_share_memory(pw, frame):
-                            # The caller may reuse its frame's array once the next frame is
-                            # asked for, while these normals may still be computing: a copy.
-                            if w.job_points is None:
-                                w.job_points = np.empty_like(pw)
-                            src = w.job_points
+                    if later and np.may_share_memory(pw, frame):
+                        # The caller may reuse its frame's array once the next frame is asked
+                        # for, while these normals may still be computing: a copy, into one of
+                        # two buffers, so it is made while the previous frame's job still
+                        # reads the other (waiting first left only the write to overlap).
+                        if w.job_points is None:
+                            w.job_points = (np.empty_like(pw), np.empty_like(pw))
+                        src = w.job_points[i % 2]
                     disp = None if rest_pts is None else w.disp_out
                     if fused:
                         none = np.empty((0, 3))
@@ -583,6 +583,7 @@ def write_frame_series(
                     if disp is not None:
                         arrays.append((DISPLACEMENT_ARRAY, disp))
                     if later:
+                        _finish_normals(w)  # the previous frame's: normals_out is free again
                         if w.hdf is not None:
                             put = functools.partial(w.hdf.write_array, i, 0)
                         else:
@@ -705,7 +706,7 @@ class _PartWriter:
     #: and the copy of the frame's points it reads when the caller's array cannot be kept.
     job: Future | None = None
     job_fd: int | None = None
-    job_points: NDArray[np.float64] | None = None
+    job_points: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
 
 def _open_vtkhdf(stage: Path, w: _PartWriter, arrays, times, out_frame: FileFrame) -> VtkHdfSeries:
