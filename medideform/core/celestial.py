@@ -244,6 +244,7 @@ def _solve(
                 err,
             )
         elif scheme == "s":
+            # Only a cold solve with no start state comes here (the lanes take the others).
             _kernels.s_celestial_rows(
                 p_seq,
                 order,
@@ -253,10 +254,10 @@ def _solve(
                 tol,
                 coincident,
                 C.WARM_BLOCK,
-                warm_start,
-                y_out if init is None else init.y_seq,
-                j_out if init is None else init.jac_seq,
-                init is not None,
+                False,
+                y_out,
+                j_out,
+                False,
                 y_out,
                 j_out,
                 C.WARM_MAX_ITER,
