@@ -18,11 +18,13 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
+
+if TYPE_CHECKING:  # scipy.interpolate takes ~0.5 s to import: not on every command's start
+    from scipy.interpolate import CubicSpline
 
 from medideform.core.labels import control_labels
 
@@ -59,6 +61,8 @@ class LearnedMotion:
 
     def spline(self) -> CubicSpline:
         """Periodic cubic spline of the trajectory over phase in [0, 1]."""
+        from scipy.interpolate import CubicSpline
+
         f = self.n_frames
         phases = np.arange(f + 1) / f
         poses = np.concatenate([self.trajectory, self.trajectory[:1]], axis=0)
