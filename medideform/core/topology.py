@@ -110,8 +110,30 @@ def is_closed_oriented(faces: ArrayLike) -> bool:
     f = np.asarray(faces, dtype=np.int64)
     if f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
         return False
-    undirected, directed = edge_counts(f)
-    return bool(np.all(undirected == 2) and np.all(directed == 1))
+    if f.min() < 0:
+        return False
+    a, b = half_edges(f)
+    n = _key_base(f)
+    # One sort (not edge_counts' two uniques): each half-edge keyed by its undirected edge,
+    # twice over, plus its direction. Closed and oriented means the sorted keys come in pairs
+    # of one edge run both ways, and no edge appears in two pairs.
+    key = np.sort((np.minimum(a, b) * n + np.maximum(a, b)) * 2 + (a > b))
+    if len(key) % 2:
+        return False
+    first, second = key[0::2], key[1::2]
+    return bool(
+        np.all(first // 2 == second // 2)
+        and np.all(first != second)
+        and np.all(second[:-1] // 2 != first[1:] // 2)
+    )
+
+
+def used_mask(n_points: int, faces: ArrayLike) -> NDArray[np.bool_]:
+    """(n_points,) True at each vertex some face references: ``np.unique(faces)`` as a mask,
+    ~1 ms instead of a sort's ~60 ms at 100k vertices. Indices must lie in ``[0, n_points)``."""
+    used = np.zeros(n_points, bool)
+    used[_faces(faces).ravel()] = True
+    return used
 
 
 def vertex_components(n_points: int, faces: ArrayLike) -> NDArray[np.int64]:
@@ -149,12 +171,15 @@ def count_components(n_points: int, faces: ArrayLike) -> int:
     f = _faces(faces)
     if not f.size:
         return 0
-    return int(len(np.unique(vertex_components(n_points, f)[np.unique(f)])))
+    labels = vertex_components(n_points, f)[used_mask(n_points, f)]
+    return int(np.count_nonzero(np.bincount(labels)))
 
 
-def count_holes(faces: ArrayLike) -> int:
-    """Connected pieces of the boundary (edges used by one face): a mesh's holes."""
-    e = edges(faces)
+def count_holes(faces: ArrayLike, e: Edges | None = None) -> int:
+    """Connected pieces of the boundary (edges used by one face): a mesh's holes (``e``:
+    ``edges(faces)``, when the caller has it)."""
+    if e is None:
+        e = edges(faces)
     boundary = e.keys[e.use == 1]
     if not len(boundary):
         return 0
@@ -169,7 +194,8 @@ def count_holes(faces: ArrayLike) -> int:
 def summary(n_points: int, faces: ArrayLike) -> tuple[int, int, int]:
     """Components, boundary loops (holes) and non-manifold edges of a triangle mesh."""
     f = _faces(faces)
-    return count_components(n_points, f), count_holes(f), int((edges(f).use > 2).sum())
+    e = edges(f)
+    return count_components(n_points, f), count_holes(f, e), int((e.use > 2).sum())
 
 
 def boundary_loops(faces: ArrayLike) -> list[NDArray[np.int64]] | None:

@@ -13,7 +13,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
-from medideform.core.topology import edges, vertex_components
+from medideform.core.topology import edges, used_mask, vertex_components
 from medideform.errors import MeshLoadError
 
 #: Vertices closer than this fraction of the bounding-box diagonal are one vertex. Far below any
@@ -111,7 +111,34 @@ def diagonal(points: np.ndarray) -> float:
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0))) if len(points) else 0.0
 
 
-def weld(points: np.ndarray, tris: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, int]:
+def used_vertices(tris: np.ndarray, n_points: int) -> np.ndarray:
+    """The vertex indices ``tris`` references, sorted (``np.unique(tris)``, from
+    :func:`~medideform.core.topology.used_mask`). Indices must lie in ``[0, n_points)``."""
+    return np.flatnonzero(used_mask(n_points, tris))
+
+
+def exact_clusters(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``pts`` (N, 3) float that are equal (as numbers: -0.0 equals 0.0) share a label.
+
+    Returns the distinct rows and each row's label (an index into them), like
+    ``np.unique(pts, axis=0, return_inverse=True)`` up to the order of the labels, which the
+    caller does not rely on; a lexicographic argsort is about 3x faster than that.
+    """
+    if not len(pts):
+        return pts[:0], np.zeros(0, np.int64)
+    order = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0]))
+    s = pts[order]
+    new = np.empty(len(s), bool)
+    new[0] = True
+    np.any(s[1:] != s[:-1], axis=1, out=new[1:])
+    label = np.empty(len(s), np.int64)
+    label[order] = np.cumsum(new) - 1
+    return s[new], label
+
+
+def weld(
+    points: np.ndarray, tris: np.ndarray, tol: float, used: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Merge vertices closer than ``tol`` and drop unreferenced ones.
 
     Parameters
@@ -120,6 +147,8 @@ def weld(points: np.ndarray, tris: np.ndarray, tol: float) -> tuple[np.ndarray, 
     tris : (T, 3) int64
     tol : float
         Absolute merge distance.
+    used : (K,) int64, optional
+        ``used_vertices(tris, len(points))``, when the caller has it.
 
     Returns
     -------
@@ -129,11 +158,11 @@ def weld(points: np.ndarray, tris: np.ndarray, tol: float) -> tuple[np.ndarray, 
     n_merged : int
         Referenced vertices merged into another one.
     """
-    used = np.unique(tris)
+    if used is None:
+        used = used_vertices(tris, len(points))
     pts = points[used]
     # Exact duplicates first (cheap, and the bulk for STL), then near ones with a KD-tree.
-    uniq, cluster = np.unique(pts, axis=0, return_inverse=True)
-    cluster = cluster.ravel()
+    uniq, cluster = exact_clusters(pts)
     if tol > 0 and len(uniq) > 1:
         pairs = cKDTree(uniq).query_pairs(tol, output_type="ndarray")
         if len(pairs):
@@ -164,15 +193,18 @@ def drop_bad_faces(
     degenerate = repeated | (area2 <= (2 * (DEGENERATE_AREA_REL * diag) ** 2) ** 2)
     tris = tris[~degenerate]
     key = np.sort(tris, axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
+    n = int(key.max()) + 1 if len(key) else 1
+    if n <= 2_000_000:  # n**3 < 2**63: one int64 key per face, several times faster
+        _, first = np.unique((key[:, 0] * n + key[:, 1]) * n + key[:, 2], return_index=True)
+    else:
+        _, first = np.unique(key, axis=0, return_index=True)
     keep = np.sort(first)
     return tris[keep], int(degenerate.sum()), len(tris) - len(keep)
 
 
 def compact(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Drop unreferenced vertices, keeping the order of the rest."""
-    used = np.zeros(len(points), bool)
-    used[tris.ravel()] = True
+    used = used_mask(len(points), tris)
     if used.all():
         return points, tris, 0
     remap = np.cumsum(used) - 1
@@ -232,11 +264,16 @@ def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]
     nodes = bfs[1:]
     rel = np.asarray(graph[nodes, pred[nodes]]).ravel() - 1  # 1 where a flip is needed
     rel[pred[nodes] == t] = 0
-    parity = [0] * n_nodes
-    pred_list, rel_list = pred[nodes].tolist(), rel.tolist()
-    for node, p, r in zip(nodes.tolist(), pred_list, rel_list, strict=True):
-        parity[node] = parity[p] ^ r
-    flip = np.asarray(parity[:t], bool)
+    # Each face's flip is the parity of the flips on its tree path to the root: pointer
+    # jumping (log2 of the tree's depth rounds) instead of a Python loop over the faces.
+    up = np.full(n_nodes, t, np.int64)
+    up[nodes] = pred[nodes]
+    parity = np.zeros(n_nodes, np.int8)
+    parity[nodes] = rel
+    while np.any(up != t):
+        parity ^= parity[up]
+        up = up[up]
+    flip = parity[:t].astype(bool)
     tris = tris.copy()
     tris[flip] = tris[flip][:, [0, 2, 1]]
     n_reoriented = int(min(flip.sum(), t - flip.sum()))
@@ -244,10 +281,11 @@ def orient(points: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, int, bool]
     # Outward: signed volume per patch (about the patch centroid, exact for closed patches).
     flipped_any = False
     vol = patch_volumes(points, tris, patch, n_patch)
-    closed = patch_closed(tris, patch, n_patch)
-    threshold = np.where(
-        closed, 0.0, OPEN_FLIP_VOLUME_REL * patch_diagonals(points, tris, patch, n_patch) ** 3
-    )
+    closed = patch_closed(tris, patch, n_patch, e)
+    threshold = np.zeros(n_patch)
+    if not closed.all():  # the open patches' sizes (a pass over every corner, ~70 ms at 100k)
+        size = patch_diagonals(points, tris, patch, n_patch)
+        threshold = np.where(closed, 0.0, OPEN_FLIP_VOLUME_REL * size**3)
     inward = vol < -threshold
     if inward.any():
         sel = inward[patch]
@@ -275,20 +313,24 @@ def patch_volumes(
     """Signed volume of each face patch about its own centroid (divergence theorem)."""
     centre = np.zeros((n_patch, 3))
     counts = np.bincount(patch, minlength=n_patch).astype(np.float64)
-    face_centres = points[tris].mean(axis=1)
+    q = points[tris]  # (M, 3 corners, 3)
+    face_centres = q.mean(axis=1)
     for d in range(3):
         centre[:, d] = np.bincount(
             patch, weights=face_centres[:, d], minlength=n_patch
         ) / np.maximum(counts, 1)
-    c = centre[patch]
-    a, b, cc = points[tris[:, 0]] - c, points[tris[:, 1]] - c, points[tris[:, 2]] - c
-    v = np.einsum("ij,ij->i", a, np.cross(b, cc)) / 6.0
+    q -= centre[0] if n_patch == 1 else centre[patch][:, None, :]
+    (x0, y0, z0), (x1, y1, z1), (x2, y2, z2) = (q[:, k].T for k in range(3))
+    # The triple product a . (b x c), written out: np.cross and einsum cost twice as much.
+    v = (x0 * (y1 * z2 - z1 * y2) + y0 * (z1 * x2 - x1 * z2) + z0 * (x1 * y2 - y1 * x2)) / 6.0
     return np.bincount(patch, weights=v, minlength=n_patch)
 
 
-def patch_closed(tris: np.ndarray, patch: np.ndarray, n_patch: int) -> np.ndarray:
-    """Whether each patch has no boundary edge."""
-    e = edges(tris)
+def patch_closed(tris: np.ndarray, patch: np.ndarray, n_patch: int, e=None) -> np.ndarray:
+    """Whether each patch has no boundary edge (``e``: ``edges(tris)``, or of the same faces
+    in any winding, when the caller has it)."""
+    if e is None:
+        e = edges(tris)
     boundary_face = (e.use[e.face_edge] == 1).any(axis=1)
     open_count = np.bincount(patch[boundary_face], minlength=n_patch)
     return open_count == 0

@@ -473,11 +473,12 @@ def _clean(
     clean.validate(raw.points, raw.offsets, raw.conn, raw.n_other_cells, name)
     tris, n_short = clean.triangulate(raw.offsets, raw.conn)
     n_in = len(raw.points)
-    frame = choice.decide(raw, clean.diagonal(raw.points[np.unique(tris)]))
+    used = clean.used_vertices(tris, n_in)
+    frame = choice.decide(raw, clean.diagonal(raw.points[used]))
     # Converted once, here: everything after this line (and in the program) is LPS mm.
     raw_points = frame.to_lps_mm(raw.points)
-    diag = clean.diagonal(raw_points[np.unique(tris)])
-    points, tris, welded = clean.weld(raw_points, tris, clean.WELD_TOLERANCE_REL * diag)
+    diag = clean.diagonal(raw_points[used])
+    points, tris, welded = clean.weld(raw_points, tris, clean.WELD_TOLERANCE_REL * diag, used)
     unused = n_in - len(points) - welded
     tris, n_degenerate, n_duplicate = clean.drop_bad_faces(points, tris, diag)
     if len(tris) == 0:

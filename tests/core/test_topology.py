@@ -114,3 +114,33 @@ def test_boundary_that_is_not_simple_loops():
     (loop,) = T.boundary_loops(np.array([[4, 7, 9]]))
     assert loop.tolist() == [4, 7, 9]
     assert T.boundary_loops(np.zeros((0, 3), np.int64)) == []
+
+
+def test_closed_oriented_from_one_sort_agrees_with_the_edge_counts() -> None:
+    """is_closed_oriented sorts the half-edges once; its answer is the edge counts' (every
+    edge used twice, once each way) on closed, holed, flipped, doubled and random faces."""
+
+    def by_counts(f: np.ndarray) -> bool:
+        undirected, directed = T.edge_counts(f)
+        return bool(np.all(undirected == 2) and np.all(directed == 1))
+
+    ball = _triangles(pv.Icosphere(nsub=3))
+    flipped = ball.copy()
+    flipped[5] = flipped[5, [0, 2, 1]]
+    other = ball + ball.max() + 1
+    cases = [
+        ball,
+        flipped,
+        ball[:-1],
+        np.vstack([ball, ball[:1]]),
+        np.vstack([ball, ball[:1, [0, 2, 1]]]),
+        np.vstack([ball, other]),
+        np.vstack([ball, other[:, [0, 2, 1]]]),
+        _triangles(pv.Tetrahedron()),
+    ]
+    rng = np.random.default_rng(0)
+    cases += [rng.integers(0, 6, size=(rng.integers(4, 12), 3)) for _ in range(300)]
+    answers = [T.is_closed_oriented(f) for f in cases]
+    assert answers == [by_counts(f) for f in cases]
+    assert answers[0] and answers[5] and answers[6] and answers[7]
+    assert not any(answers[1:5])
