@@ -11,8 +11,9 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import vtk
 from numpy.typing import NDArray
+from vtkmodules.vtkInteractionWidgets import vtkSphereWidget
+from vtkmodules.vtkRenderingCore import vtkRenderWindowInteractor
 
 from medideform.render import style
 
@@ -39,7 +40,7 @@ class HandleDrag:
     def __init__(
         self,
         session: Session,
-        interactor: vtk.vtkRenderWindowInteractor,
+        interactor: vtkRenderWindowInteractor,
         shown_controls: Callable[[], NDArray[np.float64]],
         mode: Callable[[], str],
         on_end: Callable[[], None],
@@ -53,7 +54,7 @@ class HandleDrag:
         self.cancelled = False
         self.drags = 0  # drags begun so far: a release after one is no click
         self.start: NDArray[np.float64] | None = None
-        w = self.widget = vtk.vtkSphereWidget()
+        w = self.widget = vtkSphereWidget()
         w.SetInteractor(interactor)
         w.SetRepresentationToSurface()
         w.ScaleOff()

@@ -7,8 +7,9 @@ Display coordinates are VTK's: pixels from the bottom-left corner of the view.
 from __future__ import annotations
 
 import numpy as np
-import vtk
 from numpy.typing import NDArray
+from vtkmodules.vtkCommonDataModel import vtkStaticCellLocator
+from vtkmodules.vtkRenderingCore import vtkCellPicker
 
 from medideform.render.organ_scene import OrganScene
 
@@ -45,11 +46,11 @@ class ViewPicker:
     def __init__(self, scene: OrganScene) -> None:
         self.scene = scene
         self.renderer = scene.renderer
-        self.picker = vtk.vtkCellPicker()
+        self.picker = vtkCellPicker()
         self.picker.SetTolerance(1e-4)
         self.picker.PickFromListOn()
         self.picker.AddPickList(scene.organ_actor)
-        self._locator = vtk.vtkStaticCellLocator()
+        self._locator = vtkStaticCellLocator()
         self._located = -1  # modification time of the points the locator was built on
         self.line: tuple[NDArray, NDArray] | None = None  # view line: origin, unit direction
 

@@ -6,8 +6,21 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
-import vtk
+import vtkmodules.vtkRenderingFreeType  # noqa: F401 - text rendering's factories
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401 - the OpenGL mappers' factories
 from numpy.typing import ArrayLike, NDArray
+from vtkmodules.vtkCommonCore import vtkStringArray
+from vtkmodules.vtkCommonExecutionModel import vtkAlgorithm
+from vtkmodules.vtkFiltersSources import vtkCubeSource, vtkSphereSource
+from vtkmodules.vtkRenderingCore import (
+    vtkActor,
+    vtkActor2D,
+    vtkGlyph3DMapper,
+    vtkPolyDataMapper,
+    vtkProperty,
+    vtkRenderer,
+)
+from vtkmodules.vtkRenderingLabel import vtkLabeledDataMapper
 
 from medideform.render import style
 
@@ -16,7 +29,7 @@ from medideform.render import style
 HULL_EDGES = [(a, a | (1 << b)) for a in range(8) for b in range(3) if not a & (1 << b)]
 
 
-def material(prop: vtk.vtkProperty, values: dict[str, float]) -> None:
+def material(prop: vtkProperty, values: dict[str, float]) -> None:
     """Apply a style material (ambient, diffuse, specular, specular_power), Gouraud shaded."""
     prop.SetAmbient(values["ambient"])
     prop.SetDiffuse(values["diffuse"])
@@ -28,25 +41,25 @@ def material(prop: vtk.vtkProperty, values: dict[str, float]) -> None:
 class ControlGlyphs:
     """The control points drawn on ``renderer``: empty until :meth:`set_controls`."""
 
-    def __init__(self, renderer: vtk.vtkRenderer) -> None:
+    def __init__(self, renderer: vtkRenderer) -> None:
         self.renderer = renderer
         self._free_pd = pv.PolyData()
         self._hull_pd = pv.PolyData()
-        self._sphere_src = vtk.vtkSphereSource()
+        self._sphere_src = vtkSphereSource()
         self._sphere_src.SetThetaResolution(style.SPHERE_RESOLUTION[0])
         self._sphere_src.SetPhiResolution(style.SPHERE_RESOLUTION[1])
-        self._cube_src = vtk.vtkCubeSource()
+        self._cube_src = vtkCubeSource()
         self.free_actor = self._glyph_actor(self._free_pd, self._sphere_src, style.FREE_COLOR)
         self.hull_actor = self._glyph_actor(self._hull_pd, self._cube_src, style.HULL_COLOR)
         self._box_pd = pv.PolyData()
-        mapper = vtk.vtkPolyDataMapper()
+        mapper = vtkPolyDataMapper()
         mapper.SetInputData(self._box_pd)
-        self.box_actor = vtk.vtkActor()
+        self.box_actor = vtkActor()
         self.box_actor.SetMapper(mapper)
         self.box_actor.GetProperty().SetColor(*style.HULL_BOX_COLOR)
         self.box_actor.PickableOff()
         self.renderer.AddActor(self.box_actor)
-        self._labels = vtk.vtkLabeledDataMapper()
+        self._labels = vtkLabeledDataMapper()
         self._labels.SetInputData(self._free_pd)
         self._labels.SetLabelModeToLabelFieldData()
         self._labels.SetFieldDataName("labels")
@@ -61,7 +74,7 @@ class ControlGlyphs:
         {"bottom": tp.SetVerticalJustificationToBottom, "top": tp.SetVerticalJustificationToTop}[
             style.LABEL_VERTICAL
         ]()
-        self.label_actor = vtk.vtkActor2D()
+        self.label_actor = vtkActor2D()
         self.label_actor.SetMapper(self._labels)
         self.renderer.AddActor(self.label_actor)
         self._key: tuple | None = None
@@ -83,13 +96,13 @@ class ControlGlyphs:
             return np.zeros((0, 3))
         return self.points[self._visible]
 
-    def _glyph_actor(self, pd: pv.PolyData, src: vtk.vtkAlgorithm, color: tuple) -> vtk.vtkActor:
-        mapper = vtk.vtkGlyph3DMapper()
+    def _glyph_actor(self, pd: pv.PolyData, src: vtkAlgorithm, color: tuple) -> vtkActor:
+        mapper = vtkGlyph3DMapper()
         mapper.SetInputData(pd)
         mapper.SetSourceConnection(src.GetOutputPort())
         mapper.ScalingOff()
         mapper.OrientOff()
-        actor = vtk.vtkActor()
+        actor = vtkActor()
         actor.SetMapper(mapper)
         actor.GetProperty().SetColor(*color)
         material(actor.GetProperty(), style.GLYPH_MATERIAL)
@@ -138,7 +151,7 @@ class ControlGlyphs:
     def _rebuild_controls(self, pts: NDArray, hull: NDArray, labels: list[str] | None) -> None:
         free_pd = pv.PolyData(pts[~hull].copy()) if (~hull).any() else pv.PolyData()
         if labels is not None:
-            arr = vtk.vtkStringArray()
+            arr = vtkStringArray()
             arr.SetName("labels")
             for lab, h in zip(labels, hull, strict=True):
                 if not h:

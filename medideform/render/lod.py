@@ -22,10 +22,11 @@ def _cluster(
     points: NDArray[np.float64], faces: NDArray[np.int64], divisions: int
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     import pyvista as pv
-    import vtk
+    from vtkmodules.vtkCommonDataModel import vtkStaticPointLocator
+    from vtkmodules.vtkFiltersCore import vtkQuadricClustering
 
     mesh = pv.PolyData(points, np.hstack([np.full((len(faces), 1), 3), faces]).ravel())
-    q = vtk.vtkQuadricClustering()
+    q = vtkQuadricClustering()
     q.SetInputData(mesh)
     # Cubic bins: the longest side gets ``divisions``, the others proportionally fewer.
     extent = np.ptp(points, axis=0)
@@ -40,7 +41,7 @@ def _cluster(
         return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
     # The output points are copies of input points (rounded to float32 at worst): the nearest
     # input point is the one copied.
-    loc = vtk.vtkStaticPointLocator()
+    loc = vtkStaticPointLocator()
     loc.SetDataSet(mesh)
     loc.BuildLocator()
     rows = np.fromiter(

@@ -14,8 +14,13 @@ from typing import Any
 
 import numpy as np
 import pyvista as pv
-import vtk
+import vtkmodules.vtkRenderingFreeType  # noqa: F401 - text rendering's factories
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401 - the OpenGL mappers' factories
 from numpy.typing import ArrayLike, NDArray
+from vtkmodules.vtkCommonCore import vtkLookupTable
+from vtkmodules.vtkFiltersSources import vtkLineSource
+from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
+from vtkmodules.vtkRenderingCore import vtkActor, vtkPolyDataMapper, vtkTextActor
 
 from medideform.core.normals import NormalsMaker
 from medideform.render import style
@@ -30,9 +35,9 @@ def vtk_faces(faces: NDArray[np.int64]) -> NDArray[np.int64]:
 class _Surface:
     """A triangle mesh drawn by the organ actor: points, normals and heat written in place."""
 
-    def __init__(self, lut: vtk.vtkLookupTable) -> None:
+    def __init__(self, lut: vtkLookupTable) -> None:
         self.data = pv.PolyData()
-        self.mapper = vtk.vtkPolyDataMapper()
+        self.mapper = vtkPolyDataMapper()
         self.mapper.SetInputData(self.data)
         self.mapper.SetLookupTable(lut)
         self.mapper.SetScalarModeToUsePointFieldData()
@@ -108,7 +113,7 @@ class OrganScene:
         self.full = _Surface(self._lut)
         self.proxy = _Surface(self._lut)
         self.proxy_rows: NDArray[np.int64] | None = None
-        self.organ_actor = vtk.vtkActor()
+        self.organ_actor = vtkActor()
         self.organ_actor.SetMapper(self.full.mapper)
         prop = self.organ_actor.GetProperty()
         prop.SetColor(*style.ORGAN_COLOR)
@@ -124,9 +129,9 @@ class OrganScene:
     # ------------------------------------------------------------------ actors
     def _build_ghost(self) -> None:
         self.ghost_mesh = pv.PolyData()
-        mapper = vtk.vtkPolyDataMapper()
+        mapper = vtkPolyDataMapper()
         mapper.SetInputData(self.ghost_mesh)
-        self.ghost_actor = vtk.vtkActor()
+        self.ghost_actor = vtkActor()
         self.ghost_actor.SetMapper(mapper)
         self.ghost_actor.GetProperty().SetColor(*style.GHOST_COLOR)
         self.ghost_actor.GetProperty().SetOpacity(style.GHOST_OPACITY)
@@ -135,10 +140,10 @@ class OrganScene:
         self.renderer.AddActor(self.ghost_actor)
 
     def _build_overlays(self) -> None:
-        self._line_src = vtk.vtkLineSource()
-        mapper = vtk.vtkPolyDataMapper()
+        self._line_src = vtkLineSource()
+        mapper = vtkPolyDataMapper()
         mapper.SetInputConnection(self._line_src.GetOutputPort())
-        self.line_actor = vtk.vtkActor()
+        self.line_actor = vtkActor()
         self.line_actor.SetMapper(mapper)
         lp = self.line_actor.GetProperty()
         lp.SetColor(*style.LINE_COLOR)
@@ -148,7 +153,7 @@ class OrganScene:
         self.line_actor.VisibilityOff()
         self.renderer.AddActor(self.line_actor)
 
-        bar = self.scalar_bar = vtk.vtkScalarBarActor()
+        bar = self.scalar_bar = vtkScalarBarActor()
         b = style.HEAT_BAR
         bar.SetLookupTable(self._lut)
         bar.SetTitle(style.HEAT_TITLE)
@@ -169,7 +174,7 @@ class OrganScene:
         bar.VisibilityOff()
         self.renderer.AddViewProp(bar)
 
-        self.time_actor = vtk.vtkTextActor()
+        self.time_actor = vtkTextActor()
         tp = self.time_actor.GetTextProperty()
         tp.SetColor(*style.TEXT_COLOR)
         tp.SetVerticalJustificationToTop()
