@@ -8,6 +8,8 @@ Units are the mesh's units, taken as LPS millimetres: mm^3 / 1000 = ml.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -21,6 +23,37 @@ from medideform.core.topology import (  # noqa: F401 - re-exported
 
 #: mm^3 per millilitre.
 MM3_PER_ML = 1000.0
+
+_preload_lock = threading.Lock()
+_preload: threading.Thread | None = None
+
+
+def _load_kernels() -> None:
+    from medideform.core._mesh_kernels import compile_all
+
+    compile_all()
+
+
+def preload_kernels() -> None:
+    """Start importing numba and loading the per-frame kernels (normals, volumes) on a
+    background thread, once per process: about 0.5-0.9 s that a caller about to wait for
+    something else (the sandboxed mesh reader) then does not pay; ``VolumeMeter`` waits for
+    that thread instead of loading them again. A failure there is only logged: the
+    ``VolumeMeter`` asking next loads them itself and reports it."""
+    global _preload
+    with _preload_lock:
+        if _preload is None:
+            _preload = threading.Thread(target=_preload_body, name="kernels", daemon=True)
+            _preload.start()
+
+
+def _preload_body() -> None:
+    try:
+        _load_kernels()
+    except Exception:  # noqa: BLE001 - reported by the VolumeMeter that needs them
+        import logging
+
+        logging.getLogger(__name__).debug("kernel preload failed", exc_info=True)
 
 
 class _CappedMesh:
@@ -67,11 +100,9 @@ class VolumeMeter:
     """
 
     def __init__(self, faces: ArrayLike, n_points: int, cap_holes: bool = True) -> None:
-        from medideform.core._mesh_kernels import compile_all
-
-        # numba and the kernels load once per process (about 1 s): with the mesh, not as a
-        # delay of the first frame's metrics.
-        compile_all()
+        # numba and the kernels load once per process (about 0.5-0.9 s): with the mesh, not
+        # as a delay of the first frame's metrics (or already, by preload_kernels).
+        _load_kernels()
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         self.closed = is_closed_oriented(self.faces)
         self._capped: _CappedMesh | None = None

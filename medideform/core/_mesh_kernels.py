@@ -13,6 +13,7 @@ few milliseconds.
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 from numba import njit
@@ -216,11 +217,22 @@ def displacement_stats_kernel(points, rest):  # pragma: no cover - compiled
     return top, total / n
 
 
-@functools.cache
+#: Held while :func:`compile_all` runs: a second thread asking waits for the first's result
+#: instead of loading the kernels again beside it.
+_COMPILE_LOCK = threading.Lock()
+
+
 def compile_all() -> None:
     """Compile every kernel here into numba's cache (or load it from there), once per process:
     for a set-up step, so the first window's normals and metrics do not wait for the compiler
-    (~5 s), and for the mesh's loading (about 1 s from the cache), so the first frame does not."""
+    (~5 s), and for the mesh's loading (about 0.5 s from the cache), so the first frame does
+    not. Thread-safe: see :func:`medideform.metrics.preload_kernels`."""
+    with _COMPILE_LOCK:
+        _compile_all()
+
+
+@functools.cache
+def _compile_all() -> None:
     points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]], dtype=np.int64)
     vertex_normals_kernel(

@@ -15,7 +15,7 @@ from psygnal import Signal
 
 from medideform.errors import MedideformError
 from medideform.formats import CONTROLS_SUFFIX
-from medideform.metrics import VolumeMeter
+from medideform.metrics import VolumeMeter, preload_kernels
 
 
 def label_options(labels, target_vertices, label_table) -> dict:
@@ -167,6 +167,8 @@ class SessionMesh:
         """Load ``path`` (``unit`` default: ``unit_option``) and install it; see ``install``."""
         from medideform.io.meshes import load_mesh
 
+        # The kernels that install() needs load while the sandboxed reader runs.
+        preload_kernels()
         opts = label_options(labels, target_vertices, label_table)
         loaded = load_mesh(
             path, decimate=decimate, keep=keep, unit=unit or self.unit_option, space=space, **opts

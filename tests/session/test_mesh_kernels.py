@@ -73,3 +73,29 @@ def test_normals_match_area_weighted_numpy_and_reuse_no_state(blob):
         np.testing.assert_array_equal(vertex_normals(p, faces), maker(p))
     with pytest.raises(ValueError):
         maker(rest[:-1])
+
+
+def test_kernels_preloaded_during_a_read_load_once(tmp_path) -> None:
+    """Session.read starts the kernels on a thread while the sandboxed reader runs; the
+    VolumeMeter that installs the mesh waits for it instead of loading them a second time."""
+    import subprocess
+    import sys
+
+    mesh = tmp_path / "ball.vtp"
+    pv.Icosphere(radius=20.0, nsub=3).save(str(mesh))
+    code = (
+        "import numpy as np\n"
+        "from medideform.session import Session\n"
+        "from medideform.core import _mesh_kernels as K\n"
+        "s = Session(cache_dir=False)\n"
+        f"s.open_mesh({str(mesh)!r})\n"
+        "print(K._compile_all.cache_info().misses, s.parts.mesh.rest_volume_mm3)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True
+    ).stdout.split()
+    sphere = pv.Icosphere(radius=20.0, nsub=3)
+    p = np.asarray(sphere.points, dtype=np.float64)
+    faces = sphere.faces.reshape(-1, 4)[:, 1:].astype(np.int64)
+    assert out[0] == "1"  # loaded once, by whichever thread came first
+    assert float(out[1]) == pytest.approx(_numpy_volume(p, faces), rel=1e-6)
