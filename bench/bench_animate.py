@@ -356,8 +356,11 @@ def main() -> None:
         tmp = Path(tmp)
         mesh = args.mesh or make_mesh(args.vertices, tmp)
         cache = tmp / "cache"
-        disk = series_figures(mesh, tmp, args.reps)
+        # Metrics first: the series' runs leave gigabytes of dirty pages that the kernel's
+        # write-back threads flush for a while afterwards, on the same two cores (measured
+        # after them, the metrics took 6.4 ms a frame, 2.2 ms on their own).
         metrics = metrics_figures(mesh, args.reps)
+        disk = series_figures(mesh, tmp, args.reps)
         if args.only_issue15:
             print_issue15(disk, metrics)
             return
