@@ -755,6 +755,9 @@ def _soa_controls(controls, pad):
     return vt, mask
 
 
+#: Points per block of prepare's containment test (their coordinates stay in L1).
+_PREPARE_BLOCK = 256
+
 _MORTON_BITS = 6  # per axis: 2^18 cells; points sharing a cell are close enough to warm-start
 
 
@@ -789,21 +792,34 @@ def prepare(points, facets, hull_tol):
     scale = (cells - 1) / hi if hi > 0 else 0.0
     outside = np.empty(m, dtype=np.bool_)
     code = np.empty(m, dtype=np.int64)
-    for k in prange(m):
-        worst = -np.inf
+    # Blocks of points against every facet, the points innermost: one point's maximum over
+    # the facets is a chain of dependent max() steps that does not vectorize (3.5 ms of a
+    # 38 ms solve at 100k points x 50 facets); across points the steps are independent.
+    nblocks = (m + _PREPARE_BLOCK - 1) // _PREPARE_BLOCK
+    for blk in prange(nblocks):
+        k0 = blk * _PREPARE_BLOCK
+        k1 = min(m, k0 + _PREPARE_BLOCK)
+        nb = k1 - k0
+        x = np.empty(nb)
+        y = np.empty(nb)
+        z = np.empty(nb)
+        worst = np.full(nb, -np.inf)
+        for j in range(nb):
+            x[j] = points[k0 + j, 0]
+            y[j] = points[k0 + j, 1]
+            z[j] = points[k0 + j, 2]
         for f in range(nf):
-            v = (
-                facets[f, 0] * points[k, 0]
-                + facets[f, 1] * points[k, 1]
-                + facets[f, 2] * points[k, 2]
-                + facets[f, 3]
-            )
-            worst = max(worst, v)
-        outside[k] = not (worst < -hull_tol)
-        c0 = int((points[k, 0] - lo0) * scale)
-        c1 = int((points[k, 1] - lo1) * scale)
-        c2 = int((points[k, 2] - lo2) * scale)
-        code[k] = _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
+            a, b, c, d = facets[f, 0], facets[f, 1], facets[f, 2], facets[f, 3]
+            for j in range(nb):
+                v = a * x[j] + b * y[j] + c * z[j] + d
+                worst[j] = v if v > worst[j] else worst[j]
+        for j in range(nb):
+            k = k0 + j
+            outside[k] = not (worst[j] < -hull_tol)
+            c0 = int((x[j] - lo0) * scale)
+            c1 = int((y[j] - lo1) * scale)
+            c2 = int((z[j] - lo2) * scale)
+            code[k] = _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
     ncode = 1 << (3 * _MORTON_BITS)
     count = np.zeros(ncode + 1, dtype=np.int64)
     for k in range(m):
